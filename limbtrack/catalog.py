@@ -1,0 +1,89 @@
+"""Where URDFs come from: the models shipped with limbtrack and those of example-robot-data.
+
+``find_urdf("elbow_forearm")`` returns the path of a shipped model; ``find_urdf("human")``
+the human of example-robot-data (``human_description/robots/human.urdf``: y-up, 36
+revolute joints); ``find_urdf("ur5")`` and ``find_urdf("panda")`` its robot arms, useful as
+validation rigs. An existing file path is returned unchanged, so every command that takes a
+URDF takes either a path or one of these names.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import importlib.resources
+from pathlib import Path
+
+from limbtrack.errors import URDFError
+
+#: Models that ship inside limbtrack (``urdf/`` in the source tree).
+SHIPPED: dict[str, str] = {
+    "elbow_forearm": "elbow_forearm.urdf",
+    "arm": "arm.urdf",
+    "leg": "leg.urdf",
+}
+
+#: Models of the example-robot-data package, relative to its ``robots/`` folder.
+PACKAGED: dict[str, str] = {
+    "human": "human_description/robots/human.urdf",
+    "ur5": "ur_description/urdf/ur5_robot.urdf",
+    "ur5_limited": "ur_description/urdf/ur5_joint_limited_robot.urdf",
+    "panda": "panda_description/urdf/panda.urdf",
+}
+
+
+def shipped_dir() -> Path:
+    """The folder of the URDFs shipped with limbtrack (works for installed packages)."""
+    return Path(str(importlib.resources.files("limbtrack.urdf")))
+
+
+def example_robot_data_dir() -> Path:
+    """The ``robots/`` folder of the installed example-robot-data package.
+
+    Raises:
+        URDFError: if example-robot-data is not installed.
+    """
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError as e:
+        raise URDFError(
+            "example-robot-data is not installed: pip install example-robot-data"
+        ) from e
+    for rel in ("cmeel.prefix/share/example-robot-data/robots", "share/example-robot-data/robots"):
+        path = Path(str(dist.locate_file(rel)))
+        if path.is_dir():
+            return path
+    raise URDFError("example-robot-data is installed but its robots/ folder was not found")
+
+
+def available_models() -> list[str]:
+    """Names :func:`find_urdf` accepts besides file paths."""
+    return sorted([*SHIPPED, *PACKAGED])
+
+
+def find_urdf(name_or_path: str | Path) -> Path:
+    """The URDF file for a model name or a path.
+
+    Args:
+        name_or_path: an existing file, or one of :func:`available_models`.
+
+    Returns:
+        The path of the URDF file.
+
+    Raises:
+        URDFError: if it is neither an existing file nor a known model name.
+    """
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    name = str(name_or_path)
+    if name in SHIPPED:
+        return shipped_dir() / SHIPPED[name]
+    if name in PACKAGED:
+        found = example_robot_data_dir() / PACKAGED[name]
+        if not found.is_file():
+            raise URDFError(f"example-robot-data has no {PACKAGED[name]} in this version")
+        return found
+    raise URDFError(
+        f"no URDF file {name!r}; give an existing .urdf path or a model name: "
+        f"{', '.join(available_models())}"
+    )

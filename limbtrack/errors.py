@@ -1,0 +1,98 @@
+"""Errors raised by limbtrack.
+
+Every error a user can cause derives from :class:`LimbtrackError`. Subclasses carry the
+offending value and, where there is a finite set of valid choices, list them, so that one
+line of text tells the user what is wrong and what would be valid. The command-line tool
+prints that line on stderr and exits non-zero, without a traceback.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+
+def _listing(names: Sequence[str], limit: int = 40) -> str:
+    names = sorted(names)
+    if not names:
+        return "(none)"
+    if len(names) > limit:
+        return ", ".join(names[:limit]) + f", ... ({len(names) - limit} more)"
+    return ", ".join(names)
+
+
+class LimbtrackError(Exception):
+    """Base class of every error limbtrack raises for a user's mistake."""
+
+
+class URDFError(LimbtrackError):
+    """The URDF could not be found or parsed."""
+
+
+class FrameNotFound(LimbtrackError):
+    """An IMU names a frame (link or fixed-joint child) the URDF does not have."""
+
+    def __init__(self, name: str, available: Sequence[str]) -> None:
+        self.name = name
+        self.available = list(available)
+        super().__init__(f"no frame {name!r} in the URDF; frames: {_listing(self.available)}")
+
+
+class JointNotFound(LimbtrackError):
+    """A joint to track (or to lock) is not a movable joint of the URDF."""
+
+    def __init__(self, name: str, available: Sequence[str]) -> None:
+        self.name = name
+        self.available = list(available)
+        super().__init__(
+            f"no movable joint {name!r} in the URDF; movable joints: {_listing(self.available)}"
+        )
+
+
+class UnsupportedJoint(LimbtrackError):
+    """A joint type limbtrack cannot track yet (only 1-DoF joints are supported)."""
+
+    def __init__(self, name: str, kind: str) -> None:
+        self.name = name
+        self.kind = kind
+        super().__init__(
+            f"joint {name!r} is of type {kind}; limbtrack tracks 1-DoF joints "
+            "(revolute, continuous, prismatic): lock it or split it into 1-DoF joints"
+        )
+
+
+class RecordingError(LimbtrackError):
+    """A recording file is missing, malformed, or inconsistent with the limb."""
+
+
+class MissingColumns(RecordingError):
+    """The recording lacks columns an IMU needs."""
+
+    def __init__(self, path: str, missing: Sequence[str], available: Sequence[str]) -> None:
+        self.path = path
+        self.missing = list(missing)
+        self.available = list(available)
+        super().__init__(
+            f"{path}: missing column(s) {', '.join(self.missing)}; "
+            f"columns present: {_listing(self.available)}"
+        )
+
+
+class TimeStampError(RecordingError):
+    """Time stamps that go backwards or repeat."""
+
+    def __init__(self, path: str, row: int, previous: float, current: float) -> None:
+        self.path = path
+        self.row = row
+        super().__init__(
+            f"{path}: time stamps must increase strictly; data row {row} has time "
+            f"{current!r} s after {previous!r} s"
+        )
+
+
+class FilterDivergence(LimbtrackError):
+    """The estimator's covariance lost positive definiteness and could not be repaired."""
+
+    def __init__(self, sample: int, reason: str) -> None:
+        self.sample = sample
+        self.reason = reason
+        super().__init__(f"the filter failed at sample {sample}: {reason}")

@@ -1,0 +1,435 @@
+"""The fast engine: the same unscented Kalman filter, compiled with numba.
+
+The reference engine (filterpy's UKF calling Pinocchio once per sigma point) spends its time
+in Python overhead, not arithmetic. This module extracts the chain from the Pinocchio model
+once — per joint its parent, fixed placement ``T_parent_joint`` and axis; per IMU its parent
+joint and ``T_joint_imu`` — and runs the whole filter loop over a chunk of samples in
+compiled code:
+
+* kinematics: the forward Newton-Euler recursion of Pinocchio's ``forwardKinematics`` for
+  revolute joints, in local frames (Craig, ch. 6)::
+
+      R = R_parent_joint Rot(axis, theta),  t = t_parent_joint
+      omega_j  = R^T omega_p + axis dtheta
+      domega_j = R^T domega_p + axis ddtheta + (R^T omega_p) x axis dtheta
+      a_j      = R^T (a_p + domega_p x t + omega_p x (omega_p x t))
+
+  then at the IMU ``omega_imu = R_j_imu^T omega_j`` and
+  ``f_imu = R_j_imu^T (a_j + domega_j x t + omega_j x (omega_j x t)) - R_world_imu^T g``.
+  It is generic (nothing limb-specific) and the test suite holds it equal to Pinocchio.
+* the filter: exact linear prediction (the process model is linear, so the unscented
+  prediction of the reference equals ``F P F^T + Q``), Van der Merwe sigma points from the
+  upper Cholesky factor exactly as filterpy draws them, the unscented update, NIS gating,
+  symmetrisation and joint-limit clamping in the same order as the reference.
+
+Chains with prismatic joints use the reference engine.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from limbtrack.errors import FilterDivergence
+
+if TYPE_CHECKING:
+    from limbtrack.limb import Limb
+    from limbtrack.tracker import Tracker
+
+# Flag bits, as limbtrack.tracker.Flag.
+_MISSING, _PREDICT_ONLY, _OUTLIER, _AT_LIMIT = 1, 2, 4, 32
+
+
+class Chain:
+    """Arrays describing a revolute chain and its IMUs, extracted from a Limb's model.
+
+    Attributes:
+        parent: parent joint of joint j (0 = base), shape (nj+1,); index 0 is the base.
+        R_parent_joint, t_parent_joint: fixed placement of each joint, (nj+1, 3, 3), (nj+1, 3).
+        axis: unit rotation axis in the joint frame, (nj+1, 3).
+        imu_joint: parent joint of each IMU, (n_imu,).
+        R_joint_imu, t_joint_imu: placement of each IMU in its joint's frame.
+        gravity: gravity in the world frame [m/s^2], (3,).
+    """
+
+    def __init__(self, limb: Limb) -> None:
+        model = limb.model
+        nj = model.njoints - 1
+        self.parent = np.array(list(model.parents), dtype=np.int64)
+        self.R_parent_joint = np.zeros((nj + 1, 3, 3))
+        self.t_parent_joint = np.zeros((nj + 1, 3))
+        self.axis = np.zeros((nj + 1, 3))
+        data = model.createData()
+        q0 = pin.neutral(model)
+        for j in range(1, nj + 1):
+            jm = model.joints[j]
+            M = model.jointPlacements[j]
+            self.R_parent_joint[j] = M.rotation
+            self.t_parent_joint[j] = M.translation
+            v = np.zeros(model.nv)
+            v[jm.idx_v] = 1.0
+            pin.forwardKinematics(model, data, q0, v)
+            motion = data.v[j] - data.liMi[j].actInv(data.v[model.parents[j]])
+            if np.linalg.norm(motion.linear) > 1e-12 or abs(np.linalg.norm(motion.angular) - 1) > 1e-9:
+                raise NotImplementedError(f"joint {model.names[j]} is not revolute")
+            self.axis[j] = motion.angular
+        self.imu_joint = np.array([imu.parent_joint for imu in limb.imus], dtype=np.int64)
+        self.R_joint_imu = np.array([imu.T_joint_imu.rotation for imu in limb.imus])
+        self.t_joint_imu = np.array([imu.T_joint_imu.translation for imu in limb.imus])
+        self.gravity = np.asarray(limb.gravity_world, dtype=float).copy()
+
+
+@njit(cache=True, fastmath=False)
+def _cross(a, b, out):  # pragma: no cover - compiled
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True)
+def _readings(theta, dtheta, ddtheta, parent, Rpj, tpj, axis, imu_joint, Rji, tji, g,
+              Rw, w, dw, acc, out):  # pragma: no cover - compiled
+    """IMU readings [gyro, specific force] per IMU into out (6 n_imu,); scratch Rw, w, dw, acc."""
+    nj = parent.shape[0] - 1
+    Rw[0, :, :] = 0.0
+    for i in range(3):
+        Rw[0, i, i] = 1.0
+        w[0, i] = 0.0
+        dw[0, i] = 0.0
+        acc[0, i] = 0.0
+    Rrel = np.empty((3, 3))
+    Rot = np.empty((3, 3))
+    tmp = np.empty(3)
+    tmp2 = np.empty(3)
+    u = np.empty(3)
+    for j in range(1, nj + 1):
+        p = parent[j]
+        th = theta[j - 1]
+        c = math.cos(th)
+        s = math.sin(th)
+        kx, ky, kz = axis[j, 0], axis[j, 1], axis[j, 2]
+        v = 1.0 - c
+        Rot[0, 0] = c + kx * kx * v
+        Rot[0, 1] = kx * ky * v - kz * s
+        Rot[0, 2] = kx * kz * v + ky * s
+        Rot[1, 0] = ky * kx * v + kz * s
+        Rot[1, 1] = c + ky * ky * v
+        Rot[1, 2] = ky * kz * v - kx * s
+        Rot[2, 0] = kz * kx * v - ky * s
+        Rot[2, 1] = kz * ky * v + kx * s
+        Rot[2, 2] = c + kz * kz * v
+        for a in range(3):
+            for b in range(3):
+                Rrel[a, b] = Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
+        for a in range(3):
+            for b in range(3):
+                Rw[j, a, b] = Rw[p, a, 0] * Rrel[0, b] + Rw[p, a, 1] * Rrel[1, b] + Rw[p, a, 2] * Rrel[2, b]
+        t = tpj[j]
+        # a_p + domega_p x t + omega_p x (omega_p x t), in the parent frame
+        _cross(dw[p], t, tmp)
+        _cross(w[p], t, u)
+        _cross(w[p], u, tmp2)
+        for a in range(3):
+            tmp[a] += acc[p, a] + tmp2[a]
+        dq = dtheta[j - 1]
+        ddq = ddtheta[j - 1]
+        for b in range(3):
+            w_rot = Rrel[0, b] * w[p, 0] + Rrel[1, b] * w[p, 1] + Rrel[2, b] * w[p, 2]
+            u[b] = w_rot
+            acc[j, b] = Rrel[0, b] * tmp[0] + Rrel[1, b] * tmp[1] + Rrel[2, b] * tmp[2]
+            dw[j, b] = Rrel[0, b] * dw[p, 0] + Rrel[1, b] * dw[p, 1] + Rrel[2, b] * dw[p, 2]
+        _cross(u, axis[j], tmp2)
+        for b in range(3):
+            w[j, b] = u[b] + axis[j, b] * dq
+            dw[j, b] += axis[j, b] * ddq + tmp2[b] * dq
+    for k in range(imu_joint.shape[0]):
+        j = imu_joint[k]
+        t = tji[k]
+        _cross(dw[j], t, tmp)
+        _cross(w[j], t, u)
+        _cross(w[j], u, tmp2)
+        for a in range(3):
+            tmp[a] += acc[j, a] + tmp2[a]
+        for b in range(3):
+            gw = 0.0
+            wb = 0.0
+            ab = 0.0
+            for a in range(3):
+                R_w_imu_ab = Rw[j, a, 0] * Rji[k, 0, b] + Rw[j, a, 1] * Rji[k, 1, b] + Rw[j, a, 2] * Rji[k, 2, b]
+                gw += R_w_imu_ab * g[a]
+                wb += Rji[k, a, b] * w[j, a]
+                ab += Rji[k, a, b] * tmp[a]
+            out[6 * k + b] = wb
+            out[6 * k + 3 + b] = ab - gw
+
+
+@njit(cache=True)
+def _cholesky_lower(A, L):  # pragma: no cover - compiled
+    """L L^T = A for symmetric A; returns False if A is not positive definite."""
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return False
+                L[i, i] = math.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+        for j in range(i + 1, n):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _run(x, P, have_prev, t_prev, time, Z, r_diag, nv, n_imu, use_bias,
+         accel_std, tau, bias_walk, limits_on, lower, upper, gate_table,
+         alpha_s, beta_s, kappa_s,
+         parent, Rpj, tpj, axis, imu_joint, Rji, tji, g,
+         out_x, out_var, out_flags, out_nis):  # pragma: no cover - compiled
+    """Filter a chunk. Returns -1 on success, else the index of the failing sample."""
+    n = x.shape[0]
+    m = Z.shape[1]
+    nj = parent.shape[0]
+    Rw = np.empty((nj, 3, 3))
+    w = np.empty((nj, 3))
+    dw = np.empty((nj, 3))
+    acc = np.empty((nj, 3))
+    lam = alpha_s * alpha_s * (n + kappa_s) - n
+    n_sig = 2 * n + 1
+    wm0 = lam / (n + lam)
+    wc0 = wm0 + 1.0 - alpha_s * alpha_s + beta_s
+    wi = 0.5 / (n + lam)
+    sig = np.empty((n_sig, n))
+    hs = np.empty((n_sig, m))
+    zfull = np.empty(m)
+    L = np.empty((n, n))
+    A = np.empty((n, n))
+    FP = np.empty((n, n))
+    th = np.empty(nv)
+    zp = np.empty(m)
+    S = np.empty((m, m))
+    Ls = np.empty((m, m))
+    Pxz = np.empty((n, m))
+    K = np.empty((n, m))
+    y = np.empty(m)
+    sol = np.empty(m)
+    idx = np.empty(m, dtype=np.int64)
+    x_pr = np.empty(n)
+    P_pr = np.empty((n, n))
+    for k in range(time.shape[0]):
+        flags = 0
+        # ---------------------------------------------------------------- predict
+        if have_prev:
+            dt = time[k] - t_prev
+            al = math.exp(-dt / tau)
+            uvar = accel_std * accel_std * (-math.expm1(-2.0 * dt / tau))
+            # x <- F x
+            for i in range(nv):
+                x[i] += dt * x[nv + i] + 0.5 * dt * dt * x[2 * nv + i]
+                x[nv + i] += dt * x[2 * nv + i]
+                x[2 * nv + i] *= al
+            # FP = F P  (row operations), then P = FP F^T (column operations)
+            for r in range(n):
+                for c in range(n):
+                    FP[r, c] = P[r, c]
+            for i in range(nv):
+                for c in range(n):
+                    FP[i, c] = P[i, c] + dt * P[nv + i, c] + 0.5 * dt * dt * P[2 * nv + i, c]
+                    FP[nv + i, c] = P[nv + i, c] + dt * P[2 * nv + i, c]
+                    FP[2 * nv + i, c] = al * P[2 * nv + i, c]
+            for r in range(n):
+                for c in range(n):
+                    P[r, c] = FP[r, c]
+            for i in range(nv):
+                for r in range(n):
+                    P[r, i] = FP[r, i] + dt * FP[r, nv + i] + 0.5 * dt * dt * FP[r, 2 * nv + i]
+                    P[r, nv + i] = FP[r, nv + i] + dt * FP[r, 2 * nv + i]
+                    P[r, 2 * nv + i] = al * FP[r, 2 * nv + i]
+            for i in range(nv):
+                P[2 * nv + i, 2 * nv + i] += uvar
+            if use_bias:
+                for i in range(3 * nv, n):
+                    P[i, i] += bias_walk * bias_walk * dt
+        have_prev = True
+        t_prev = time[k]
+        # ---------------------------------------------------------------- update
+        mv = 0
+        for i in range(m):
+            if math.isfinite(Z[k, i]):
+                idx[mv] = i
+                mv += 1
+        if mv < m:
+            flags |= _MISSING
+        nis = math.nan
+        if mv > 0:
+            for r in range(n):
+                for c in range(n):
+                    A[r, c] = (n + lam) * P[r, c]
+            if not _cholesky_lower(A, L):
+                return k
+            for i in range(n):
+                sig[0, i] = x[i]
+            for col in range(n):
+                for i in range(n):
+                    sig[1 + col, i] = x[i] + L[i, col]
+                    sig[1 + n + col, i] = x[i] - L[i, col]
+            for s_ in range(n_sig):
+                for i in range(nv):
+                    v = sig[s_, i]
+                    if limits_on:
+                        if v < lower[i]:
+                            v = lower[i]
+                        elif v > upper[i]:
+                            v = upper[i]
+                    th[i] = v
+                _readings(th, sig[s_, nv:2 * nv], sig[s_, 2 * nv:3 * nv], parent, Rpj, tpj, axis,
+                          imu_joint, Rji, tji, g, Rw, w, dw, acc, zfull)
+                if use_bias:
+                    for kk in range(n_imu):
+                        for a in range(3):
+                            zfull[6 * kk + a] += sig[s_, 3 * nv + 3 * kk + a]
+                for i in range(mv):
+                    hs[s_, i] = zfull[idx[i]]
+            for i in range(mv):
+                acc_ = wm0 * hs[0, i]
+                for s_ in range(1, n_sig):
+                    acc_ += wi * hs[s_, i]
+                zp[i] = acc_
+            for a in range(mv):
+                for b in range(mv):
+                    S[a, b] = 0.0
+                for r in range(n):
+                    Pxz[r, a] = 0.0
+            for s_ in range(n_sig):
+                wc = wc0 if s_ == 0 else wi
+                for a in range(mv):
+                    da = hs[s_, a] - zp[a]
+                    for b in range(mv):
+                        S[a, b] += wc * da * (hs[s_, b] - zp[b])
+                    for r in range(n):
+                        Pxz[r, a] += wc * (sig[s_, r] - x[r]) * da
+            for a in range(mv):
+                S[a, a] += r_diag[idx[a]]
+                y[a] = Z[k, idx[a]] - zp[a]
+            Ssub = S[:mv, :mv]
+            Lsub = Ls[:mv, :mv]
+            if not _cholesky_lower(Ssub, Lsub):
+                return k
+            # sol = S^-1 y
+            for a in range(mv):
+                s = y[a]
+                for b in range(a):
+                    s -= Lsub[a, b] * sol[b]
+                sol[a] = s / Lsub[a, a]
+            for a in range(mv - 1, -1, -1):
+                s = sol[a]
+                for b in range(a + 1, mv):
+                    s -= Lsub[b, a] * sol[b]
+                sol[a] = s / Lsub[a, a]
+            nis = 0.0
+            for a in range(mv):
+                nis += y[a] * sol[a]
+            if nis > gate_table[mv]:
+                flags |= _OUTLIER | _PREDICT_ONLY
+            else:
+                # K = Pxz S^-1: solve S K^T = Pxz^T row by row of K
+                for r in range(n):
+                    for a in range(mv):
+                        s = Pxz[r, a]
+                        for b in range(a):
+                            s -= Lsub[a, b] * K[r, b]
+                        K[r, a] = s / Lsub[a, a]
+                    for a in range(mv - 1, -1, -1):
+                        s = K[r, a]
+                        for b in range(a + 1, mv):
+                            s -= Lsub[b, a] * K[r, b]
+                        K[r, a] = s / Lsub[a, a]
+                for r in range(n):
+                    s = 0.0
+                    for a in range(mv):
+                        s += K[r, a] * y[a]
+                    x[r] += s
+                # P -= K S K^T = K Pxz^T
+                for r in range(n):
+                    for c in range(n):
+                        s = 0.0
+                        for a in range(mv):
+                            s += K[r, a] * Pxz[c, a]
+                        P[r, c] -= s
+        else:
+            flags |= _PREDICT_ONLY
+        for r in range(n):
+            for c in range(r + 1, n):
+                v = 0.5 * (P[r, c] + P[c, r])
+                P[r, c] = v
+                P[c, r] = v
+        if limits_on:
+            for i in range(nv):
+                if x[i] < lower[i]:
+                    x[i] = lower[i]
+                    flags |= _AT_LIMIT
+                elif x[i] > upper[i]:
+                    x[i] = upper[i]
+                    flags |= _AT_LIMIT
+        for i in range(n):
+            out_x[k, i] = x[i]
+            out_var[k, i] = P[i, i]
+        out_flags[k] = flags
+        out_nis[k] = nis
+    return -1
+
+
+def readings(chain: Chain, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray) -> np.ndarray:
+    """The compiled observation model at one state (for tests): shape (6 n_imu,)."""
+    nj = chain.parent.shape[0]
+    out = np.empty(6 * chain.imu_joint.shape[0])
+    _readings(
+        np.ascontiguousarray(theta, float), np.ascontiguousarray(dtheta, float),
+        np.ascontiguousarray(ddtheta, float), chain.parent, chain.R_parent_joint,
+        chain.t_parent_joint, chain.axis, chain.imu_joint, chain.R_joint_imu, chain.t_joint_imu,
+        chain.gravity, np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((nj, 3)),
+        np.empty((nj, 3)), out,
+    )
+    return out
+
+
+class FastEngine:
+    """Runs :func:`_run` on chunks; falls back to nothing: unsupported chains raise early."""
+
+    def __init__(self, tracker: Tracker) -> None:
+        self._t = tracker
+        self.chain = Chain(tracker.limb)
+        m = tracker.h.size
+        self._gates = np.array([tracker.gate_threshold(d) if d else np.inf for d in range(m + 1)])
+
+    def run(self, x, P, t_prev, time, Z, out):  # type: ignore[no-untyped-def]
+        t = self._t
+        s = t.settings
+        c = self.chain
+        x = np.array(x, dtype=float)
+        P = np.array(P, dtype=float)
+        status = _run(
+            x, P, t_prev is not None, 0.0 if t_prev is None else float(t_prev),
+            np.ascontiguousarray(time, float), np.ascontiguousarray(Z, float), t.r_diag,
+            t.layout.nv, len(t.limb.imus), t.layout.gyro_bias,
+            s.process.accel_std, s.process.accel_time_constant, s.process.gyro_bias_walk,
+            s.joint_limits, t._lower, t._upper, self._gates,
+            s.sigma_alpha, s.sigma_beta, s.sigma_kappa,
+            c.parent, c.R_parent_joint, c.t_parent_joint, c.axis, c.imu_joint,
+            c.R_joint_imu, c.t_joint_imu, c.gravity,
+            out["x"], out["var"], out["flags"], out["nis"],
+        )
+        if status >= 0:
+            raise FilterDivergence(
+                t.samples_done + int(status),
+                "covariance lost positive definiteness (Cholesky failed); "
+                "check the noise settings and the recording's units",
+            )
+        return x, P

@@ -1,0 +1,121 @@
+"""The process model of El-Gohary & McNames, for every joint, plus slowly drifting biases.
+
+Each tracked joint i carries angle, velocity and acceleration. Over a step of dt seconds:
+
+    theta_i   <- theta_i + dt * dtheta_i + dt^2 / 2 * ddtheta_i
+    dtheta_i  <- dtheta_i + dt * ddtheta_i
+    ddtheta_i <- alpha * ddtheta_i + u_i,       u_i ~ N(0, sigma_u^2)
+
+The paper gives alpha and sigma_u per sample. limbtrack states them for any sampling
+interval, so that gaps and jitter in the time stamps use the actual dt: the joint
+acceleration is a first-order Gauss-Markov process with stationary standard deviation
+``accel_std`` [rad/s^2] and correlation time ``accel_time_constant`` [s], which gives
+
+    alpha(dt)   = exp(-dt / accel_time_constant)
+    sigma_u(dt) = accel_std * sqrt(1 - alpha(dt)^2)
+
+(:meth:`ProcessModel.from_paper` converts the paper's per-sample alpha and sigma_u).
+Gyroscope biases are random walks: b <- b + w, w ~ N(0, gyro_bias_walk^2 dt).
+
+The state vector is laid out in blocks: ``[theta (nv), dtheta (nv), ddtheta (nv),
+gyro bias (3 per IMU, if estimated)]``; see :class:`StateLayout`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ProcessModel:
+    """Tuning of the process model; every value is one standard deviation.
+
+    Attributes:
+        accel_std: stationary std of each joint's angular acceleration [rad/s^2].
+        accel_time_constant: correlation time of the joint acceleration [s].
+        gyro_bias_walk: random-walk density of each gyro bias axis [rad/s/sqrt(s)].
+        gyro_bias_std: prior std of each gyro bias axis at the start [rad/s].
+    """
+
+    accel_std: float = 15.0
+    accel_time_constant: float = 0.1
+    gyro_bias_walk: float = 2e-4
+    gyro_bias_std: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("accel_std", "accel_time_constant", "gyro_bias_walk", "gyro_bias_std"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"ProcessModel.{name} must be a positive number, got {value!r}")
+
+    @classmethod
+    def from_paper(cls, alpha: float, u_std: float, rate_hz: float, **kwargs: float) -> ProcessModel:
+        """The model for the paper's per-sample alpha (0 < alpha < 1) and sigma_u [rad/s^2]."""
+        if not 0 < alpha < 1:
+            raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+        if not (u_std > 0 and rate_hz > 0):
+            raise ValueError(f"u_std and rate_hz must be positive, got {u_std}, {rate_hz}")
+        tau = -1.0 / (rate_hz * math.log(alpha))
+        return cls(accel_std=u_std / math.sqrt(1 - alpha**2), accel_time_constant=tau, **kwargs)
+
+    def alpha(self, dt: float) -> float:
+        """The paper's alpha for a step of dt seconds."""
+        return math.exp(-dt / self.accel_time_constant)
+
+    def u_std(self, dt: float) -> float:
+        """The paper's sigma_u [rad/s^2] for a step of dt seconds."""
+        return self.accel_std * math.sqrt(-math.expm1(-2.0 * dt / self.accel_time_constant))
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Where each quantity sits in the filter's state vector."""
+
+    nv: int
+    n_imu: int
+    gyro_bias: bool
+
+    @property
+    def size(self) -> int:
+        return 3 * self.nv + (3 * self.n_imu if self.gyro_bias else 0)
+
+    @property
+    def theta(self) -> slice:
+        return slice(0, self.nv)
+
+    @property
+    def dtheta(self) -> slice:
+        return slice(self.nv, 2 * self.nv)
+
+    @property
+    def ddtheta(self) -> slice:
+        return slice(2 * self.nv, 3 * self.nv)
+
+    @property
+    def bias(self) -> slice:
+        return slice(3 * self.nv, self.size)
+
+
+def transition(layout: StateLayout, process: ProcessModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """State transition matrix F and process noise covariance Q for a step of dt [s].
+
+    Returns:
+        (F, Q), each of shape (n, n) with n = layout.size.
+    """
+    n, nv = layout.size, layout.nv
+    F = np.eye(n)
+    Q = np.zeros((n, n))
+    alpha = process.alpha(dt)
+    idx = np.arange(nv)
+    F[idx, nv + idx] = dt
+    F[idx, 2 * nv + idx] = 0.5 * dt * dt
+    F[nv + idx, 2 * nv + idx] = dt
+    F[2 * nv + idx, 2 * nv + idx] = alpha
+    Q[2 * nv + idx, 2 * nv + idx] = process.u_std(dt) ** 2
+    if layout.gyro_bias:
+        b = np.arange(3 * nv, n)
+        Q[b, b] = process.gyro_bias_walk**2 * dt
+    return F, Q

@@ -1,0 +1,122 @@
+"""Synthetic joint trajectories and the IMU readings they produce.
+
+Trajectories are smooth and random, within the URDF's joint limits: per joint a sum of
+sinusoids u(t) (random frequencies up to ``max_frequency``, random phases) is squashed into
+the joint's range, theta = mid + half_range * tanh(u), so angle, velocity and acceleration
+are exact analytic derivatives. The readings are the generated observation model
+(:class:`~limbtrack.measurement.MeasurementModel`) plus white Gaussian noise and, if asked,
+constant gyro biases.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from limbtrack.io import Recording
+from limbtrack.limb import Limb
+from limbtrack.measurement import MeasurementModel, SensorNoise
+
+
+@dataclass
+class Trajectory:
+    """Joint motion sampled at ``time`` [s], shape (N,); angles [rad], rates [rad/s],
+    accelerations [rad/s^2], each shape (N, nv), columns in ``joint_names`` order."""
+
+    time: np.ndarray
+    joint_names: list[str]
+    theta: np.ndarray
+    dtheta: np.ndarray
+    ddtheta: np.ndarray
+
+
+def random_trajectory(
+    limb: Limb,
+    duration: float,
+    rate_hz: float = 100.0,
+    seed: int = 0,
+    max_frequency: float = 0.8,
+    n_components: int = 6,
+    range_fraction: float = 0.85,
+    start: Mapping[str, float] | None = None,
+) -> Trajectory:
+    """Smooth random motion of every tracked joint within its limits.
+
+    Args:
+        limb: the limb; joints without limits move within +-pi.
+        duration: length [s].
+        rate_hz: sampling rate [Hz].
+        seed: random seed.
+        max_frequency: highest frequency component [Hz].
+        n_components: sinusoids per joint.
+        range_fraction: fraction of each joint's range the motion may use (0..1].
+        start: optional joint name -> angle [rad] the motion starts from (within range).
+
+    Returns:
+        The sampled :class:`Trajectory`.
+    """
+    if not (duration > 0 and rate_hz > 0 and 0 < range_fraction <= 1):
+        raise ValueError("duration and rate_hz must be positive, range_fraction in (0, 1]")
+    rng = np.random.default_rng(seed)
+    n = int(round(duration * rate_hz)) + 1
+    t = np.arange(n) / rate_hz
+    lower = np.where(np.isfinite(limb.lower), limb.lower, -np.pi)
+    upper = np.where(np.isfinite(limb.upper), limb.upper, np.pi)
+    mid, half = (upper + lower) / 2, range_fraction * (upper - lower) / 2
+    nv = limb.nv
+    theta, dtheta, ddtheta = (np.empty((n, nv)) for _ in range(3))
+    for j in range(nv):
+        freq = rng.uniform(0.05, max_frequency, n_components)
+        phase = rng.uniform(0, 2 * np.pi, n_components)
+        amp = rng.uniform(0.3, 1.0, n_components) / (1 + freq)  # slower components larger
+        amp *= 1.4 / amp.sum()
+        w = 2 * np.pi * freq
+        arg = np.outer(t, w) + phase
+        u = np.sin(arg) @ amp
+        du = np.cos(arg) @ (amp * w)
+        ddu = -np.sin(arg) @ (amp * w * w)
+        if start is not None and limb.joint_names[j] in start:
+            target = (start[limb.joint_names[j]] - mid[j]) / half[j]
+            if not -1 < target < 1:
+                raise ValueError(f"start angle of {limb.joint_names[j]} is outside its range")
+            u += np.arctanh(target) - u[0]
+        s = np.tanh(u)
+        sech2 = 1 - s * s
+        theta[:, j] = mid[j] + half[j] * s
+        dtheta[:, j] = half[j] * sech2 * du
+        ddtheta[:, j] = half[j] * (sech2 * ddu - 2 * s * sech2 * du * du)
+    return Trajectory(t, list(limb.joint_names), theta, dtheta, ddtheta)
+
+
+def imu_readings(
+    limb: Limb,
+    trajectory: Trajectory,
+    noise: SensorNoise | None = None,
+    seed: int = 1,
+    gyro_bias: np.ndarray | None = None,
+) -> Recording:
+    """The IMU readings the trajectory produces.
+
+    Args:
+        limb: the limb and its IMUs.
+        trajectory: joint motion.
+        noise: white noise per sample (None: noise-free).
+        seed: random seed of the noise.
+        gyro_bias: constant gyro bias per IMU axis [rad/s], shape (n_imu, 3).
+
+    Returns:
+        A :class:`~limbtrack.io.Recording` with one row per trajectory sample.
+    """
+    h = MeasurementModel(limb)
+    z = h.batch(trajectory.theta, trajectory.dtheta, trajectory.ddtheta)
+    n, n_imu = len(trajectory.time), len(limb.imus)
+    z = z.reshape(n, n_imu, 6)
+    if gyro_bias is not None:
+        z[:, :, :3] += np.asarray(gyro_bias, dtype=float).reshape(n_imu, 3)
+    if noise is not None:
+        rng = np.random.default_rng(seed)
+        z[:, :, :3] += rng.normal(0.0, noise.gyro, (n, n_imu, 3))
+        z[:, :, 3:] += rng.normal(0.0, noise.accel, (n, n_imu, 3))
+    return Recording(trajectory.time.copy(), limb.imu_names, z[:, :, :3], z[:, :, 3:], "<simulated>")
