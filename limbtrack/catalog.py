@@ -32,8 +32,17 @@ PACKAGED: dict[str, str] = {
 
 
 def shipped_dir() -> Path:
-    """The folder of the URDFs shipped with limbtrack (works for installed packages)."""
-    return Path(str(importlib.resources.files("limbtrack.urdf")))
+    """The folder of the URDFs shipped with limbtrack.
+
+    Installed, they are the subpackage ``limbtrack.urdf`` (mapped from ``urdf/`` at build
+    time); run from a source checkout, they are ``urdf/`` beside the package.
+    """
+    source = Path(__file__).resolve().parent.parent / "urdf"
+    try:
+        installed = Path(str(importlib.resources.files("limbtrack.urdf")))
+    except ModuleNotFoundError:
+        return source
+    return installed if (installed / SHIPPED["elbow_forearm"]).is_file() else source
 
 
 def example_robot_data_dir() -> Path:

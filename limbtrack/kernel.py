@@ -34,14 +34,14 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from limbtrack.errors import FilterDivergence
 
 if TYPE_CHECKING:
     from limbtrack.limb import Limb
     from limbtrack.tracker import Tracker
 
-# Flag bits, as limbtrack.tracker.Flag.
+# Flag bits, as limbtrack.tracker.Flag; return codes, as limbtrack.tracker.DONE etc.
 _MISSING, _PREDICT_ONLY, _OUTLIER, _AT_LIMIT = 1, 2, 4, 32
+_DONE, _RESTART, _FAILED = 0, 1, 2
 
 
 class Chain:
@@ -188,12 +188,17 @@ def _cholesky_lower(A, L):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _run(x, P, have_prev, t_prev, time, Z, r_diag, nv, n_imu, use_bias,
+def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, nv, n_imu, use_bias,
          accel_std, tau, bias_walk, limits_on, lower, upper, gate_table,
-         alpha_s, beta_s, kappa_s,
+         alpha_s, beta_s, kappa_s, max_gap, restart_rejects, divergence_nis, cooldown,
          parent, Rpj, tpj, axis, imu_joint, Rji, tji, g,
          out_x, out_var, out_flags, out_nis):  # pragma: no cover - compiled
-    """Filter a chunk. Returns -1 on success, else the index of the failing sample."""
+    """Filter samples start.. of a chunk; x, P and monitor are updated in place.
+
+    Returns (code, k): (DONE, len) when finished, (RESTART, k) when the filter must be
+    restarted before sample k (long gap, rejected run, divergence), (FAILED, k) when the
+    covariance lost positive definiteness at sample k.
+    """
     n = x.shape[0]
     m = Z.shape[1]
     nj = parent.shape[0]
@@ -223,11 +228,15 @@ def _run(x, P, have_prev, t_prev, time, Z, r_diag, nv, n_imu, use_bias,
     idx = np.empty(m, dtype=np.int64)
     x_pr = np.empty(n)
     P_pr = np.empty((n, n))
-    for k in range(time.shape[0]):
-        flags = 0
+    for k in range(start, time.shape[0]):
+        flags = first_flags if k == start else 0
         # ---------------------------------------------------------------- predict
+        dt = 0.0
         if have_prev:
             dt = time[k] - t_prev
+            if dt > max_gap:
+                return _RESTART, k
+            monitor[2] += dt
             al = math.exp(-dt / tau)
             uvar = accel_std * accel_std * (-math.expm1(-2.0 * dt / tau))
             # x <- F x
@@ -273,7 +282,7 @@ def _run(x, P, have_prev, t_prev, time, Z, r_diag, nv, n_imu, use_bias,
                 for c in range(n):
                     A[r, c] = (n + lam) * P[r, c]
             if not _cholesky_lower(A, L):
-                return k
+                return _FAILED, k
             for i in range(n):
                 sig[0, i] = x[i]
             for col in range(n):
@@ -321,7 +330,7 @@ def _run(x, P, have_prev, t_prev, time, Z, r_diag, nv, n_imu, use_bias,
             Ssub = S[:mv, :mv]
             Lsub = Ls[:mv, :mv]
             if not _cholesky_lower(Ssub, Lsub):
-                return k
+                return _FAILED, k
             # sol = S^-1 y
             for a in range(mv):
                 s = y[a]
@@ -336,9 +345,13 @@ def _run(x, P, have_prev, t_prev, time, Z, r_diag, nv, n_imu, use_bias,
             nis = 0.0
             for a in range(mv):
                 nis += y[a] * sol[a]
+            w_ema = min(1.0, dt / 1.0) if dt > 0.0 else 0.01
+            monitor[1] += w_ema * (nis / mv - monitor[1])
             if nis > gate_table[mv]:
                 flags |= _OUTLIER | _PREDICT_ONLY
+                monitor[0] += 1.0
             else:
+                monitor[0] = 0.0
                 # K = Pxz S^-1: solve S K^T = Pxz^T row by row of K
                 for r in range(n):
                     for a in range(mv):
@@ -383,7 +396,9 @@ def _run(x, P, have_prev, t_prev, time, Z, r_diag, nv, n_imu, use_bias,
             out_var[k, i] = P[i, i]
         out_flags[k] = flags
         out_nis[k] = nis
-    return -1
+        if monitor[0] >= restart_rejects or (monitor[1] > divergence_nis and monitor[2] > cooldown):
+            return _RESTART, k + 1
+    return _DONE, time.shape[0]
 
 
 def readings(chain: Chain, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray) -> np.ndarray:
@@ -401,7 +416,7 @@ def readings(chain: Chain, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.nd
 
 
 class FastEngine:
-    """Runs :func:`_run` on chunks; falls back to nothing: unsupported chains raise early."""
+    """Runs :func:`_run` for a :class:`~limbtrack.tracker.Tracker` (revolute chains)."""
 
     def __init__(self, tracker: Tracker) -> None:
         self._t = tracker
@@ -409,27 +424,21 @@ class FastEngine:
         m = tracker.h.size
         self._gates = np.array([tracker.gate_threshold(d) if d else np.inf for d in range(m + 1)])
 
-    def run(self, x, P, t_prev, time, Z, out):  # type: ignore[no-untyped-def]
+    def run(self, x, P, monitor, t_prev, time, Z, out, start, first_flags):  # type: ignore[no-untyped-def]
+        """Same contract as the reference engine's ``run``."""
         t = self._t
         s = t.settings
         c = self.chain
-        x = np.array(x, dtype=float)
-        P = np.array(P, dtype=float)
-        status = _run(
-            x, P, t_prev is not None, 0.0 if t_prev is None else float(t_prev),
-            np.ascontiguousarray(time, float), np.ascontiguousarray(Z, float), t.r_diag,
+        code, k = _run(
+            x, P, monitor, t_prev is not None, 0.0 if t_prev is None else float(t_prev),
+            time, Z, start, first_flags, t.r_diag,
             t.layout.nv, len(t.limb.imus), t.layout.gyro_bias,
             s.process.accel_std, s.process.accel_time_constant, s.process.gyro_bias_walk,
             s.joint_limits, t._lower, t._upper, self._gates,
             s.sigma_alpha, s.sigma_beta, s.sigma_kappa,
+            s.max_gap, s.restart_after_rejects, t.divergence_nis, s.restart_cooldown,
             c.parent, c.R_parent_joint, c.t_parent_joint, c.axis, c.imu_joint,
             c.R_joint_imu, c.t_joint_imu, c.gravity,
             out["x"], out["var"], out["flags"], out["nis"],
         )
-        if status >= 0:
-            raise FilterDivergence(
-                t.samples_done + int(status),
-                "covariance lost positive definiteness (Cholesky failed); "
-                "check the noise settings and the recording's units",
-            )
-        return x, P
+        return int(code), int(k)

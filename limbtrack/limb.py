@@ -140,9 +140,11 @@ class Limb:
         imus: IMU name -> a frame of the URDF (its axes are the sensor axes), or an
             :class:`ImuSite`. At least one IMU.
         joints: names of the joints to track (1-DoF: revolute, continuous, prismatic).
-            Default: every movable joint between the root and an IMU.
-        reference_pose: joint name -> position [rad] at which joints that are not tracked
-            are locked. Default zero.
+            Default: every movable joint between the root and an IMU. The state and all
+            outputs follow the model's tree order (:attr:`joint_names`), not this list's.
+        reference_pose: joint name -> position [rad]. Joints that are not tracked are
+            locked there (default zero); for tracked joints it is the pose start-up pulls
+            toward where the sensors cannot tell (e.g. heading about gravity).
         gravity: gravity in the URDF root frame [m/s^2], default (0, 0, -9.81).
 
     Raises:
@@ -210,6 +212,11 @@ class Limb:
                     chain.add(j)
                     j = full.parents[j]
             joints = [full.names[j] for j in sorted(chain)]
+            if not joints:
+                raise LimbtrackError(
+                    "no movable joint between the URDF root and the IMU frames "
+                    f"({', '.join(imu_frames.values())}): put an IMU on a moving segment"
+                )
         joints = list(joints)
         if not joints:
             raise LimbtrackError("no joint to track: name at least one movable joint")

@@ -41,6 +41,7 @@ def random_trajectory(
     n_components: int = 6,
     range_fraction: float = 0.85,
     start: Mapping[str, float] | None = None,
+    start_blend: float = 2.0,
 ) -> Trajectory:
     """Smooth random motion of every tracked joint within its limits.
 
@@ -53,6 +54,7 @@ def random_trajectory(
         n_components: sinusoids per joint.
         range_fraction: fraction of each joint's range the motion may use (0..1].
         start: optional joint name -> angle [rad] the motion starts from (within range).
+        start_blend: time constant [s] over which the motion leaves the start pose.
 
     Returns:
         The sampled :class:`Trajectory`.
@@ -78,10 +80,19 @@ def random_trajectory(
         du = np.cos(arg) @ (amp * w)
         ddu = -np.sin(arg) @ (amp * w * w)
         if start is not None and limb.joint_names[j] in start:
+            # Blend from the start pose into the free motion over start_blend seconds:
+            # u += c exp(-t / T), with its exact derivatives.
             target = (start[limb.joint_names[j]] - mid[j]) / half[j]
             if not -1 < target < 1:
-                raise ValueError(f"start angle of {limb.joint_names[j]} is outside its range")
-            u += np.arctanh(target) - u[0]
+                raise ValueError(
+                    f"start angle {start[limb.joint_names[j]]} of {limb.joint_names[j]} is outside "
+                    f"the motion range [{mid[j] - half[j]:.3f}, {mid[j] + half[j]:.3f}] rad"
+                )
+            c, T = np.arctanh(target) - u[0], start_blend
+            decay = np.exp(-t / T)
+            u += c * decay
+            du += -c / T * decay
+            ddu += c / T**2 * decay
         s = np.tanh(u)
         sech2 = 1 - s * s
         theta[:, j] = mid[j] + half[j] * s

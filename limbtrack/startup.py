@@ -39,6 +39,7 @@ def initial_state(
     z_first: np.ndarray,
     noise: SensorNoise,
     known: Mapping[str, float] | None = None,
+    prior: np.ndarray | None = None,
     n_candidates: int = 400,
     seed: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -50,6 +51,8 @@ def initial_state(
             their mean is matched with zero joint acceleration.
         noise: sensor noise, weighting gyro against accelerometer.
         known: joint name -> angle [rad] known at the start.
+        prior: angles [rad] to pull toward instead of the reference pose (a restart uses
+            the filter's last prediction, so joints the sensors cannot see keep it).
         n_candidates: starting points of the multi-start search.
         seed: seed of the candidate draw (the result is deterministic).
 
@@ -68,7 +71,9 @@ def initial_state(
     sigma = np.sqrt(noise.variances(len(limb.imus)))
     weight = np.where(valid, 1.0 / sigma, 0.0)
     lo, hi = _finite_limits(h)
-    ref = np.clip(np.array([limb.reference_pose.get(n, 0.0) for n in limb.joint_names]), lo, hi)
+    if prior is None:
+        prior = np.array([limb.reference_pose.get(n, 0.0) for n in limb.joint_names])
+    ref = np.clip(np.asarray(prior, dtype=float), lo, hi)
     fixed = np.array([n in known for n in limb.joint_names])
     theta_known = np.array([known.get(n, 0.0) for n in limb.joint_names])
     ref = np.where(fixed, theta_known, ref)

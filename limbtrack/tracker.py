@@ -36,6 +36,8 @@ from limbtrack.process import ProcessModel, StateLayout, transition
 from limbtrack.startup import initial_state
 
 ENGINES = ("fast", "filterpy")
+# Engine return codes: finished, restart needed before sample k, covariance failed at k.
+DONE, RESTART, FAILED = 0, 1, 2
 
 
 class Flag(IntFlag):
@@ -65,6 +67,12 @@ class FilterSettings:
         gate: probability of the chi-square innovation gate; a sample whose NIS exceeds its
             quantile is rejected as an outlier (None: no gating).
         startup_samples: samples averaged to estimate the starting pose.
+        max_gap: a gap between samples longer than this [s] restarts the filter from the
+            readings after it (prediction over a long gap is worth less than a fresh start).
+        restart_after_rejects: this many consecutive gated samples restart the filter.
+        divergence_nis: the filter is restarted when the mean NIS per channel, averaged
+            over about 1 s, exceeds this (None: never). A consistent filter averages 1.
+        restart_cooldown: no divergence restart within this long [s] of the last one.
     """
 
     noise: SensorNoise = field(default_factory=SensorNoise)
@@ -78,6 +86,10 @@ class FilterSettings:
     sigma_kappa: float = 0.0
     gate: float | None = 1 - 1e-9
     startup_samples: int = 5
+    max_gap: float = 0.25
+    restart_after_rejects: int = 25
+    divergence_nis: float | None = 25.0
+    restart_cooldown: float = 2.0
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:
@@ -90,6 +102,12 @@ class FilterSettings:
             raise ValueError(f"gate must be a probability in (0, 1) or None, got {self.gate}")
         if self.startup_samples < 1:
             raise ValueError(f"startup_samples must be >= 1, got {self.startup_samples}")
+        if not self.max_gap > 0:
+            raise ValueError(f"max_gap must be positive [s], got {self.max_gap}")
+        if self.restart_after_rejects < 1:
+            raise ValueError(f"restart_after_rejects must be >= 1, got {self.restart_after_rejects}")
+        if self.divergence_nis is not None and not self.divergence_nis > 1:
+            raise ValueError(f"divergence_nis must be > 1 or None, got {self.divergence_nis}")
 
 
 @dataclass
@@ -101,15 +119,22 @@ class TrackerState:
         P: state covariance, shape (n, n).
         time: time of the last processed sample [s].
         samples: number of samples processed so far.
+        monitor: divergence monitor: consecutive rejected samples, mean NIS per channel
+            (about 1 s), seconds since the last restart.
+        restart_pending: the next sample must restart the filter.
     """
 
     x: np.ndarray
     P: np.ndarray
     time: float
     samples: int
+    monitor: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    restart_pending: bool = False
 
     def copy(self) -> TrackerState:
-        return TrackerState(self.x.copy(), self.P.copy(), self.time, self.samples)
+        return TrackerState(
+            self.x.copy(), self.P.copy(), self.time, self.samples, self.monitor.copy(), self.restart_pending
+        )
 
 
 @dataclass
@@ -186,23 +211,49 @@ class _ReferenceEngine:
         return self._t.predict_measurement(x)[self._valid]
 
     def run(
-        self, x: np.ndarray, P: np.ndarray, t_prev: float | None, time: np.ndarray, Z: np.ndarray, out: dict
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self,
+        x: np.ndarray,
+        P: np.ndarray,
+        monitor: np.ndarray,
+        t_prev: float | None,
+        time: np.ndarray,
+        Z: np.ndarray,
+        out: dict,
+        start: int,
+        first_flags: int,
+    ) -> tuple[int, int]:
+        """Filter samples start.. of a chunk; x, P and monitor are updated in place.
+
+        Returns (DONE, len(time)), (RESTART, k): restart before sample k, or (FAILED, k).
+        """
         t = self._t
+        s = t.settings
         ukf = self.ukf
         ukf.x, ukf.P = x.copy(), P.copy()
         r_diag = t.r_diag
-        for k in range(len(time)):
-            flags = 0
+
+        def finish(code: int, k: int) -> tuple[int, int]:
+            x[:], P[:] = ukf.x, ukf.P
+            return code, k
+
+        for k in range(start, len(time)):
+            flags = first_flags if k == start else 0
+            dt = 0.0
             if t_prev is not None:
                 dt = float(time[k] - t_prev)
-                self._F, ukf.Q = transition(t.layout, t.settings.process, dt)
+                if dt > s.max_gap:
+                    return finish(RESTART, k)
+                monitor[2] += dt
+                self._F, ukf.Q = transition(t.layout, s.process, dt)
                 try:
                     ukf.predict(dt=dt)
-                except np.linalg.LinAlgError as e:
-                    raise FilterDivergence(t.samples_done + k, f"covariance not positive definite ({e})") from e
+                except np.linalg.LinAlgError:
+                    return finish(FAILED, k)
             else:  # first sample: filterpy updates with the sigma points of the last predict
-                ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)
+                try:
+                    ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)
+                except np.linalg.LinAlgError:
+                    return finish(FAILED, k)
             t_prev = float(time[k])
             z = Z[k]
             valid = np.isfinite(z)
@@ -214,13 +265,17 @@ class _ReferenceEngine:
                 x_prior, P_prior = ukf.x.copy(), ukf.P.copy()
                 try:
                     ukf.update(z[valid], R=np.diag(r_diag[valid]))
-                except np.linalg.LinAlgError as e:
-                    raise FilterDivergence(t.samples_done + k, f"innovation covariance singular ({e})") from e
-                y = ukf.y
-                nis = float(y @ np.linalg.solve(ukf.S, y))
-                if t.gate_threshold(int(valid.sum())) < nis:
+                    nis = float(ukf.y @ np.linalg.solve(ukf.S, ukf.y))
+                except np.linalg.LinAlgError:
+                    return finish(FAILED, k)
+                dim = int(valid.sum())
+                monitor[1] += (min(1.0, dt / 1.0) if dt > 0 else 0.01) * (nis / dim - monitor[1])
+                if t.gate_threshold(dim) < nis:
                     ukf.x, ukf.P = x_prior, P_prior
                     flags |= Flag.OUTLIER | Flag.PREDICT_ONLY
+                    monitor[0] += 1
+                else:
+                    monitor[0] = 0
             else:
                 flags |= Flag.PREDICT_ONLY
             ukf.P = 0.5 * (ukf.P + ukf.P.T)
@@ -230,7 +285,11 @@ class _ReferenceEngine:
             out["var"][k] = np.diag(ukf.P)
             out["flags"][k] = flags
             out["nis"][k] = nis
-        return ukf.x.copy(), ukf.P.copy()
+            if monitor[0] >= s.restart_after_rejects or (
+                monitor[1] > t.divergence_nis and monitor[2] > s.restart_cooldown
+            ):
+                return finish(RESTART, k + 1)
+        return finish(DONE, len(time))
 
 
 class Tracker:
@@ -272,6 +331,9 @@ class Tracker:
         self._upper = limb.upper + margin
         self._gyro_idx = np.concatenate([np.arange(6 * k, 6 * k + 3) for k in range(len(limb.imus))])
         self._gates: dict[int, float] = {}
+        self.divergence_nis = math.inf if self.settings.divergence_nis is None else self.settings.divergence_nis
+        #: (sample index, reason) of every restart since the last reset.
+        self.restarts: list[tuple[int, str]] = []
         self.state: TrackerState | None = None
         self.samples_done = 0
         if self.settings.engine == "filterpy":
@@ -313,53 +375,112 @@ class Tracker:
         return True
 
     # ------------------------------------------------------------------ start-up
-    def initial(self, recording: Recording) -> TrackerState:
-        """The state at the first sample, from its first readings (and ``initial_pose``)."""
+    def _start_state(self, Z_head: np.ndarray, source: str, previous: np.ndarray | None = None,
+                     P_previous: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """State and covariance explaining the readings Z_head (first rows of a (re)start).
+
+        At the first start the user's ``initial_pose`` is held; at a restart the previous
+        prediction is the prior (joints the sensors cannot see keep it) and the gyro-bias
+        estimate is kept.
+        """
         s, L = self.settings, self.layout
-        Z = recording.measurements(self.limb.imu_names)
-        head = Z[: s.startup_samples]
+        head = Z_head[: s.startup_samples]
         if not np.isfinite(head).any():
             raise LimbtrackError(
-                f"{recording.source}: the first {len(head)} samples have no finite reading; "
+                f"{source}: the first {len(head)} samples have no finite reading; "
                 "the tracker cannot start"
             )
-        theta, dtheta, theta_std = initial_state(self.h, head, s.noise, self.initial_pose)
+        bias = previous[L.bias] if (previous is not None and L.gyro_bias) else None
+        if bias is not None:
+            head = head.copy()
+            head[:, self._gyro_idx] -= bias
+        theta, dtheta, theta_std = initial_state(
+            self.h, head, s.noise,
+            known=self.initial_pose if previous is None else None,
+            prior=None if previous is None else previous[L.theta],
+        )
         x = np.zeros(L.size)
         x[L.theta], x[L.dtheta] = theta, dtheta
         var = np.zeros(L.size)
         var[L.theta] = theta_std**2
         var[L.dtheta] = 0.1**2
         var[L.ddtheta] = s.process.accel_std**2
+        P = np.diag(var)
         if L.gyro_bias:
-            var[L.bias] = s.process.gyro_bias_std**2
-        return TrackerState(x, np.diag(var), math.nan, 0)
+            if bias is not None and P_previous is not None:
+                x[L.bias] = bias
+                P[L.bias, L.bias] = P_previous[L.bias, L.bias] + np.eye(3 * len(self.limb.imus)) * 1e-6
+            else:
+                P[L.bias, L.bias] = np.eye(3 * len(self.limb.imus)) * s.process.gyro_bias_std**2
+        return x, P
+
+    def initial(self, recording: Recording) -> TrackerState:
+        """The state at the first sample, from its first readings (and ``initial_pose``)."""
+        x, P = self._start_state(recording.measurements(self.limb.imu_names), recording.source)
+        return TrackerState(x, P, math.nan, 0)
 
     # ------------------------------------------------------------------ running
     def reset(self) -> None:
         """Forget the state: the next :meth:`process` starts afresh."""
         self.state = None
         self.samples_done = 0
+        self.restarts = []
 
     def process(self, recording: Recording) -> Estimates:
-        """Filter the next chunk of a recording (stateful: chunks continue each other)."""
+        """Filter the next chunk of a recording (stateful: chunks continue each other).
+
+        Restarts (after a long gap, a run of rejected samples, or divergence) are flagged
+        :attr:`Flag.REINITIALIZED` and listed in :attr:`restarts`.
+        """
         n = len(recording)
         if n == 0:
             raise LimbtrackError(f"{recording.source}: no samples to track")
-        Z = recording.measurements(self.limb.imu_names)
-        first = self.state is None
-        state = self.initial(recording) if first else self.state
-        assert state is not None
-        t_prev = None if first else state.time
+        Z = np.ascontiguousarray(recording.measurements(self.limb.imu_names), dtype=float)
+        time = np.ascontiguousarray(recording.time, dtype=float)
         out = {
             "x": np.empty((n, self.layout.size)),
             "var": np.empty((n, self.layout.size)),
             "flags": np.zeros(n, dtype=np.int64),
             "nis": np.empty(n),
         }
-        x, P = self._engine.run(state.x, state.P, t_prev, recording.time, Z, out)
+        first_flags = 0
+        if self.state is None:
+            x, P = self._start_state(Z, recording.source)
+            monitor, t_prev = np.zeros(3), None
+        else:
+            st = self.state
+            x, P, monitor, t_prev = st.x.copy(), st.P.copy(), st.monitor.copy(), st.time
+            if st.restart_pending:
+                x, P = self._start_state(Z, recording.source, st.x, st.P)
+                monitor[:], t_prev, first_flags = 0.0, None, int(Flag.REINITIALIZED)
+                self.restarts.append((self.samples_done, "pending from the previous chunk"))
+        k, last_restart, pending = 0, -1, False
+        while True:
+            code, k = self._engine.run(x, P, monitor, t_prev, time, Z, out, k, first_flags)
+            if code == DONE:
+                break
+            reason = self._restart_reason(code, monitor, k, time, t_prev)
+            if k == last_restart or (code == FAILED and k == 0 and t_prev is None):
+                raise FilterDivergence(self.samples_done + k, reason)
+            self.restarts.append((self.samples_done + k, reason))
+            if k >= n:
+                pending = True
+                break
+            x, P = self._start_state(Z[k:], recording.source, x, P)
+            monitor[:], t_prev, first_flags, last_restart = 0.0, None, int(Flag.REINITIALIZED), k
         self.samples_done += n
-        self.state = TrackerState(x, P, float(recording.time[-1]), self.samples_done)
+        self.state = TrackerState(x, P, float(time[-1]), self.samples_done, monitor, pending)
         return self._estimates(recording.time, out)
+
+    def _restart_reason(self, code: int, monitor: np.ndarray, k: int, time: np.ndarray,
+                        t_prev: float | None) -> str:
+        if code == FAILED:
+            return "covariance lost positive definiteness (check noise settings and units)"
+        if monitor[0] >= self.settings.restart_after_rejects:
+            return f"{int(monitor[0])} consecutive samples rejected by the innovation gate"
+        if monitor[1] > self.divergence_nis:
+            return f"mean NIS per channel {monitor[1]:.1f} > {self.divergence_nis:g} (diverging)"
+        return f"time gap before t = {time[k]:.3f} s longer than max_gap = {self.settings.max_gap} s"
 
     def track(self, recording: Recording) -> Estimates:
         """Filter a whole recording from its first sample."""

@@ -1,0 +1,278 @@
+"""The ``limbtrack`` command: thin argument parsing over the public API.
+
+Commands: ``demo`` (the paper's experiment), ``track`` (a recording CSV -> joint angles),
+``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
+(the URDFs limbtrack can find by name). A user's mistake ends in one line on stderr,
+``limbtrack: error: ...``, and exit status 1 (2 for malformed arguments); no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from limbtrack import __version__
+from limbtrack.errors import LimbtrackError
+
+# Options whose values may start with "-" (negative numbers): "--gravity -9.81,0,0" works.
+_VALUE_OPTIONS = ("--gravity", "--initial", "--reference")
+
+
+class UsageError(LimbtrackError):
+    """A command-line value that does not parse."""
+
+
+def _parse_floats(text: str, count: int, what: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != count or not all(map(math.isfinite, values)):
+        raise UsageError(f"{what} must be {count} comma-separated numbers, got {text!r}")
+    return values
+
+
+def _parse_assignments(text: str, what: str) -> dict[str, float]:
+    """``J1=0.5,J2=-1`` -> {"J1": 0.5, "J2": -1.0}."""
+    out: dict[str, float] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not sep or not name.strip() or not math.isfinite(number):
+            raise UsageError(f"{what} must look like JOINT=RAD,JOINT=RAD; got {item!r} in {text!r}")
+        out[name.strip()] = number
+    return out
+
+
+def _parse_imus(specs: Sequence[str]) -> dict:
+    from limbtrack.limb import ImuSite
+
+    imus: dict = {}
+    for spec in specs:
+        name, sep, where = spec.partition("=")
+        if not sep or not name.strip() or not where.strip():
+            raise UsageError(
+                f"--imu must be NAME=FRAME or NAME=PARENT_LINK@x,y,z[,roll,pitch,yaw], got {spec!r}"
+            )
+        if name.strip() in imus:
+            raise UsageError(f"--imu {name.strip()!r} given twice")
+        imus[name.strip()] = ImuSite.parse(where)
+    return imus
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="limbtrack",
+        description="Joint angles of human limbs from wearable IMUs (URDF-driven UKF).",
+    )
+    parser.add_argument("--version", action="version", version=f"limbtrack {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    demo = sub.add_parser(
+        "demo",
+        help="the paper's synthetic elbow/forearm experiment",
+        description="Simulate 5 minutes of elbow/forearm motion at 100 Hz with one wrist IMU, "
+        "track it with the UKF, and compare the RMSE per joint with the paper's 2.1/3.1 deg. "
+        "Writes DIR/summary.json, DIR/angles.csv and DIR/figure.png.",
+    )
+    demo.add_argument("--out", default="limbtrack-demo", metavar="DIR", help="output folder (default: %(default)s)")
+    demo.add_argument("--duration", type=_positive, default=300.0, metavar="S", help="seconds of motion (default: 300)")
+    demo.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    demo.add_argument("--engine", choices=("fast", "filterpy"), default="fast", help="estimator engine (default: fast)")
+
+    track = sub.add_parser(
+        "track",
+        help="joint angles from a recording CSV",
+        description="Track joint angles from IMU readings. RECORDING.csv has a header row, a "
+        "'time' column [s] and per IMU NAME the columns NAME_gyr_x,NAME_gyr_y,NAME_gyr_z "
+        "[rad/s] and NAME_acc_x,NAME_acc_y,NAME_acc_z [m/s^2], in the IMU's axes. "
+        "ESTIMATES.csv gets 'time', one column per tracked joint [rad], JOINT_std [rad] "
+        "(1-sigma) and 'flags', one row per input row, written as it is computed.",
+    )
+    track.add_argument("recording", metavar="RECORDING.csv")
+    track.add_argument("--urdf", required=True, metavar="LIMB.urdf", help="URDF file or model name (see 'limbtrack models')")
+    track.add_argument(
+        "--imu", action="append", required=True, metavar="NAME=FRAME",
+        help="an IMU: NAME=FRAME (a link or fixed-joint child whose axes are the sensor's) or "
+        "NAME=PARENT_LINK@x,y,z[,roll,pitch,yaw] (metres, radians, in the parent frame); repeat per IMU",
+    )
+    track.add_argument("--joints", metavar="J1,J2,...", help="joints to track (default: every joint between the root and the IMUs); others are locked")
+    track.add_argument("--reference", metavar="J=RAD,...", help="angles at which untracked joints are locked (default 0)")
+    track.add_argument("--gravity", default="0,0,-9.81", metavar="GX,GY,GZ", help="gravity in the URDF root frame [m/s^2] (default: 0,0,-9.81)")
+    track.add_argument("--gyro-noise", type=_positive, metavar="RAD_S", help="gyro noise std per sample [rad/s] (default: 0.01)")
+    track.add_argument("--accel-noise", type=_positive, metavar="M_S2", help="accelerometer noise std per sample [m/s^2] (default: 0.1)")
+    track.add_argument("--initial", metavar="J=RAD,...", help="known joint angles at the first sample [rad]")
+    track.add_argument("--out", required=True, metavar="ESTIMATES.csv", help="the estimates CSV to write")
+    track.add_argument("--engine", choices=("fast", "filterpy"), default="fast", help="estimator engine (default: fast)")
+    track.add_argument("--no-gyro-bias", action="store_true", help="do not estimate gyro biases")
+    track.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
+    track.add_argument("--limit-margin", type=float, default=0.0, metavar="RAD", help="relax every joint limit by RAD (default 0)")
+    track.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar (default: on a terminal)")
+
+    inspect = sub.add_parser("inspect", help="list a URDF's movable joints and frames",
+                             description="List the movable joints (type, limits) and the frames of a URDF, "
+                             "to choose --joints and --imu.")
+    inspect.add_argument("urdf", metavar="URDF", help="URDF file or model name")
+
+    sub.add_parser("models", help="URDF model names limbtrack finds by itself",
+                   description="List the model names accepted wherever a URDF is expected.")
+    return parser
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from limbtrack.demo import PAPER_RMSE_DEG, run_demo, write_outputs
+
+    print(f"simulating {args.duration:g} s of elbow/forearm motion at 100 Hz, one wrist IMU ...")
+    result = run_demo(duration=args.duration, seed=args.seed, engine=args.engine)
+    paths = write_outputs(result, args.out)
+    print(f"{'joint':<20}{'RMSE [deg]':>12}{'paper [deg]':>13}")
+    for name, value in result.rmse_deg.items():
+        print(f"{name:<20}{value:>12.2f}{PAPER_RMSE_DEG[name]:>13.1f}")
+    print(f"{result.us_per_step:.1f} us per filter step, {result.realtime_factor:.0f}x real time")
+    for kind, path in paths.items():
+        print(f"{kind}: {path}")
+    return 0
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    from limbtrack.limb import Limb
+    from limbtrack.measurement import SensorNoise
+    from limbtrack.pipeline import track_file
+    from limbtrack.tracker import FilterSettings, Tracker
+
+    recording, out = Path(args.recording), Path(args.out)
+    if not recording.is_file():
+        raise LimbtrackError(f"recording {recording} does not exist")
+    if out.exists() and out.resolve() == recording.resolve():
+        raise LimbtrackError(f"--out {out} is the recording itself; choose another file")
+    gravity = _parse_floats(args.gravity, 3, "--gravity")
+    joints = [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None
+    limb = Limb(
+        args.urdf,
+        imus=_parse_imus(args.imu),
+        joints=joints,
+        reference_pose=_parse_assignments(args.reference, "--reference") if args.reference else None,
+        gravity=gravity,
+    )
+    defaults = SensorNoise()
+    noise = SensorNoise(args.gyro_noise or defaults.gyro, args.accel_noise or defaults.accel)
+    settings = FilterSettings(
+        noise=noise,
+        engine=args.engine,
+        gyro_bias=not args.no_gyro_bias,
+        joint_limits=not args.no_joint_limits,
+        limit_margin=args.limit_margin,
+    )
+    initial = _parse_assignments(args.initial, "--initial") if args.initial else None
+    tracker = Tracker(limb, settings, initial)
+    for line in _observability_warnings(limb, initial):
+        print(f"limbtrack: warning: {line}", file=sys.stderr)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    report = track_file(tracker, recording, out, progress=args.progress)
+    print("\n".join(report.lines()))
+    return 0
+
+
+def _observability_warnings(limb, initial) -> list[str]:  # type: ignore[no-untyped-def]
+    try:
+        from limbtrack.observability import analyze_observability
+    except ImportError:
+        return []
+    report = analyze_observability(limb)
+    known = set(initial or {})
+    return [m for m in report.messages(known=known)] if _accepts_known(report) else report.messages()
+
+
+def _accepts_known(report) -> bool:  # type: ignore[no-untyped-def]
+    import inspect
+
+    return "known" in inspect.signature(report.messages).parameters
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    import pinocchio as pin
+
+    from limbtrack.catalog import find_urdf
+
+    path = find_urdf(args.urdf)
+    from limbtrack.limb import _load_full_model
+
+    model, _ = _load_full_model(path)
+    print(f"{path}  (robot {model.name!r}, {model.njoints - 1} movable joints)")
+    print("movable joints (name, type, limits [rad]):")
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        lo = model.lowerPositionLimit[jm.idx_q : jm.idx_q + jm.nq]
+        hi = model.upperPositionLimit[jm.idx_q : jm.idx_q + jm.nq]
+        limits = f"[{lo[0]:.3f}, {hi[0]:.3f}]" if jm.nq == 1 and abs(lo[0]) < 1e10 else "none"
+        print(f"  {model.names[j]:<32} {jm.shortname():<28} {limits}  parent: {model.names[model.parents[j]]}")
+    print("frames usable as IMU sites (links and fixed-joint children):")
+    for f in model.frames:
+        if f.type == pin.FrameType.BODY:
+            print(f"  {f.name:<32} on joint {model.names[f.parentJoint]}")
+    return 0
+
+
+def _cmd_models(args: argparse.Namespace) -> int:
+    from limbtrack.catalog import available_models, find_urdf
+
+    for name in available_models():
+        try:
+            where = str(find_urdf(name))
+        except LimbtrackError as e:
+            where = f"(unavailable: {e})"
+        print(f"{name:<14} {where}")
+    return 0
+
+
+COMMANDS = {"demo": _cmd_demo, "track": _cmd_track, "inspect": _cmd_inspect, "models": _cmd_models}
+
+
+def _merge_negative_values(argv: list[str]) -> list[str]:
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in _VALUE_OPTIONS and i + 1 < len(argv):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``limbtrack`` command; returns the exit status."""
+    args = _build_parser().parse_args(_merge_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    try:
+        return COMMANDS[args.command](args)
+    except LimbtrackError as e:
+        print(f"limbtrack: error: {e}", file=sys.stderr)
+        return 1
+    except ValueError as e:  # invalid settings from the frozen dataclasses
+        print(f"limbtrack: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("limbtrack: interrupted; rows written so far are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

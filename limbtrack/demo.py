@@ -1,0 +1,125 @@
+"""The paper's synthetic experiment, end to end: ``limbtrack demo``.
+
+El-Gohary & McNames track elbow flexion/extension and forearm pronation/supination from one
+wrist IMU over five minutes of synthetic motion (RMSE 2.1 deg elbow, 3.1 deg forearm). Here
+the motion is a smooth random trajectory within the joint limits of
+``urdf/elbow_forearm.urdf`` at 100 Hz, starting far from the zero pose (the tracker is not
+told where); the readings come from the Pinocchio observation model plus white noise; the
+tracker runs with its default settings (gyro bias estimated, joint limits on), told only the
+noise levels.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from limbtrack.limb import Limb
+from limbtrack.measurement import SensorNoise
+from limbtrack.simulate import Trajectory, imu_readings, random_trajectory
+from limbtrack.tracker import Estimates, FilterSettings, Tracker
+
+#: The paper's reported RMSE [deg].
+PAPER_RMSE_DEG = {"elbow_flexion": 2.1, "forearm_pronation": 3.1}
+#: Where the demo's motion starts [rad] (the tracker must find it).
+START_POSE = {"elbow_flexion": 0.75, "forearm_pronation": -1.05}
+#: Simulated sensor noise per sample (a consumer MEMS IMU at 100 Hz).
+DEMO_NOISE = SensorNoise(gyro=0.01, accel=0.05)
+
+
+@dataclass
+class DemoResult:
+    """The trajectory, the estimates and the figures of merit of one demo run."""
+
+    trajectory: Trajectory
+    estimates: Estimates
+    rmse_deg: dict[str, float]
+    seconds: float
+    rate_hz: float
+
+    @property
+    def us_per_step(self) -> float:
+        return 1e6 * self.seconds / len(self.estimates)
+
+    @property
+    def realtime_factor(self) -> float:
+        return (len(self.estimates) / self.rate_hz) / self.seconds
+
+
+def rmse_deg(estimates: Estimates, truth: Trajectory, skip_s: float = 0.0) -> dict[str, float]:
+    """RMSE per joint [deg] of estimates against the true trajectory, after ``skip_s``."""
+    keep = truth.time >= truth.time[0] + skip_s
+    err = estimates.angle[keep] - truth.theta[keep]
+    return {
+        name: float(np.degrees(np.sqrt(np.mean(err[:, j] ** 2))))
+        for j, name in enumerate(estimates.joint_names)
+    }
+
+
+def run_demo(
+    duration: float = 300.0,
+    rate_hz: float = 100.0,
+    seed: int = 0,
+    noise: SensorNoise = DEMO_NOISE,
+    engine: str = "fast",
+) -> DemoResult:
+    """Simulate and track the paper's elbow/forearm experiment.
+
+    Args:
+        duration: length of the synthetic recording [s] (the paper: 5 minutes).
+        rate_hz: sampling rate [Hz].
+        seed: seed of the motion and the noise.
+        noise: simulated white sensor noise, also given to the filter.
+        engine: tracker engine (``"fast"`` or ``"filterpy"``).
+    """
+    limb = Limb("elbow_forearm", imus={"wrist": "wrist_imu"})
+    truth = random_trajectory(limb, duration, rate_hz, seed=seed, start=START_POSE)
+    recording = imu_readings(limb, truth, noise, seed=seed + 1)
+    tracker = Tracker(limb, FilterSettings(noise=noise, engine=engine))
+    start = time.perf_counter()
+    estimates = tracker.track(recording)
+    seconds = time.perf_counter() - start
+    return DemoResult(truth, estimates, rmse_deg(estimates, truth), seconds, rate_hz)
+
+
+def write_outputs(result: DemoResult, out_dir: str | Path) -> dict[str, Path]:
+    """Write ``summary.json``, ``angles.csv`` and ``figure.png`` into out_dir."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    est, truth = result.estimates, result.trajectory
+    summary = {
+        "rmse_deg": result.rmse_deg,
+        "paper_rmse_deg": PAPER_RMSE_DEG,
+        "duration_s": float(truth.time[-1] - truth.time[0]),
+        "rate_hz": result.rate_hz,
+        "samples": len(est),
+        "start_pose_rad": START_POSE,
+        "initial_error_deg": {
+            n: float(np.degrees(est.angle[0, j] - truth.theta[0, j]))
+            for j, n in enumerate(est.joint_names)
+        },
+        "mean_std_deg": {
+            n: float(np.degrees(est.angle_std[:, j].mean())) for j, n in enumerate(est.joint_names)
+        },
+        "us_per_step": result.us_per_step,
+        "realtime_factor": result.realtime_factor,
+    }
+    paths = {"summary": out / "summary.json", "angles": out / "angles.csv", "figure": out / "figure.png"}
+    paths["summary"].write_text(json.dumps(summary, indent=2) + "\n")
+    header = ["time"]
+    for n in est.joint_names:
+        header += [f"{n}_true", n, f"{n}_std"]
+    cols = [truth.time]
+    for j in range(len(est.joint_names)):
+        cols += [truth.theta[:, j], est.angle[:, j], est.angle_std[:, j]]
+    np.savetxt(paths["angles"], np.column_stack(cols), delimiter=",", header=",".join(header),
+               comments="", fmt="%.6f")
+    from limbtrack.plot import plot_angles
+
+    plot_angles(truth.time, truth.theta, est.angle, est.joint_names, paths["figure"],
+                title="Synthetic elbow/forearm (El-Gohary & McNames, Fig. 2)")
+    return paths

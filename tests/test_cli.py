@@ -1,0 +1,135 @@
+"""The command-line tool through a subprocess: demo, track, inspect, and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, rmse_deg
+from limbtrack.io import read_estimates_csv
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "limbtrack", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory, elbow_recording):
+    rec, truth = elbow_recording
+    path = tmp_path_factory.mktemp("rec") / "recording.csv"
+    rec.to_csv(path)
+    return path, truth
+
+
+def _track(recording, out, *extra):
+    return run("track", recording, "--urdf", ROOT / "urdf" / "elbow_forearm.urdf", "--imu", "wrist=wrist_imu",
+               "--out", out, *extra)
+
+
+def test_help_on_every_command():
+    for cmd in ([], ["demo"], ["track"], ["inspect"], ["models"]):
+        res = run(*cmd, "--help")
+        assert res.returncode == 0 and "usage: limbtrack" in res.stdout
+
+
+def test_track_writes_one_row_per_input_row(recording, tmp_path):
+    path, truth = recording
+    out = tmp_path / "est.csv"
+    res = _track(path, out, "--gyro-noise", "0.01", "--accel-noise", "0.05")
+    assert res.returncode == 0, res.stderr
+    cols = read_estimates_csv(out)
+    assert list(cols)[:5] == ["time", "elbow_flexion", "forearm_pronation", "elbow_flexion_std", "forearm_pronation_std"]
+    assert len(cols["time"]) == len(truth.time)
+    est = np.column_stack([cols["elbow_flexion"], cols["forearm_pronation"]])
+    assert np.all(rmse_deg(est, truth.theta, skip=100) < 0.5)
+    assert "wrote 2001 rows" in res.stdout
+
+
+def test_track_with_initial_pose_joint_subset_and_gravity(recording, tmp_path):
+    path, truth = recording
+    out = tmp_path / "est.csv"
+    res = _track(path, out, "--joints", "elbow_flexion,forearm_pronation", "--gravity", "0,0,-9.81",
+                 "--initial", f"elbow_flexion={truth.theta[0, 0]},forearm_pronation={truth.theta[0, 1]}")
+    assert res.returncode == 0, res.stderr
+    cols = read_estimates_csv(out)
+    assert abs(cols["elbow_flexion"][0] - truth.theta[0, 0]) < np.radians(1)
+
+
+def test_track_accepts_a_model_name_and_an_imu_placement(recording, tmp_path):
+    path, _ = recording
+    out = tmp_path / "est.csv"
+    res = run("track", path, "--urdf", "elbow_forearm", "--imu", "wrist=forearm@0,0,0.2555", "--out", out)
+    assert res.returncode == 0, res.stderr
+
+
+def test_demo_writes_its_three_outputs(tmp_path):
+    res = run("demo", "--out", tmp_path / "demo", "--duration", "20")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((tmp_path / "demo" / "summary.json").read_text())
+    assert set(summary["rmse_deg"]) == {"elbow_flexion", "forearm_pronation"}
+    assert all(v < 1.0 for v in summary["rmse_deg"].values())
+    assert (tmp_path / "demo" / "figure.png").read_bytes()[:4] == b"\x89PNG"
+    header = (tmp_path / "demo" / "angles.csv").read_text().splitlines()[0]
+    assert header.startswith("time,elbow_flexion_true,elbow_flexion,elbow_flexion_std")
+    assert "2.1" in res.stdout and "3.1" in res.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--imu", "wrist=wrist"], "no frame 'wrist' in the URDF; frames: "),
+        (["--imu", "wrist=wrist_imu", "--joints", "elbow"], "no movable joint 'elbow' in the URDF; movable joints: elbow_flexion"),
+        (["--imu", "hand=wrist_imu"], r"missing column(s) hand_gyr_x"),
+        (["--imu", "wrist=wrist_imu", "--gravity", "0,-9.81"], "--gravity must be 3 comma-separated numbers"),
+        (["--imu", "wrist=wrist_imu", "--initial", "elbow_flexion"], "--initial must look like JOINT=RAD"),
+        (["--imu", "wrist=wrist_imu", "--initial", "elbow=0.2"], "no movable joint 'elbow'"),
+        (["--imu", "wrist"], "--imu must be NAME=FRAME or NAME=PARENT_LINK@x,y,z"),
+        (["--imu", "wrist=forearm@1,2"], "not PARENT@x,y,z"),
+    ],
+)
+def test_user_mistakes_get_one_clear_line(recording, tmp_path, args, message):
+    path, _ = recording
+    res = run("track", path, "--urdf", "elbow_forearm", "--out", tmp_path / "e.csv", *args)
+    assert res.returncode == 1
+    assert "Traceback" not in res.stderr
+    lines = [line for line in res.stderr.splitlines() if line.startswith("limbtrack: error:")]
+    assert len(lines) == 1 and message in lines[0], res.stderr
+
+
+def test_missing_recording_and_malformed_urdf(tmp_path, recording):
+    res = run("track", tmp_path / "none.csv", "--urdf", "elbow_forearm", "--imu", "w=wrist_imu", "--out", tmp_path / "e.csv")
+    assert res.returncode == 1 and "recording" in res.stderr and "does not exist" in res.stderr
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='b'><joint name='j' type='revolute'><parent link='x'/></joint></robot>")
+    res = run("track", recording[0], "--urdf", bad, "--imu", "w=wrist_imu", "--out", tmp_path / "e.csv")
+    assert res.returncode == 1 and "could not be parsed as URDF" in res.stderr and "Traceback" not in res.stderr
+    res = run("track", recording[0], "--urdf", tmp_path / "nofile.urdf", "--imu", "w=wrist_imu", "--out", tmp_path / "e.csv")
+    assert res.returncode == 1 and "no URDF file" in res.stderr
+
+
+def test_out_may_not_overwrite_the_recording(recording):
+    path, _ = recording
+    before = path.read_bytes()
+    res = run("track", path, "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", path)
+    assert res.returncode == 1 and "is the recording itself" in res.stderr
+    assert path.read_bytes() == before
+
+
+def test_negative_gravity_value_as_separate_token(recording, tmp_path):
+    path, _ = recording
+    res = _track(path, tmp_path / "e.csv", "--gravity", "-0.0,0,-9.81")
+    assert res.returncode == 0, res.stderr
+
+
+def test_inspect_and_models():
+    res = run("inspect", "elbow_forearm")
+    assert res.returncode == 0 and "elbow_flexion" in res.stdout and "wrist_imu" in res.stdout
+    res = run("models")
+    assert res.returncode == 0 and "human" in res.stdout and "elbow_forearm" in res.stdout
+    res = run("inspect", "no_such_model")
+    assert res.returncode == 1 and "no URDF file 'no_such_model'" in res.stderr

@@ -1,0 +1,114 @@
+"""Tracking known trajectories: accuracy, start-up from an unknown pose, chunking, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import rmse_deg
+from limbtrack.demo import PAPER_RMSE_DEG, run_demo
+from limbtrack.errors import JointNotFound, LimbtrackError
+from limbtrack.measurement import SensorNoise
+from limbtrack.process import ProcessModel
+from limbtrack.simulate import imu_readings, random_trajectory
+from limbtrack.tracker import FilterSettings, Tracker
+
+
+def test_paper_experiment_beats_paper_rmse_from_far_start():
+    """5 minutes at 100 Hz, one wrist IMU, start 43 deg / -60 deg away from zero, unknown."""
+    result = run_demo(duration=300.0, seed=0)
+    assert abs(result.trajectory.theta[0, 0]) > 0.7 and abs(result.trajectory.theta[0, 1]) > 1.0
+    # Stated bounds: a quarter of the paper's RMSE (2.1 / 3.1 deg).
+    assert result.rmse_deg["elbow_flexion"] < PAPER_RMSE_DEG["elbow_flexion"] / 4
+    assert result.rmse_deg["forearm_pronation"] < PAPER_RMSE_DEG["forearm_pronation"] / 4
+    # The reported 1-sigma is honest: the RMSE is within a factor 3 of the mean std.
+    est = result.estimates
+    for j, name in enumerate(est.joint_names):
+        mean_std = np.degrees(est.angle_std[:, j].mean())
+        assert mean_std / 3 < result.rmse_deg[name] < 3 * mean_std
+
+
+@pytest.mark.parametrize("seed", [21, 22, 23])
+def test_unknown_start_converges_within_a_second(elbow, seed):
+    rng = np.random.default_rng(seed)
+    start = {"elbow_flexion": rng.uniform(-1.3, 0.8), "forearm_pronation": rng.uniform(-1.2, 1.2)}
+    truth = random_trajectory(elbow, 10.0, 100.0, seed=seed, start=start)
+    rec = imu_readings(elbow, truth, SensorNoise(0.01, 0.05), seed=seed + 100)
+    est = Tracker(elbow).track(rec)
+    assert np.all(rmse_deg(est.angle, truth.theta, skip=100) < 0.5)
+
+
+def test_known_start_pose_is_used(elbow, elbow_recording):
+    rec, truth = elbow_recording
+    start = dict(zip(elbow.joint_names, truth.theta[0]))
+    est = Tracker(elbow, initial_pose=start).track(rec)
+    assert np.allclose(est.angle[0], truth.theta[0], atol=np.radians(1.0))
+    with pytest.raises(JointNotFound, match="no movable joint 'elbow'.*elbow_flexion, forearm_pronation"):
+        Tracker(elbow, initial_pose={"elbow": 0.1})
+
+
+def test_two_halves_equal_one_run(elbow, elbow_recording):
+    rec, _ = elbow_recording
+    whole = Tracker(elbow).track(rec)
+    tracker = Tracker(elbow)
+    a = tracker.process(rec.slice(0, 777))
+    b = tracker.process(rec.slice(777, len(rec)))
+    assert np.allclose(np.concatenate([a.angle, b.angle]), whole.angle, atol=1e-12)
+    assert np.allclose(np.concatenate([a.angle_std, b.angle_std]), whole.angle_std, atol=1e-12)
+
+
+def test_state_can_be_saved_and_restored(elbow, elbow_recording):
+    rec, _ = elbow_recording
+    tracker = Tracker(elbow)
+    tracker.process(rec.slice(0, 500))
+    saved = tracker.state.copy()
+    first = tracker.process(rec.slice(500, 900))
+    tracker.state = saved
+    again = tracker.process(rec.slice(500, 900))
+    assert np.array_equal(first.angle, again.angle)
+
+
+def test_uncertainty_shrinks_after_start(elbow, elbow_recording):
+    rec, _ = elbow_recording
+    est = Tracker(elbow).track(rec)
+    assert np.all(est.angle_std[-1] < est.angle_std[0])
+    assert np.all(est.angle_std[-1] > 0)
+
+
+def test_time_gaps_use_actual_dt(elbow):
+    truth = random_trajectory(elbow, 10.0, 100.0, seed=31)
+    keep = np.ones(len(truth.time), bool)
+    keep[300:340] = False  # a 0.4 s gap
+    keep[::7] = False  # jitter: irregular sampling
+    from limbtrack.simulate import Trajectory
+
+    sub = Trajectory(truth.time[keep], truth.joint_names, truth.theta[keep], truth.dtheta[keep], truth.ddtheta[keep])
+    rec = imu_readings(elbow, sub, SensorNoise(0.01, 0.05), seed=32)
+    est = Tracker(elbow).track(rec)
+    assert np.all(rmse_deg(est.angle, sub.theta, skip=100) < 0.5)
+
+
+def test_settings_validate_themselves():
+    with pytest.raises(ValueError, match="engine must be one of fast, filterpy"):
+        FilterSettings(engine="turbo")
+    with pytest.raises(ValueError, match="SensorNoise.gyro must be a positive number"):
+        SensorNoise(gyro=0.0)
+    with pytest.raises(ValueError, match="accel_time_constant must be a positive"):
+        ProcessModel(accel_time_constant=-1)
+    with pytest.raises(TypeError):
+        FilterSettings(gyro_biass=False)  # a misspelled setting raises
+
+
+def test_process_model_from_paper_round_trip():
+    pm = ProcessModel.from_paper(alpha=0.9, u_std=2.0, rate_hz=100.0)
+    assert np.isclose(pm.alpha(0.01), 0.9)
+    assert np.isclose(pm.u_std(0.01), 2.0)
+
+
+def test_recording_without_finite_start_is_refused(elbow, elbow_recording):
+    rec, _ = elbow_recording
+    bad = rec.slice(0, 50)
+    bad.gyro[:10] = np.nan
+    bad.accel[:10] = np.nan
+    with pytest.raises(LimbtrackError, match="no finite reading"):
+        Tracker(elbow).track(bad)
