@@ -42,6 +42,17 @@ if TYPE_CHECKING:
 # Flag bits, as limbtrack.tracker.Flag; return codes, as limbtrack.tracker.DONE etc.
 _MISSING, _PREDICT_ONLY, _OUTLIER, _AT_LIMIT = 1, 2, 4, 32
 _DONE, _RESTART, _FAILED = 0, 1, 2
+# Per-channel NIS above this counts as this much in the running mean (one outlier moves it little).
+_NIS_CAP = 1000.0
+#: Damping of the least-squares heading direction: near a gimbal lock the joint combination
+#: that turns the chain about "up" needs unbounded rates; damping keeps it bounded.
+HEADING_DAMPING = 0.05
+#: A heading direction exists at a pose when J d reproduces "up" for every IMU to this
+#: (relative to the norm of the stacked "up" vectors).
+HEADING_RESIDUAL = 0.05
+#: Near a gimbal lock the heading direction needs joint rates beyond this per unit heading
+#: rate; the lock is then skipped (moving along it would turn the singular combination).
+HEADING_MAX_RATE = 1.5
 
 
 class Chain:
@@ -81,6 +92,13 @@ class Chain:
         self.R_joint_imu = np.array([imu.T_joint_imu.rotation for imu in limb.imus])
         self.t_joint_imu = np.array([imu.T_joint_imu.translation for imu in limb.imus])
         self.gravity = np.asarray(limb.gravity_world, dtype=float).copy()
+        #: support[k, j]: joint j moves IMU k (j is the IMU's joint or one of its ancestors).
+        self.support = np.zeros((len(limb.imus), nj + 1), dtype=np.bool_)
+        for k, j in enumerate(self.imu_joint):
+            while j > 0:
+                self.support[k, j] = True
+                j = self.parent[j]
+        self.up = -self.gravity / np.linalg.norm(self.gravity)
 
 
 @njit(cache=True, fastmath=False)
@@ -188,9 +206,145 @@ def _cholesky_lower(A, L):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _orientations(theta, parent, Rpj, axis, Rw):  # pragma: no cover - compiled
+    """R_world_joint of every joint into Rw (nj+1, 3, 3)."""
+    nj = parent.shape[0] - 1
+    Rw[0, :, :] = 0.0
+    for i in range(3):
+        Rw[0, i, i] = 1.0
+    Rot = np.empty((3, 3))
+    Rrel = np.empty((3, 3))
+    for j in range(1, nj + 1):
+        p = parent[j]
+        c = math.cos(theta[j - 1])
+        s = math.sin(theta[j - 1])
+        kx, ky, kz = axis[j, 0], axis[j, 1], axis[j, 2]
+        v = 1.0 - c
+        Rot[0, 0] = c + kx * kx * v
+        Rot[0, 1] = kx * ky * v - kz * s
+        Rot[0, 2] = kx * kz * v + ky * s
+        Rot[1, 0] = ky * kx * v + kz * s
+        Rot[1, 1] = c + ky * ky * v
+        Rot[1, 2] = ky * kz * v - kx * s
+        Rot[2, 0] = kz * kx * v - ky * s
+        Rot[2, 1] = kz * ky * v + kx * s
+        Rot[2, 2] = c + kz * kz * v
+        for a in range(3):
+            for b in range(3):
+                Rrel[a, b] = Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
+        for a in range(3):
+            for b in range(3):
+                Rw[j, a, b] = Rw[p, a, 0] * Rrel[0, b] + Rw[p, a, 1] * Rrel[1, b] + Rw[p, a, 2] * Rrel[2, b]
+
+
+@njit(cache=True)
+def _imu_rotation(Rw, j, Rji_k, out):  # pragma: no cover - compiled
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = Rw[j, a, 0] * Rji_k[0, b] + Rw[j, a, 1] * Rji_k[1, b] + Rw[j, a, 2] * Rji_k[2, b]
+
+
+@njit(cache=True)
+def _heading_change(theta_prior, theta_post, dvel, half_dt, parent, Rpj, axis, imu_joint, Rji,
+                    support, up, Rw, d):  # pragma: no cover - compiled
+    """Heading change [rad] about ``up`` that an update gave the first IMU beyond what its
+    correction of the joint rates explains, and into d the joint direction turning every IMU
+    at unit rate about up (at the posterior).
+
+    The rate correction dvel [rad/s] of an update changes the heading legitimately by
+    ``dt/2 * up . (J_0 dvel)`` (the rate error grew over the step); the rest is the leak of
+    the accelerometer correction into the heading. Returns NaN where no joint direction
+    turns the chain rigidly about up at this pose.
+    """
+    nv = theta_prior.shape[0]
+    n_imu = imu_joint.shape[0]
+    R0 = np.empty((3, 3))
+    R1 = np.empty((3, 3))
+    _orientations(theta_prior, parent, Rpj, axis, Rw)
+    _imu_rotation(Rw, imu_joint[0], Rji[0], R0)
+    _orientations(theta_post, parent, Rpj, axis, Rw)
+    _imu_rotation(Rw, imu_joint[0], Rji[0], R1)
+    # dR = R1 R0^T (world frame), its rotation vector, projected on up
+    dR = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            dR[a, b] = R1[a, 0] * R0[b, 0] + R1[a, 1] * R0[b, 1] + R1[a, 2] * R0[b, 2]
+    wx = 0.5 * (dR[2, 1] - dR[1, 2])
+    wy = 0.5 * (dR[0, 2] - dR[2, 0])
+    wz = 0.5 * (dR[1, 0] - dR[0, 1])
+    cos_a = min(1.0, max(-1.0, 0.5 * (dR[0, 0] + dR[1, 1] + dR[2, 2] - 1.0)))
+    angle = math.acos(cos_a)
+    scale = 1.0 if angle < 1e-8 else angle / math.sin(angle)
+    dpsi = scale * (wx * up[0] + wy * up[1] + wz * up[2])
+    # J d = [up; up; ...] in least squares, J the world angular Jacobian of every IMU
+    m = 3 * n_imu
+    J = np.zeros((m, nv))
+    for k in range(n_imu):
+        for j in range(1, nv + 1):
+            if support[k, j]:
+                for a in range(3):
+                    J[3 * k + a, j - 1] = Rw[j, a, 0] * axis[j, 0] + Rw[j, a, 1] * axis[j, 1] + Rw[j, a, 2] * axis[j, 2]
+    A = np.empty((nv, nv))
+    rhs = np.empty(nv)
+    for r in range(nv):
+        acc = 0.0
+        for k in range(n_imu):
+            for a in range(3):
+                acc += J[3 * k + a, r] * up[a]
+        rhs[r] = acc
+        for c in range(nv):
+            acc = 0.0
+            for i in range(m):
+                acc += J[i, r] * J[i, c]
+            A[r, c] = acc + (HEADING_DAMPING**2 if r == c else 0.0)
+    L = np.empty((nv, nv))
+    if not _cholesky_lower(A, L):
+        return math.nan
+    for a in range(nv):
+        acc = rhs[a]
+        for b in range(a):
+            acc -= L[a, b] * d[b]
+        d[a] = acc / L[a, a]
+    for a in range(nv - 1, -1, -1):
+        acc = d[a]
+        for b in range(a + 1, nv):
+            acc -= L[b, a] * d[b]
+        d[a] = acc / L[a, a]
+    res = 0.0
+    for k in range(n_imu):
+        for a in range(3):
+            acc = -up[a]
+            for j in range(nv):
+                acc += J[3 * k + a, j] * d[j]
+            res += acc * acc
+    if math.sqrt(res) > HEADING_RESIDUAL * math.sqrt(n_imu):
+        return math.nan
+    for j in range(nv):
+        if abs(d[j]) > HEADING_MAX_RATE:
+            return math.nan
+    legit = 0.0
+    for a in range(3):
+        for j in range(nv):
+            legit += up[a] * J[a, j] * dvel[j]
+    return dpsi - half_dt * legit
+
+
+def heading_change(chain: Chain, theta_prior: np.ndarray, theta_post: np.ndarray) -> tuple[float, np.ndarray]:
+    """Python entry to :func:`_heading_change` (for tests): (delta psi [rad], direction d)."""
+    d = np.zeros(len(theta_prior))
+    dpsi = _heading_change(
+        np.ascontiguousarray(theta_prior, float), np.ascontiguousarray(theta_post, float),
+        np.zeros(len(theta_prior)), 0.0, chain.parent, chain.R_parent_joint, chain.axis, chain.imu_joint, chain.R_joint_imu,
+        chain.support, chain.up, np.empty((chain.parent.shape[0], 3, 3)), d,
+    )
+    return float(dpsi), d
+
+
+@njit(cache=True)
 def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, nv, n_imu, use_bias,
          accel_std, tau, bias_walk, limits_on, lower, upper, gate_table,
          alpha_s, beta_s, kappa_s, max_gap, restart_rejects, divergence_nis, cooldown,
+         heading_lock, support, up,
          parent, Rpj, tpj, axis, imu_joint, Rji, tji, g,
          out_x, out_var, out_flags, out_nis):  # pragma: no cover - compiled
     """Filter samples start.. of a chunk; x, P and monitor are updated in place.
@@ -226,8 +380,10 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
     y = np.empty(m)
     sol = np.empty(m)
     idx = np.empty(m, dtype=np.int64)
-    x_pr = np.empty(n)
-    P_pr = np.empty((n, n))
+    th_prior = np.empty(nv)
+    th_post = np.empty(nv)
+    d_head = np.empty(nv)
+    K_dot_y = np.empty(2 * nv)
     for k in range(start, time.shape[0]):
         flags = first_flags if k == start else 0
         # ---------------------------------------------------------------- predict
@@ -346,8 +502,8 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
             for a in range(mv):
                 nis += y[a] * sol[a]
             w_ema = min(1.0, dt / 1.0) if dt > 0.0 else 0.01
-            monitor[1] += w_ema * (nis / mv - monitor[1])
-            if nis > gate_table[mv]:
+            monitor[1] += w_ema * (min(nis / mv, _NIS_CAP) - monitor[1])
+            if nis > gate_table[mv] * max(1.0, monitor[1]):
                 flags |= _OUTLIER | _PREDICT_ONLY
                 monitor[0] += 1.0
             else:
@@ -369,6 +525,8 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
                     for a in range(mv):
                         s += K[r, a] * y[a]
                     x[r] += s
+                    if r < 2 * nv:
+                        K_dot_y[r] = s
                 # P -= K S K^T = K Pxz^T
                 for r in range(n):
                     for c in range(n):
@@ -376,6 +534,16 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
                         for a in range(mv):
                             s += K[r, a] * Pxz[c, a]
                         P[r, c] -= s
+                if heading_lock:
+                    # Readings do not depend on the heading: undo what the update moved it.
+                    for i in range(nv):
+                        th_post[i] = x[i]
+                        th_prior[i] = x[i] - K_dot_y[i]
+                    dpsi = _heading_change(th_prior, th_post, K_dot_y[nv:], 0.5 * dt, parent, Rpj,
+                                           axis, imu_joint, Rji, support, up, Rw, d_head)
+                    if math.isfinite(dpsi):
+                        for i in range(nv):
+                            x[i] -= dpsi * d_head[i]
         else:
             flags |= _PREDICT_ONLY
         for r in range(n):
@@ -437,6 +605,7 @@ class FastEngine:
             s.joint_limits, t._lower, t._upper, self._gates,
             s.sigma_alpha, s.sigma_beta, s.sigma_kappa,
             s.max_gap, s.restart_after_rejects, t.divergence_nis, s.restart_cooldown,
+            t.heading_lock, c.support, c.up,
             c.parent, c.R_parent_joint, c.t_parent_joint, c.axis, c.imu_joint,
             c.R_joint_imu, c.t_joint_imu, c.gravity,
             out["x"], out["var"], out["flags"], out["nis"],

@@ -42,6 +42,7 @@ def random_trajectory(
     range_fraction: float = 0.85,
     start: Mapping[str, float] | None = None,
     start_blend: float = 2.0,
+    max_amplitude: float = 1.3,
 ) -> Trajectory:
     """Smooth random motion of every tracked joint within its limits.
 
@@ -55,6 +56,8 @@ def random_trajectory(
         range_fraction: fraction of each joint's range the motion may use (0..1].
         start: optional joint name -> angle [rad] the motion starts from (within range).
         start_blend: time constant [s] over which the motion leaves the start pose.
+        max_amplitude: largest half-range of the motion about the middle of the limits
+            [rad]: robot joints with +-2 pi limits still move like a human limb.
 
     Returns:
         The sampled :class:`Trajectory`.
@@ -66,7 +69,8 @@ def random_trajectory(
     t = np.arange(n) / rate_hz
     lower = np.where(np.isfinite(limb.lower), limb.lower, -np.pi)
     upper = np.where(np.isfinite(limb.upper), limb.upper, np.pi)
-    mid, half = (upper + lower) / 2, range_fraction * (upper - lower) / 2
+    mid = (upper + lower) / 2
+    half = np.minimum(range_fraction * (upper - lower) / 2, max_amplitude)
     nv = limb.nv
     theta, dtheta, ddtheta = (np.empty((n, nv)) for _ in range(3))
     for j in range(nv):

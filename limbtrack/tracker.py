@@ -9,7 +9,9 @@ State (see :class:`~limbtrack.process.StateLayout`): per tracked joint theta [ra
    joint limits, pass them through the Pinocchio-generated observation model h (gyro +
    bias, accelerometer specific force), and update with the unscented transform;
 3. keep P symmetric; reject a sample whose normalised innovation squared (NIS) is beyond
-   the chi-square gate; clamp the mean to the joint limits.
+   the chi-square gate, scaled up by the recent mean NIS per channel when that exceeds 1
+   (fast motion or model error widens the gate instead of locking the filter out); clamp
+   the mean to the joint limits.
 
 Missing channels (NaN) are left out of the update; a sample with none left is predict-only.
 Every row gets flags (:class:`Flag`). Two engines compute the same filter:
@@ -30,6 +32,7 @@ from scipy.stats import chi2
 
 from limbtrack.errors import FilterDivergence, LimbtrackError
 from limbtrack.io import Recording
+from limbtrack.kernel import HEADING_DAMPING, HEADING_MAX_RATE, HEADING_RESIDUAL
 from limbtrack.limb import Limb
 from limbtrack.measurement import MeasurementModel, SensorNoise
 from limbtrack.process import ProcessModel, StateLayout, transition
@@ -38,6 +41,8 @@ from limbtrack.startup import initial_state
 ENGINES = ("fast", "filterpy")
 # Engine return codes: finished, restart needed before sample k, covariance failed at k.
 DONE, RESTART, FAILED = 0, 1, 2
+# Per-channel NIS above this counts as this much in the running mean (one outlier moves it little).
+NIS_CAP = 1000.0
 
 
 class Flag(IntFlag):
@@ -73,6 +78,10 @@ class FilterSettings:
         divergence_nis: the filter is restarted when the mean NIS per channel, averaged
             over about 1 s, exceeds this (None: never). A consistent filter averages 1.
         restart_cooldown: no divergence restart within this long [s] of the last one.
+        heading_lock: where the chain's rotation about gravity (heading) is unobservable,
+            keep measurement updates from moving it: it then follows the gyros alone
+            (see :meth:`Tracker.undo_heading_change`). Without it, accelerometer corrections
+            leak into the heading and it drifts by degrees per minute.
     """
 
     noise: SensorNoise = field(default_factory=SensorNoise)
@@ -88,8 +97,9 @@ class FilterSettings:
     startup_samples: int = 5
     max_gap: float = 0.25
     restart_after_rejects: int = 25
-    divergence_nis: float | None = 25.0
+    divergence_nis: float | None = 200.0
     restart_cooldown: float = 2.0
+    heading_lock: bool = True
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:
@@ -269,13 +279,16 @@ class _ReferenceEngine:
                 except np.linalg.LinAlgError:
                     return finish(FAILED, k)
                 dim = int(valid.sum())
-                monitor[1] += (min(1.0, dt / 1.0) if dt > 0 else 0.01) * (nis / dim - monitor[1])
-                if t.gate_threshold(dim) < nis:
+                w_ema = min(1.0, dt / 1.0) if dt > 0 else 0.01
+                monitor[1] += w_ema * (min(nis / dim, NIS_CAP) - monitor[1])
+                if t.gate_threshold(dim) * max(1.0, monitor[1]) < nis:
                     ukf.x, ukf.P = x_prior, P_prior
                     flags |= Flag.OUTLIER | Flag.PREDICT_ONLY
                     monitor[0] += 1
                 else:
                     monitor[0] = 0
+                    if t.heading_lock:
+                        t.undo_heading_change(x_prior, ukf.x, 0.5 * dt)
             else:
                 flags |= Flag.PREDICT_ONLY
             ukf.P = 0.5 * (ukf.P + ukf.P.T)
@@ -334,6 +347,18 @@ class Tracker:
         self.divergence_nis = math.inf if self.settings.divergence_nis is None else self.settings.divergence_nis
         #: (sample index, reason) of every restart since the last reset.
         self.restarts: list[tuple[int, str]] = []
+        from limbtrack.observability import analyze_observability
+
+        #: What the IMUs cannot see (:class:`~limbtrack.observability.ObservabilityReport`).
+        self.observability = analyze_observability(limb)
+        #: Heading unobservable and locked against measurement updates (see settings).
+        # Only a pose-dependent heading has curved level sets in joint space; a heading that
+        # is one joint about a vertical axis (a robot's base) is linear there and needs none.
+        self.heading_lock = bool(
+            self.settings.heading_lock
+            and any(d.about_gravity and d.pose_dependent for d in self.observability.absolute_unobservable)
+        )
+        self._heading_data = limb.model.createData()
         self.state: TrackerState | None = None
         self.samples_done = 0
         if self.settings.engine == "filterpy":
@@ -354,6 +379,44 @@ class Tracker:
         if L.gyro_bias:
             z[self._gyro_idx] += x[L.bias]
         return z
+
+    def undo_heading_change(self, x_prior: np.ndarray, x_post: np.ndarray, half_dt: float = 0.0) -> None:
+        """Remove, in place, the rotation about gravity that an update gave the chain.
+
+        No reading depends on the heading (rotation of the whole chain about gravity), so an
+        update has no information to move it beyond what its correction of the joint rates
+        implies over the step (``half_dt * up . (J_0 dvel)``: the rate error grew over the
+        step). A linear update in joint space still moves it, because the heading's level sets
+        are curved there, and that error would accumulate. The first IMU's excess change of
+        orientation about "up" is undone along the joint direction that turns every IMU
+        rigidly about "up" (damped least squares, so bounded near a gimbal lock).
+        """
+        import pinocchio as pin
+
+        L, model, data = self.layout, self.limb.model, self._heading_data
+        up = -self.limb.gravity_world / np.linalg.norm(self.limb.gravity_world)
+        th_prior, th_post = x_prior[L.theta], x_post[L.theta]
+        fid = self.limb.imus[0].frame_id
+        pin.framesForwardKinematics(model, data, self.limb.configuration(th_prior))
+        R0 = data.oMf[fid].rotation.copy()
+        q_post = self.limb.configuration(th_post)
+        pin.framesForwardKinematics(model, data, q_post)
+        R1 = data.oMf[fid].rotation
+        dpsi = float(up @ pin.log3(R1 @ R0.T))
+        pin.computeJointJacobians(model, data, q_post)
+        J = np.vstack([
+            pin.getFrameJacobian(model, data, imu.frame_id, pin.LOCAL_WORLD_ALIGNED)[3:]
+            for imu in self.limb.imus
+        ])
+        target = np.tile(up, len(self.limb.imus))
+        d = np.linalg.solve(J.T @ J + HEADING_DAMPING**2 * np.eye(L.nv), J.T @ target)
+        if np.linalg.norm(J @ d - target) > HEADING_RESIDUAL * math.sqrt(len(self.limb.imus)):
+            return
+        if np.abs(d).max() > HEADING_MAX_RATE:
+            return
+        dvel = x_post[L.dtheta] - x_prior[L.dtheta]
+        dpsi -= half_dt * float(up @ (J[:3] @ dvel))
+        x_post[L.theta] -= dpsi * d
 
     def gate_threshold(self, dim: int) -> float:
         """NIS beyond which a sample of ``dim`` channels is rejected (inf: no gate)."""
@@ -401,6 +464,9 @@ class Tracker:
         )
         x = np.zeros(L.size)
         x[L.theta], x[L.dtheta] = theta, dtheta
+        if previous is not None and self.heading_lock:
+            for _ in range(3):  # the readings cannot tell the heading: keep the previous one
+                self.undo_heading_change(previous, x)
         var = np.zeros(L.size)
         var[L.theta] = theta_std**2
         var[L.dtheta] = 0.1**2

@@ -74,3 +74,17 @@ def test_fast_engine_equals_filterpy_on_human_arm():
     for engine in ("filterpy", "fast"):
         results[engine] = Tracker(limb, FilterSettings(engine=engine), initial_pose=start).track(rec)
     assert np.abs(results["fast"].angle - results["filterpy"].angle).max() < 1e-6
+
+
+def test_fast_engine_equals_filterpy_with_heading_lock():
+    """The leg's hip heading is pose-dependent: both engines lock it the same way."""
+    limb = Limb("leg", imus={"thigh": "thigh_imu", "shank": "shank_imu"})
+    truth = random_trajectory(limb, 3.0, 100.0, seed=9)
+    rec = imu_readings(limb, truth, SensorNoise(0.005, 0.03), seed=10)
+    start = dict(zip(limb.joint_names, truth.theta[0]))
+    results = {}
+    for engine in ("filterpy", "fast"):
+        tracker = Tracker(limb, FilterSettings(engine=engine), initial_pose=start)
+        assert tracker.heading_lock
+        results[engine] = tracker.track(rec)
+    assert np.abs(results["fast"].angle - results["filterpy"].angle).max() < 1e-6
