@@ -14,8 +14,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 from limbtrack import __version__
 from limbtrack.errors import LimbtrackError
+
+if TYPE_CHECKING:
+    from limbtrack.tracker import Tracker
 
 # Options whose values may start with "-" (negative numbers): "--gravity -9.81,0,0" works.
 _VALUE_OPTIONS = ("--gravity", "--initial", "--reference")
@@ -37,6 +42,7 @@ def _parse_floats(text: str, count: int, what: str) -> list[float]:
 
 def _parse_assignments(text: str, what: str) -> dict[str, float]:
     """``J1=0.5,J2=-1`` -> {"J1": 0.5, "J2": -1.0}."""
+    what_kind = "LINK=M" if what == "--segment" else "JOINT=RAD"
     out: dict[str, float] = {}
     for item in filter(None, (part.strip() for part in text.split(","))):
         name, sep, value = item.partition("=")
@@ -45,7 +51,7 @@ def _parse_assignments(text: str, what: str) -> dict[str, float]:
         except ValueError:
             number = math.nan
         if not sep or not name.strip() or not math.isfinite(number):
-            raise UsageError(f"{what} must look like JOINT=RAD,JOINT=RAD; got {item!r} in {text!r}")
+            raise UsageError(f"{what} must look like {what_kind},{what_kind}; got {item!r} in {text!r}")
         out[name.strip()] = number
     return out
 
@@ -124,6 +130,8 @@ def _build_parser() -> argparse.ArgumentParser:
     track.add_argument("--no-gyro-bias", action="store_true", help="do not estimate gyro biases")
     track.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
     track.add_argument("--limit-margin", type=float, default=0.0, metavar="RAD", help="relax every joint limit by RAD (default 0)")
+    track.add_argument("--height", type=_positive, metavar="M", help="scale the model to a subject of this body height [m] (shipped models are built for 1.75 m)")
+    track.add_argument("--segment", action="append", metavar="LINK=M", help="scale one segment to its measured length [m] (repeatable; see limbtrack.scaling)")
     track.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar (default: on a terminal)")
 
     inspect = sub.add_parser("inspect", help="list a URDF's movable joints and frames",
@@ -164,8 +172,14 @@ def _cmd_track(args: argparse.Namespace) -> int:
         raise LimbtrackError(f"--out {out} is the recording itself; choose another file")
     gravity = _parse_floats(args.gravity, 3, "--gravity")
     joints = [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None
+    urdf: str | Path = args.urdf
+    if args.height is not None or args.segment:
+        from limbtrack.scaling import scale_urdf
+
+        segments = _parse_assignments(",".join(args.segment), "--segment") if args.segment else None
+        urdf = scale_urdf(args.urdf, height=args.height, segments=segments)
     limb = Limb(
-        args.urdf,
+        urdf,
         imus=_parse_imus(args.imu),
         joints=joints,
         reference_pose=_parse_assignments(args.reference, "--reference") if args.reference else None,
@@ -182,7 +196,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     )
     initial = _parse_assignments(args.initial, "--initial") if args.initial else None
     tracker = Tracker(limb, settings, initial)
-    for line in _observability_warnings(limb, initial):
+    for line in _observability_warnings(tracker, initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
     out.parent.mkdir(parents=True, exist_ok=True)
     report = track_file(tracker, recording, out, progress=args.progress)
@@ -190,20 +204,17 @@ def _cmd_track(args: argparse.Namespace) -> int:
     return 0
 
 
-def _observability_warnings(limb, initial) -> list[str]:  # type: ignore[no-untyped-def]
-    try:
-        from limbtrack.observability import analyze_observability
-    except ImportError:
-        return []
-    report = analyze_observability(limb)
+def _observability_warnings(tracker: Tracker, initial: dict[str, float] | None) -> list[str]:
+    """Warnings on what the IMUs cannot see; a heading whose joints all start known is fine."""
+    report = tracker.observability
     known = set(initial or {})
-    return [m for m in report.messages(known=known)] if _accepts_known(report) else report.messages()
-
-
-def _accepts_known(report) -> bool:  # type: ignore[no-untyped-def]
-    import inspect
-
-    return "known" in inspect.signature(report.messages).parameters
+    out = []
+    for message in report.messages():
+        heading = message.startswith("heading not observable")
+        if heading and report.heading_joints and set(report.heading_joints) <= known:
+            continue  # the starting pose fixes it; the gyros carry it from there
+        out.append(message)
+    return out
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:

@@ -34,6 +34,8 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from limbtrack.process import joint_noise
+
 
 if TYPE_CHECKING:
     from limbtrack.limb import Limb
@@ -342,7 +344,7 @@ def heading_change(chain: Chain, theta_prior: np.ndarray, theta_post: np.ndarray
 
 @njit(cache=True)
 def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, nv, n_imu, use_bias,
-         accel_std, tau, bias_walk, limits_on, lower, upper, gate_table,
+         accel_std, tau, within_step, bias_walk, limits_on, lower, upper, gate_table,
          alpha_s, beta_s, kappa_s, max_gap, restart_rejects, divergence_nis, cooldown,
          heading_lock, support, up,
          parent, Rpj, tpj, axis, imu_joint, Rji, tji, g,
@@ -384,6 +386,7 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
     th_post = np.empty(nv)
     d_head = np.empty(nv)
     K_dot_y = np.empty(2 * nv)
+    Qj = np.empty((3, 3))
     for k in range(start, time.shape[0]):
         flags = first_flags if k == start else 0
         # ---------------------------------------------------------------- predict
@@ -394,7 +397,7 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
                 return _RESTART, k
             monitor[2] += dt
             al = math.exp(-dt / tau)
-            uvar = accel_std * accel_std * (-math.expm1(-2.0 * dt / tau))
+            joint_noise(dt, accel_std, tau, within_step, Qj)
             # x <- F x
             for i in range(nv):
                 x[i] += dt * x[nv + i] + 0.5 * dt * dt * x[2 * nv + i]
@@ -418,7 +421,9 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
                     P[r, nv + i] = FP[r, nv + i] + dt * FP[r, 2 * nv + i]
                     P[r, 2 * nv + i] = al * FP[r, 2 * nv + i]
             for i in range(nv):
-                P[2 * nv + i, 2 * nv + i] += uvar
+                for a in range(3):
+                    for b in range(3):
+                        P[a * nv + i, b * nv + i] += Qj[a, b]
             if use_bias:
                 for i in range(3 * nv, n):
                     P[i, i] += bias_walk * bias_walk * dt
@@ -601,7 +606,8 @@ class FastEngine:
             x, P, monitor, t_prev is not None, 0.0 if t_prev is None else float(t_prev),
             time, Z, start, first_flags, t.r_diag,
             t.layout.nv, len(t.limb.imus), t.layout.gyro_bias,
-            s.process.accel_std, s.process.accel_time_constant, s.process.gyro_bias_walk,
+            s.process.accel_std, s.process.accel_time_constant, s.process.within_step_noise,
+            s.process.gyro_bias_walk,
             s.joint_limits, t._lower, t._upper, self._gates,
             s.sigma_alpha, s.sigma_beta, s.sigma_kappa,
             s.max_gap, s.restart_after_rejects, t.divergence_nis, s.restart_cooldown,

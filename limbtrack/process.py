@@ -17,6 +17,16 @@ acceleration is a first-order Gauss-Markov process with stationary standard devi
 (:meth:`ProcessModel.from_paper` converts the paper's per-sample alpha and sigma_u).
 Gyroscope biases are random walks: b <- b + w, w ~ N(0, gyro_bias_walk^2 dt).
 
+The paper puts the noise u on the acceleration alone. But the acceleration also changes
+*within* the step, and that moves the angle and the velocity too; leaving it out makes the
+filter overconfident about theta and dtheta whenever the sensors are precise (measured: a
+UR5 chain with ten times smaller sensor noise diverged). limbtrack keeps the paper's
+transition matrix and, by default, takes the noise covariance of the continuous-time
+Gauss-Markov (Singer) acceleration model over the step, ``Q = 2 sigma^2 / tau *
+integral_0^dt phi(s) phi(s)^T ds`` with ``phi(s) = ((s/tau - 1 + e^{-s/tau}) tau^2,
+(1 - e^{-s/tau}) tau, e^{-s/tau})``; its acceleration entry equals the paper's sigma_u^2.
+``ProcessModel(within_step_noise=False)`` gives the paper's diagonal Q.
+
 The state vector is laid out in blocks: ``[theta (nv), dtheta (nv), ddtheta (nv),
 gyro bias (3 per IMU, if estimated)]``; see :class:`StateLayout`.
 """
@@ -27,6 +37,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -38,12 +49,15 @@ class ProcessModel:
         accel_time_constant: correlation time of the joint acceleration [s].
         gyro_bias_walk: random-walk density of each gyro bias axis [rad/s/sqrt(s)].
         gyro_bias_std: prior std of each gyro bias axis at the start [rad/s].
+        within_step_noise: Q from the continuous-time acceleration model over the step (True)
+            or the paper's noise on the acceleration only (False).
     """
 
     accel_std: float = 15.0
     accel_time_constant: float = 0.1
     gyro_bias_walk: float = 2e-4
     gyro_bias_std: float = 0.05
+    within_step_noise: bool = True
 
     def __post_init__(self) -> None:
         for name in ("accel_std", "accel_time_constant", "gyro_bias_walk", "gyro_bias_std"):
@@ -99,6 +113,37 @@ class StateLayout:
         return slice(3 * self.nv, self.size)
 
 
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
+
+
+@njit(cache=True)
+def joint_noise(dt: float, accel_std: float, tau: float, within_step: bool, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Process noise of one joint's (theta, dtheta, ddtheta) over dt [s] into out (3, 3).
+
+    ``Q = 2 sigma^2 / tau * integral_0^dt phi(s) phi(s)^T ds`` (8-point Gauss-Legendre,
+    exact to rounding for these smooth integrands), or the paper's ``diag(0, 0, sigma_u^2)``.
+    """
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = 0.0
+    q33 = accel_std * accel_std * (-math.expm1(-2.0 * dt / tau))
+    if not within_step:
+        out[2, 2] = q33
+        return
+    scale = 2.0 * accel_std * accel_std / tau * 0.5 * dt
+    phi = np.empty(3)
+    for k in range(_GL_NODES.shape[0]):
+        s = 0.5 * dt * (_GL_NODES[k] + 1.0)
+        e = math.exp(-s / tau)
+        phi[0] = (s / tau - 1.0 + e) * tau * tau
+        phi[1] = -math.expm1(-s / tau) * tau
+        phi[2] = e
+        for a in range(3):
+            for b in range(3):
+                out[a, b] += scale * _GL_WEIGHTS[k] * phi[a] * phi[b]
+    out[2, 2] = q33  # the closed form of the same integral, to rounding
+
+
 def transition(layout: StateLayout, process: ProcessModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """State transition matrix F and process noise covariance Q for a step of dt [s].
 
@@ -114,7 +159,11 @@ def transition(layout: StateLayout, process: ProcessModel, dt: float) -> tuple[n
     F[idx, 2 * nv + idx] = 0.5 * dt * dt
     F[nv + idx, 2 * nv + idx] = dt
     F[2 * nv + idx, 2 * nv + idx] = alpha
-    Q[2 * nv + idx, 2 * nv + idx] = process.u_std(dt) ** 2
+    block = np.empty((3, 3))
+    joint_noise(dt, process.accel_std, process.accel_time_constant, process.within_step_noise, block)
+    for a in range(3):
+        for b in range(3):
+            Q[a * nv + idx, b * nv + idx] = block[a, b]
     if layout.gyro_bias:
         b = np.arange(3 * nv, n)
         Q[b, b] = process.gyro_bias_walk**2 * dt

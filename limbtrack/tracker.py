@@ -439,7 +439,8 @@ class Tracker:
 
     # ------------------------------------------------------------------ start-up
     def _start_state(self, Z_head: np.ndarray, source: str, previous: np.ndarray | None = None,
-                     P_previous: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     P_previous: np.ndarray | None = None,
+                     head_times: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """State and covariance explaining the readings Z_head (first rows of a (re)start).
 
         At the first start the user's ``initial_pose`` is held; at a restart the previous
@@ -457,19 +458,22 @@ class Tracker:
         if bias is not None:
             head = head.copy()
             head[:, self._gyro_idx] -= bias
-        theta, dtheta, theta_std = initial_state(
+        theta, dtheta, ddtheta, theta_std, dtheta_std = initial_state(
             self.h, head, s.noise,
             known=self.initial_pose if previous is None else None,
             prior=None if previous is None else previous[L.theta],
+            times=None if head_times is None else head_times[: len(head)],
+            gyro_bias_std=s.process.gyro_bias_std if (L.gyro_bias and bias is None) else 0.0,
+            accel_std=s.process.accel_std,
         )
         x = np.zeros(L.size)
-        x[L.theta], x[L.dtheta] = theta, dtheta
+        x[L.theta], x[L.dtheta], x[L.ddtheta] = theta, dtheta, ddtheta
         if previous is not None and self.heading_lock:
             for _ in range(3):  # the readings cannot tell the heading: keep the previous one
                 self.undo_heading_change(previous, x)
         var = np.zeros(L.size)
         var[L.theta] = theta_std**2
-        var[L.dtheta] = 0.1**2
+        var[L.dtheta] = dtheta_std**2
         var[L.ddtheta] = s.process.accel_std**2
         P = np.diag(var)
         if L.gyro_bias:
@@ -482,7 +486,8 @@ class Tracker:
 
     def initial(self, recording: Recording) -> TrackerState:
         """The state at the first sample, from its first readings (and ``initial_pose``)."""
-        x, P = self._start_state(recording.measurements(self.limb.imu_names), recording.source)
+        x, P = self._start_state(recording.measurements(self.limb.imu_names), recording.source,
+                                 head_times=recording.time)
         return TrackerState(x, P, math.nan, 0)
 
     # ------------------------------------------------------------------ running
@@ -511,13 +516,13 @@ class Tracker:
         }
         first_flags = 0
         if self.state is None:
-            x, P = self._start_state(Z, recording.source)
+            x, P = self._start_state(Z, recording.source, head_times=time)
             monitor, t_prev = np.zeros(3), None
         else:
             st = self.state
             x, P, monitor, t_prev = st.x.copy(), st.P.copy(), st.monitor.copy(), st.time
             if st.restart_pending:
-                x, P = self._start_state(Z, recording.source, st.x, st.P)
+                x, P = self._start_state(Z, recording.source, st.x, st.P, time)
                 monitor[:], t_prev, first_flags = 0.0, None, int(Flag.REINITIALIZED)
                 self.restarts.append((self.samples_done, "pending from the previous chunk"))
         k, last_restart, pending = 0, -1, False
@@ -532,7 +537,7 @@ class Tracker:
             if k >= n:
                 pending = True
                 break
-            x, P = self._start_state(Z[k:], recording.source, x, P)
+            x, P = self._start_state(Z[k:], recording.source, x, P, time[k:])
             monitor[:], t_prev, first_flags, last_restart = 0.0, None, int(Flag.REINITIALIZED), k
         self.samples_done += n
         self.state = TrackerState(x, P, float(time[-1]), self.samples_done, monitor, pending)
