@@ -92,9 +92,9 @@ def initial_state(
     variances = noise.variances(n_imu)
     variances[gyro_idx] += gyro_bias_std**2
     weight = np.where(valid, 1.0 / np.sqrt(variances), 0.0)  # (M, m)
-    z_mean = np.nanmean(np.where(valid, Z, np.nan), axis=0)
-    mean_weight = np.where(np.isfinite(z_mean), 1.0 / np.sqrt(variances), 0.0)
-    z_mean = np.where(np.isfinite(z_mean), z_mean, 0.0)
+    count = valid.sum(axis=0)
+    z_mean = np.where(count > 0, Z.sum(axis=0) / np.maximum(count, 1), 0.0)
+    mean_weight = np.where(count > 0, 1.0 / np.sqrt(variances), 0.0)
     lo, hi = _finite_limits(h)
     if prior is None:
         prior = np.array([limb.reference_pose.get(n, 0.0) for n in limb.joint_names])

@@ -1,0 +1,124 @@
+"""Any limb: multi-joint arms, legs and a robot arm with several IMUs, from a known start.
+
+Realistic noise per sample at 100 Hz: gyro 0.005 rad/s, accelerometer 0.03 m/s^2. Every
+case must track each joint below 1 deg RMSE over 30 s of smooth random motion, counted
+after the first 0.5 s (the joint rates at the start are not given and settle by then).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import rmse_deg
+from limbtrack.catalog import find_urdf
+from limbtrack.limb import ImuSite, Limb
+from limbtrack.measurement import SensorNoise
+from limbtrack.simulate import imu_readings, random_trajectory
+from limbtrack.tracker import FilterSettings, Tracker
+
+NOISE = SensorNoise(gyro=0.005, accel=0.03)
+HUMAN_ARM = ["left_shoulder_Z", "left_shoulder_X", "left_shoulder_Y", "left_elbow_Z", "left_elbow_Y"]
+
+
+def human_arm() -> Limb:
+    return Limb(
+        find_urdf("human"),
+        imus={"upper": ImuSite("left_upperarm", (0.0, -0.15, 0.05)), "fore": ImuSite("left_lowerarm", (0.0, -0.2, 0.03))},
+        joints=HUMAN_ARM,
+        gravity=(0, -9.81, 0),
+    )
+
+
+def leg() -> Limb:
+    return Limb("leg", imus={"thigh": "thigh_imu", "shank": "shank_imu", "foot": "foot_imu"})
+
+
+def ur5() -> Limb:
+    return Limb("ur5", imus={"fore": ImuSite("forearm_link", (0.1, 0.0, 0.05)), "tool": ImuSite("wrist_3_link", (0.0, 0.05, 0.03))})
+
+
+CASES = {"human_left_arm_5_joints": (human_arm, 5, 2), "leg_6_joints": (leg, 6, 3), "ur5_6_joints": (ur5, 6, 2)}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("seed", [0, 2])
+def test_known_start_tracks_every_joint_below_one_degree(name, seed):
+    make, nv, n_imu = CASES[name]
+    limb = make()
+    assert limb.nv == nv and len(limb.imus) == n_imu
+    truth = random_trajectory(limb, 30.0, 100.0, seed=seed)
+    rec = imu_readings(limb, truth, NOISE, seed=seed + 50)
+    tracker = Tracker(limb, FilterSettings(noise=NOISE), initial_pose=dict(zip(limb.joint_names, truth.theta[0])))
+    est = tracker.track(rec)
+    rmse = rmse_deg(est.angle, truth.theta, skip=50)
+    print(name, seed, dict(zip(limb.joint_names, rmse.round(3))))
+    assert np.all(rmse < 1.0), dict(zip(limb.joint_names, rmse))
+    assert not tracker.restarts
+
+
+def test_several_imus_enter_one_update():
+    """Dropping the foot IMU loses the ankle: its readings were used in the same update."""
+    limb = leg()
+    truth = random_trajectory(limb, 10.0, 100.0, seed=3)
+    rec = imu_readings(limb, truth, NOISE, seed=4)
+    start = dict(zip(limb.joint_names, truth.theta[0]))
+    full = Tracker(limb, FilterSettings(noise=NOISE), initial_pose=start).track(rec)
+    rec.gyro[:, 2] = np.nan
+    rec.accel[:, 2] = np.nan
+    partial = Tracker(limb, FilterSettings(noise=NOISE), initial_pose=start).track(rec)
+    ankle = limb.joint_names.index("ankle_dorsiflexion")
+    assert rmse_deg(full.angle, truth.theta)[ankle] < 1.0
+    assert rmse_deg(partial.angle, truth.theta)[ankle] > 3 * rmse_deg(full.angle, truth.theta)[ankle]
+
+
+def test_observability_warning_fires_for_vertical_first_joint_and_not_for_the_elbow():
+    assert Tracker(ur5()).observability.heading_joints == ["shoulder_pan_joint"]
+    assert Tracker(Limb("elbow_forearm", imus={"w": "wrist_imu"})).observability.ok
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "limbtrack", *map(str, args)], capture_output=True, text=True, timeout=300)
+
+
+def test_cli_warns_naming_the_joint_and_the_remedy(tmp_path):
+    limb = ur5()
+    truth = random_trajectory(limb, 3.0, 100.0, seed=5)
+    imu_readings(limb, truth, NOISE, seed=6).to_csv(tmp_path / "rec.csv")
+    imus = ["--imu", "fore=forearm_link@0.1,0,0.05", "--imu", "tool=wrist_3_link@0,0.05,0.03"]
+    res = _cli("track", tmp_path / "rec.csv", "--urdf", "ur5", *imus, "--out", tmp_path / "e.csv")
+    assert res.returncode == 0, res.stderr
+    warning = [line for line in res.stderr.splitlines() if line.startswith("limbtrack: warning:")]
+    assert len(warning) == 1
+    assert "shoulder_pan_joint" in warning[0] and "--initial" in warning[0] and "about gravity" in warning[0]
+    # With the starting pose given, the heading is known: no warning.
+    initial = ",".join(f"{n}={v}" for n, v in zip(limb.joint_names, truth.theta[0]))
+    res = _cli("track", tmp_path / "rec.csv", "--urdf", "ur5", *imus, "--initial", initial, "--out", tmp_path / "e.csv")
+    assert res.returncode == 0 and "warning" not in res.stderr
+
+
+def test_cli_is_silent_when_nothing_is_hidden(tmp_path, elbow_recording):
+    rec, _ = elbow_recording
+    rec.to_csv(tmp_path / "rec.csv")
+    res = _cli("track", tmp_path / "rec.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", tmp_path / "e.csv")
+    assert res.returncode == 0 and "warning" not in res.stderr
+
+
+def test_cli_scales_the_model_to_the_subject(tmp_path):
+    from limbtrack.scaling import scale_urdf
+
+    small = Limb(scale_urdf("elbow_forearm", height=1.5), imus={"wrist": "wrist_imu"})
+    truth = random_trajectory(small, 10.0, 100.0, seed=8)
+    imu_readings(small, truth, SensorNoise(0.01, 0.05), seed=9).to_csv(tmp_path / "rec.csv")
+    base = ["track", tmp_path / "rec.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu"]
+    assert _cli(*base, "--height", "1.5", "--out", tmp_path / "scaled.csv").returncode == 0
+    from limbtrack.io import read_estimates_csv
+
+    est = read_estimates_csv(tmp_path / "scaled.csv")
+    angle = np.column_stack([est["elbow_flexion"], est["forearm_pronation"]])
+    assert np.all(rmse_deg(angle, truth.theta, skip=100) < 0.5)
+    res = _cli(*base, "--segment", "forearm=abc", "--out", tmp_path / "x.csv")
+    assert res.returncode == 1 and "--segment must look like LINK=M" in res.stderr
