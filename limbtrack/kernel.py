@@ -42,7 +42,7 @@ if TYPE_CHECKING:
     from limbtrack.tracker import Tracker
 
 # Flag bits, as limbtrack.tracker.Flag; return codes, as limbtrack.tracker.DONE etc.
-_MISSING, _PREDICT_ONLY, _OUTLIER, _AT_LIMIT = 1, 2, 4, 32
+_MISSING, _PREDICT_ONLY, _OUTLIER, _AT_LIMIT, _REST = 1, 2, 4, 32, 64
 _DONE, _RESTART, _FAILED = 0, 1, 2
 # Per-channel NIS above this counts as this much in the running mean (one outlier moves it little).
 _NIS_CAP = 1000.0
@@ -185,6 +185,28 @@ def _readings(theta, dtheta, ddtheta, parent, Rpj, tpj, axis, imu_joint, Rji, tj
                 ab += Rji[k, a, b] * tmp[a]
             out[6 * k + b] = wb
             out[6 * k + 3 + b] = ab - gw
+
+
+@njit(cache=True)
+def _rotvec_to_matrix(v, R):  # pragma: no cover - compiled
+    """Exp of a rotation vector v [rad] (Rodrigues) into R (3, 3)."""
+    angle = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if angle < 1e-12:
+        a_ = 1.0
+        b_ = 0.5
+    else:
+        a_ = math.sin(angle) / angle
+        b_ = (1.0 - math.cos(angle)) / (angle * angle)
+    kx, ky, kz = v[0], v[1], v[2]
+    R[0, 0] = 1.0 - b_ * (ky * ky + kz * kz)
+    R[0, 1] = -a_ * kz + b_ * kx * ky
+    R[0, 2] = a_ * ky + b_ * kx * kz
+    R[1, 0] = a_ * kz + b_ * kx * ky
+    R[1, 1] = 1.0 - b_ * (kx * kx + kz * kz)
+    R[1, 2] = -a_ * kx + b_ * ky * kz
+    R[2, 0] = -a_ * ky + b_ * kx * kz
+    R[2, 1] = a_ * kx + b_ * ky * kz
+    R[2, 2] = 1.0 - b_ * (kx * kx + ky * ky)
 
 
 @njit(cache=True)
@@ -343,13 +365,21 @@ def heading_change(chain: Chain, theta_prior: np.ndarray, theta_post: np.ndarray
 
 
 @njit(cache=True)
-def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, nv, n_imu, use_bias,
-         accel_std, tau, within_step, bias_walk, limits_on, lower, upper, gate_table,
+def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_diag, nv, n_imu,
+         blocks, walk_var, zupt_var,
+         accel_std, tau, within_step, limits_on, lower, upper, gate_table,
          alpha_s, beta_s, kappa_s, max_gap, restart_rejects, divergence_nis, cooldown,
          heading_lock, support, up,
          parent, Rpj, tpj, axis, imu_joint, Rji, tji, g,
-         out_x, out_var, out_flags, out_nis):  # pragma: no cover - compiled
+         out_x, out_var, out_flags, out_nis, record, out_P, out_xp, out_Pp):  # pragma: no cover - compiled
     """Filter samples start.. of a chunk; x, P and monitor are updated in place.
+
+    ``blocks`` holds the first state index of the gyro bias, accelerometer bias, mounting
+    rotation and mounting offset blocks (3 per IMU each; -1 when not estimated);
+    ``walk_var`` the random-walk variance rate [unit^2/s] of every state past the joints.
+    ``rest`` marks samples at rest (zero-velocity update with variances ``zupt_var``).
+    With ``record``, the predicted mean and covariance and the posterior covariance of
+    every sample go to out_xp, out_Pp and out_P (for the smoother).
 
     Returns (code, k): (DONE, len) when finished, (RESTART, k) when the filter must be
     restarted before sample k (long gap, rejected run, divergence), (FAILED, k) when the
@@ -387,6 +417,10 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
     d_head = np.empty(nv)
     K_dot_y = np.empty(2 * nv)
     Qj = np.empty((3, 3))
+    gb, ab, mr, mp = blocks[0], blocks[1], blocks[2], blocks[3]
+    Rji_s = Rji.copy()
+    tji_s = tji.copy()
+    dR = np.empty((3, 3))
     for k in range(start, time.shape[0]):
         flags = first_flags if k == start else 0
         # ---------------------------------------------------------------- predict
@@ -424,10 +458,14 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
                 for a in range(3):
                     for b in range(3):
                         P[a * nv + i, b * nv + i] += Qj[a, b]
-            if use_bias:
-                for i in range(3 * nv, n):
-                    P[i, i] += bias_walk * bias_walk * dt
+            for i in range(3 * nv, n):
+                P[i, i] += walk_var[i] * dt
         have_prev = True
+        if record:
+            for r in range(n):
+                out_xp[k, r] = x[r]
+                for c in range(n):
+                    out_Pp[k, r, c] = P[r, c]
         t_prev = time[k]
         # ---------------------------------------------------------------- update
         mv = 0
@@ -459,12 +497,25 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
                         elif v > upper[i]:
                             v = upper[i]
                     th[i] = v
-                _readings(th, sig[s_, nv:2 * nv], sig[s_, 2 * nv:3 * nv], parent, Rpj, tpj, axis,
-                          imu_joint, Rji, tji, g, Rw, w, dw, acc, zfull)
-                if use_bias:
+                if mr >= 0 or mp >= 0:
                     for kk in range(n_imu):
-                        for a in range(3):
-                            zfull[6 * kk + a] += sig[s_, 3 * nv + 3 * kk + a]
+                        if mr >= 0:
+                            _rotvec_to_matrix(sig[s_, mr + 3 * kk:mr + 3 * kk + 3], dR)
+                            for a in range(3):
+                                for b in range(3):
+                                    Rji_s[kk, a, b] = (Rji[kk, a, 0] * dR[0, b] + Rji[kk, a, 1] * dR[1, b]
+                                                       + Rji[kk, a, 2] * dR[2, b])
+                        if mp >= 0:
+                            for a in range(3):
+                                tji_s[kk, a] = tji[kk, a] + sig[s_, mp + 3 * kk + a]
+                _readings(th, sig[s_, nv:2 * nv], sig[s_, 2 * nv:3 * nv], parent, Rpj, tpj, axis,
+                          imu_joint, Rji_s, tji_s, g, Rw, w, dw, acc, zfull)
+                for kk in range(n_imu):
+                    for a in range(3):
+                        if gb >= 0:
+                            zfull[6 * kk + a] += sig[s_, gb + 3 * kk + a]
+                        if ab >= 0:
+                            zfull[6 * kk + 3 + a] += sig[s_, ab + 3 * kk + a]
                 for i in range(mv):
                     hs[s_, i] = zfull[idx[i]]
             for i in range(mv):
@@ -551,6 +602,23 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
                             x[i] -= dpsi * d_head[i]
         else:
             flags |= _PREDICT_ONLY
+        if rest[k]:
+            # zero-velocity update: dtheta = 0 and ddtheta = 0, one scalar at a time (exact)
+            flags |= _REST
+            for i in range(nv, 3 * nv):
+                rv = zupt_var[0] if i < 2 * nv else zupt_var[1]
+                sv = P[i, i] + rv
+                xi = x[i]
+                for r in range(n):
+                    Pxz[r, 0] = P[r, i] / sv
+                for r in range(n):
+                    x[r] -= Pxz[r, 0] * xi
+                for r in range(n):
+                    for c in range(n):
+                        FP[r, c] = Pxz[r, 0] * P[i, c]
+                for r in range(n):
+                    for c in range(n):
+                        P[r, c] -= FP[r, c]
         for r in range(n):
             for c in range(r + 1, n):
                 v = 0.5 * (P[r, c] + P[c, r])
@@ -567,6 +635,10 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, start, first_flags, r_diag, 
         for i in range(n):
             out_x[k, i] = x[i]
             out_var[k, i] = P[i, i]
+        if record:
+            for r in range(n):
+                for c in range(n):
+                    out_P[k, r, c] = P[r, c]
         out_flags[k] = flags
         out_nis[k] = nis
         if monitor[0] >= restart_rejects or (monitor[1] > divergence_nis and monitor[2] > cooldown):
@@ -597,23 +669,26 @@ class FastEngine:
         m = tracker.h.size
         self._gates = np.array([tracker.gate_threshold(d) if d else np.inf for d in range(m + 1)])
 
-    def run(self, x, P, monitor, t_prev, time, Z, out, start, first_flags):  # type: ignore[no-untyped-def]
+    def run(self, x, P, monitor, t_prev, time, Z, out, start, first_flags, rest):  # type: ignore[no-untyped-def]
         """Same contract as the reference engine's ``run``."""
         t = self._t
         s = t.settings
         c = self.chain
+        record = "P" in out
+        dummy3 = np.empty((1, 1, 1))
         code, k = _run(
             x, P, monitor, t_prev is not None, 0.0 if t_prev is None else float(t_prev),
-            time, Z, start, first_flags, t.r_diag,
-            t.layout.nv, len(t.limb.imus), t.layout.gyro_bias,
+            time, Z, rest, start, first_flags, t.r_diag, t.layout.nv, len(t.limb.imus),
+            t.layout.block_starts(), t.walk_var, t.zupt_var,
             s.process.accel_std, s.process.accel_time_constant, s.process.within_step_noise,
-            s.process.gyro_bias_walk,
             s.joint_limits, t._lower, t._upper, self._gates,
             s.sigma_alpha, s.sigma_beta, s.sigma_kappa,
             s.max_gap, s.restart_after_rejects, t.divergence_nis, s.restart_cooldown,
             t.heading_lock, c.support, c.up,
             c.parent, c.R_parent_joint, c.t_parent_joint, c.axis, c.imu_joint,
             c.R_joint_imu, c.t_joint_imu, c.gravity,
-            out["x"], out["var"], out["flags"], out["nis"],
+            out["x"], out["var"], out["flags"], out["nis"], record,
+            out["P"] if record else dummy3, out["xp"] if record else np.empty((1, 1)),
+            out["Pp"] if record else dummy3,
         )
         return int(code), int(k)

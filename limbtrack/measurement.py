@@ -101,6 +101,30 @@ class MeasurementModel:
             out[6 * k + 3 : 6 * k + 6] = acc - R_world_imu.T @ self._g
         return out
 
+    def with_placements(
+        self,
+        theta: np.ndarray,
+        dtheta: np.ndarray,
+        ddtheta: np.ndarray,
+        T_joint_imu: list[pin.SE3],
+    ) -> np.ndarray:
+        """IMU readings with each IMU at another placement in its parent joint's frame.
+
+        Used to evaluate a mounting different from the nominal one (the tracker's mounting
+        calibration). Same output as :meth:`__call__`.
+        """
+        model, data = self._model, self._data
+        q = self.limb.configuration(theta)
+        pin.forwardKinematics(model, data, q, np.asarray(dtheta, float), np.asarray(ddtheta, float))
+        out = np.empty(self.size)
+        for k, (imu, M) in enumerate(zip(self.limb.imus, T_joint_imu)):
+            v = M.actInv(data.v[imu.parent_joint])
+            a = M.actInv(data.a[imu.parent_joint])
+            R_world_imu = data.oMi[imu.parent_joint].rotation @ M.rotation
+            out[6 * k : 6 * k + 3] = v.angular
+            out[6 * k + 3 : 6 * k + 6] = a.linear + np.cross(v.angular, v.linear) - R_world_imu.T @ self._g
+        return out
+
     def batch(self, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray) -> np.ndarray:
         """Readings for many states: inputs shape (N, nv), output shape (N, 6 * n_imu)."""
         theta, dtheta, ddtheta = (np.atleast_2d(np.asarray(a, float)) for a in (theta, dtheta, ddtheta))

@@ -49,6 +49,13 @@ class ProcessModel:
         accel_time_constant: correlation time of the joint acceleration [s].
         gyro_bias_walk: random-walk density of each gyro bias axis [rad/s/sqrt(s)].
         gyro_bias_std: prior std of each gyro bias axis at the start [rad/s].
+        accel_bias_walk, accel_bias_std: the same for accelerometer biases (when estimated)
+            [m/s^2/sqrt(s)], [m/s^2].
+        mount_std: prior std of each IMU's mounting rotation about each of its axes [rad]
+            (5 deg by default: "nominally known").
+        mount_offset_std: prior std of each IMU's position along each axis [m].
+        mount_walk, mount_offset_walk: random-walk densities of the mounting (near constant;
+            strapped sensors slip a little) [rad/sqrt(s)], [m/sqrt(s)].
         within_step_noise: Q from the continuous-time acceleration model over the step (True)
             or the paper's noise on the acceleration only (False).
     """
@@ -57,10 +64,18 @@ class ProcessModel:
     accel_time_constant: float = 0.1
     gyro_bias_walk: float = 2e-4
     gyro_bias_std: float = 0.05
+    accel_bias_walk: float = 1e-3
+    accel_bias_std: float = 0.2
+    mount_std: float = 0.09
+    mount_offset_std: float = 0.03
+    mount_walk: float = 1e-5
+    mount_offset_walk: float = 1e-5
     within_step_noise: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("accel_std", "accel_time_constant", "gyro_bias_walk", "gyro_bias_std"):
+        for name in ("accel_std", "accel_time_constant", "gyro_bias_walk", "gyro_bias_std",
+                     "accel_bias_walk", "accel_bias_std", "mount_std", "mount_offset_std",
+                     "mount_walk", "mount_offset_walk"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"ProcessModel.{name} must be a positive number, got {value!r}")
@@ -86,15 +101,37 @@ class ProcessModel:
 
 @dataclass(frozen=True)
 class StateLayout:
-    """Where each quantity sits in the filter's state vector."""
+    """Where each quantity sits in the filter's state vector.
+
+    Blocks, in order: theta, dtheta, ddtheta (nv each); then, 3 per IMU each and only when
+    estimated, the gyro bias [rad/s], the accelerometer bias [m/s^2], the mounting rotation
+    (rotation vector of the IMU's true axes in its nominal axes, [rad]) and the mounting
+    offset (the IMU's true position minus its nominal one, in the parent joint frame, [m]).
+    """
 
     nv: int
     n_imu: int
     gyro_bias: bool
+    accel_bias: bool = False
+    mounting: bool = False
+
+    def _blocks(self) -> list[tuple[str, int]]:
+        names = []
+        if self.gyro_bias:
+            names.append("gyro_bias")
+        if self.accel_bias:
+            names.append("accel_bias")
+        if self.mounting:
+            names += ["mount_rotation", "mount_offset"]
+        start, out = 3 * self.nv, []
+        for name in names:
+            out.append((name, start))
+            start += 3 * self.n_imu
+        return out
 
     @property
     def size(self) -> int:
-        return 3 * self.nv + (3 * self.n_imu if self.gyro_bias else 0)
+        return 3 * self.nv + 3 * self.n_imu * len(self._blocks())
 
     @property
     def theta(self) -> slice:
@@ -108,9 +145,26 @@ class StateLayout:
     def ddtheta(self) -> slice:
         return slice(2 * self.nv, 3 * self.nv)
 
+    def block(self, name: str) -> slice:
+        """Slice of an optional block (``gyro_bias``, ``accel_bias``, ``mount_rotation``,
+        ``mount_offset``); an empty slice when it is not estimated."""
+        for block, start in self._blocks():
+            if block == name:
+                return slice(start, start + 3 * self.n_imu)
+        return slice(0, 0)
+
     @property
     def bias(self) -> slice:
-        return slice(3 * self.nv, self.size)
+        """The gyro-bias block."""
+        return self.block("gyro_bias")
+
+    def block_starts(self) -> np.ndarray:
+        """First index of gyro bias, accel bias, mounting rotation, mounting offset (-1: absent)."""
+        starts = dict(self._blocks())
+        return np.array(
+            [starts.get(n, -1) for n in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset")],
+            dtype=np.int64,
+        )
 
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
@@ -164,7 +218,16 @@ def transition(layout: StateLayout, process: ProcessModel, dt: float) -> tuple[n
     for a in range(3):
         for b in range(3):
             Q[a * nv + idx, b * nv + idx] = block[a, b]
-    if layout.gyro_bias:
-        b = np.arange(3 * nv, n)
-        Q[b, b] = process.gyro_bias_walk**2 * dt
+    walk = random_walk_variances(layout, process)
+    Q[np.arange(n), np.arange(n)] += walk * dt
     return F, Q
+
+
+def random_walk_variances(layout: StateLayout, process: ProcessModel) -> np.ndarray:
+    """Random-walk variance rate of every state [unit^2/s] (zero for the joint states)."""
+    walk = np.zeros(layout.size)
+    walk[layout.block("gyro_bias")] = process.gyro_bias_walk**2
+    walk[layout.block("accel_bias")] = process.accel_bias_walk**2
+    walk[layout.block("mount_rotation")] = process.mount_walk**2
+    walk[layout.block("mount_offset")] = process.mount_offset_walk**2
+    return walk

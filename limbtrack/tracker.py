@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 from enum import IntFlag
 
 import numpy as np
+import pinocchio as pin
 from scipy.stats import chi2
 
 from limbtrack.errors import FilterDivergence, LimbtrackError
@@ -35,7 +36,7 @@ from limbtrack.io import Recording
 from limbtrack.kernel import HEADING_DAMPING, HEADING_MAX_RATE, HEADING_RESIDUAL
 from limbtrack.limb import Limb
 from limbtrack.measurement import MeasurementModel, SensorNoise
-from limbtrack.process import ProcessModel, StateLayout, transition
+from limbtrack.process import ProcessModel, StateLayout, random_walk_variances, transition
 from limbtrack.startup import initial_state
 
 ENGINES = ("fast", "filterpy")
@@ -43,6 +44,9 @@ ENGINES = ("fast", "filterpy")
 DONE, RESTART, FAILED = 0, 1, 2
 # Per-channel NIS above this counts as this much in the running mean (one outlier moves it little).
 NIS_CAP = 1000.0
+#: Std of the zero-velocity pseudo-measurements at rest: rate [rad/s], acceleration [rad/s^2].
+ZUPT_RATE_STD = 0.005
+ZUPT_ACCEL_STD = 0.05
 
 
 class Flag(IntFlag):
@@ -55,6 +59,7 @@ class Flag(IntFlag):
     SATURATED = 8  #: a channel was at the sensor's range and was down-weighted
     REINITIALIZED = 16  #: the filter had diverged and was restarted here
     AT_LIMIT = 32  #: the estimate was held at a joint limit
+    REST = 64  #: the limb was at rest: zero-velocity update
 
 
 @dataclass(frozen=True)
@@ -65,6 +70,12 @@ class FilterSettings:
         noise: measurement noise per sample (:class:`~limbtrack.measurement.SensorNoise`).
         process: process model tuning (:class:`~limbtrack.process.ProcessModel`).
         gyro_bias: estimate a gyro bias per IMU axis (random walk).
+        accel_bias: estimate an accelerometer bias per IMU axis (random walk).
+        mounting: estimate each IMU's mounting rotation and offset on its segment (near
+            constant states with the priors of :class:`~limbtrack.process.ProcessModel`).
+        zupt: zero-velocity updates while the limb is at rest (every IMU's gyro, less its
+            bias estimate, below ``rest_gyro`` [rad/s] and accelerometer magnitude within
+            ``rest_accel`` [m/s^2] of g, for ``rest_duration`` [s]).
         joint_limits: respect the URDF joint limits (sigma points and mean).
         limit_margin: relax every limit by this much [rad] (0: the URDF's limits).
         engine: ``"fast"`` (compiled kernel) or ``"filterpy"`` (reference).
@@ -87,6 +98,12 @@ class FilterSettings:
     noise: SensorNoise = field(default_factory=SensorNoise)
     process: ProcessModel = field(default_factory=ProcessModel)
     gyro_bias: bool = True
+    accel_bias: bool = False
+    mounting: bool = False
+    zupt: bool = True
+    rest_gyro: float = 0.05
+    rest_accel: float = 0.4
+    rest_duration: float = 0.3
     joint_limits: bool = True
     limit_margin: float = 0.0
     engine: str = "fast"
@@ -129,8 +146,8 @@ class TrackerState:
         P: state covariance, shape (n, n).
         time: time of the last processed sample [s].
         samples: number of samples processed so far.
-        monitor: divergence monitor: consecutive rejected samples, mean NIS per channel
-            (about 1 s), seconds since the last restart.
+        monitor: consecutive rejected samples, mean NIS per channel (about 1 s), seconds
+            since the last restart, seconds the limb has been quiet (rest detection).
         restart_pending: the next sample must restart the filter.
     """
 
@@ -138,7 +155,7 @@ class TrackerState:
     P: np.ndarray
     time: float
     samples: int
-    monitor: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    monitor: np.ndarray = field(default_factory=lambda: np.zeros(4))
     restart_pending: bool = False
 
     def copy(self) -> TrackerState:
@@ -160,6 +177,10 @@ class Estimates:
         gyro_bias: estimated gyro bias [rad/s], shape (N, n_imu, 3), or None.
         flags: :class:`Flag` bits per row, shape (N,).
         nis: normalised innovation squared per row (NaN where no update), shape (N,).
+        sensors: estimated sensor states per row, by block name (``gyro_bias`` [rad/s],
+            ``accel_bias`` [m/s^2], ``mount_rotation`` [rad, rotation vector of the true
+            IMU axes in the nominal ones], ``mount_offset`` [m, in the parent joint frame]),
+            each shape (N, n_imu, 3); only the blocks that were estimated.
     """
 
     time: np.ndarray
@@ -172,6 +193,7 @@ class Estimates:
     gyro_bias: np.ndarray | None
     flags: np.ndarray
     nis: np.ndarray
+    sensors: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.time)
@@ -195,6 +217,7 @@ class Estimates:
             cat("gyro_bias") if first.gyro_bias is not None else None,
             cat("flags"),
             cat("nis"),
+            {k: np.concatenate([p.sensors[k] for p in parts]) for k in first.sensors},
         )
 
 
@@ -231,11 +254,17 @@ class _ReferenceEngine:
         out: dict,
         start: int,
         first_flags: int,
+        rest: np.ndarray,
     ) -> tuple[int, int]:
         """Filter samples start.. of a chunk; x, P and monitor are updated in place.
 
+        ``rest[k]`` marks samples at rest (zero-velocity update). With ``out["P"]`` present,
+        the predicted mean and covariance and the posterior covariance are recorded too.
+
         Returns (DONE, len(time)), (RESTART, k): restart before sample k, or (FAILED, k).
         """
+        record = "P" in out
+        nv = self._t.layout.nv
         t = self._t
         s = t.settings
         ukf = self.ukf
@@ -264,6 +293,8 @@ class _ReferenceEngine:
                     ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)
                 except np.linalg.LinAlgError:
                     return finish(FAILED, k)
+            if record:
+                out["xp"][k], out["Pp"][k] = ukf.x, ukf.P
             t_prev = float(time[k])
             z = Z[k]
             valid = np.isfinite(z)
@@ -291,11 +322,22 @@ class _ReferenceEngine:
                         t.undo_heading_change(x_prior, ukf.x, 0.5 * dt)
             else:
                 flags |= Flag.PREDICT_ONLY
+            if rest[k]:  # zero-velocity update, one scalar at a time (exact for a linear H)
+                flags |= Flag.REST
+                xs, Ps = ukf.x.copy(), ukf.P.copy()
+                for i in range(nv, 3 * nv):
+                    rv = t.zupt_var[0] if i < 2 * nv else t.zupt_var[1]
+                    gain = Ps[:, i] / (Ps[i, i] + rv)
+                    xs = xs - gain * xs[i]
+                    Ps = Ps - np.outer(gain, Ps[i, :])
+                ukf.x, ukf.P = xs, Ps
             ukf.P = 0.5 * (ukf.P + ukf.P.T)
             if t.clamp_mean(ukf.x):
                 flags |= Flag.AT_LIMIT
             out["x"][k] = ukf.x
             out["var"][k] = np.diag(ukf.P)
+            if record:
+                out["P"][k] = ukf.P
             out["flags"][k] = flags
             out["nis"][k] = nis
             if monitor[0] >= s.restart_after_rejects or (
@@ -329,7 +371,16 @@ class Tracker:
         self.limb = limb
         self.settings = settings or FilterSettings()
         self.h = MeasurementModel(limb)
-        self.layout = StateLayout(limb.nv, len(limb.imus), self.settings.gyro_bias)
+        s = self.settings
+        self.layout = StateLayout(limb.nv, len(limb.imus), s.gyro_bias, s.accel_bias, s.mounting)
+        #: Random-walk variance rate of every state [unit^2/s].
+        self.walk_var = random_walk_variances(self.layout, s.process)
+        #: Variances of the zero-velocity pseudo-measurements: rate [rad^2/s^2], accel.
+        self.zupt_var = np.array([ZUPT_RATE_STD**2, ZUPT_ACCEL_STD**2])
+        #: Record what the smoother needs (predicted and posterior covariances).
+        self.record = False
+        self.last_out: dict | None = None
+        self._rest_run = 0
         self.initial_pose = dict(initial_pose or {})
         for name, value in self.initial_pose.items():
             if name not in limb.joint_names:
@@ -375,9 +426,24 @@ class Tracker:
         theta = x[L.theta]
         if self.settings.joint_limits:
             theta = np.clip(theta, self._lower, self._upper)
-        z = self.h(theta, x[L.dtheta], x[L.ddtheta])
+        mr, mp = x[L.block("mount_rotation")], x[L.block("mount_offset")]
+        if mr.size or mp.size:
+            placements = []
+            for k, imu in enumerate(self.limb.imus):
+                R = imu.T_joint_imu.rotation
+                t = imu.T_joint_imu.translation
+                if mr.size:
+                    R = R @ pin.exp3(mr[3 * k : 3 * k + 3])
+                if mp.size:
+                    t = t + mp[3 * k : 3 * k + 3]
+                placements.append(pin.SE3(R, t))
+            z = self.h.with_placements(theta, x[L.dtheta], x[L.ddtheta], placements)
+        else:
+            z = self.h(theta, x[L.dtheta], x[L.ddtheta])
         if L.gyro_bias:
             z[self._gyro_idx] += x[L.bias]
+        if L.accel_bias:
+            z[self._gyro_idx + 3] += x[L.block("accel_bias")]
         return z
 
     def undo_heading_change(self, x_prior: np.ndarray, x_post: np.ndarray, half_dt: float = 0.0) -> None:
@@ -455,6 +521,7 @@ class Tracker:
                 "the tracker cannot start"
             )
         bias = previous[L.bias] if (previous is not None and L.gyro_bias) else None
+        # (the accelerometer bias and mounting are small next to the start-up fit's tolerance)
         if bias is not None:
             head = head.copy()
             head[:, self._gyro_idx] -= bias
@@ -476,19 +543,24 @@ class Tracker:
         var[L.dtheta] = dtheta_std**2
         var[L.ddtheta] = s.process.accel_std**2
         P = np.diag(var)
-        if L.gyro_bias:
-            if bias is not None and P_previous is not None:
-                x[L.bias] = bias
-                P[L.bias, L.bias] = P_previous[L.bias, L.bias] + np.eye(3 * len(self.limb.imus)) * 1e-6
-            else:
-                P[L.bias, L.bias] = np.eye(3 * len(self.limb.imus)) * s.process.gyro_bias_std**2
+        extra = slice(3 * L.nv, L.size)
+        if previous is not None and P_previous is not None:
+            # A restart keeps what was learnt about the sensors: biases and mounting.
+            x[extra] = previous[extra]
+            P[extra, extra] = P_previous[extra, extra]
+        else:
+            pm = s.process
+            for name, std in (("gyro_bias", pm.gyro_bias_std), ("accel_bias", pm.accel_bias_std),
+                              ("mount_rotation", pm.mount_std), ("mount_offset", pm.mount_offset_std)):
+                b = L.block(name)
+                P[b, b] = np.eye(b.stop - b.start) * std**2
         return x, P
 
     def initial(self, recording: Recording) -> TrackerState:
         """The state at the first sample, from its first readings (and ``initial_pose``)."""
         x, P = self._start_state(recording.measurements(self.limb.imu_names), recording.source,
                                  head_times=recording.time)
-        return TrackerState(x, P, math.nan, 0)
+        return TrackerState(x, P, math.nan, 0, np.zeros(4))
 
     # ------------------------------------------------------------------ running
     def reset(self) -> None:
@@ -514,20 +586,24 @@ class Tracker:
             "flags": np.zeros(n, dtype=np.int64),
             "nis": np.empty(n),
         }
+        if self.record:
+            m = self.layout.size
+            out.update(P=np.empty((n, m, m)), xp=np.empty((n, m)), Pp=np.empty((n, m, m)))
         first_flags = 0
         if self.state is None:
             x, P = self._start_state(Z, recording.source, head_times=time)
-            monitor, t_prev = np.zeros(3), None
+            monitor, t_prev = np.zeros(4), None
         else:
             st = self.state
             x, P, monitor, t_prev = st.x.copy(), st.P.copy(), st.monitor.copy(), st.time
             if st.restart_pending:
                 x, P = self._start_state(Z, recording.source, st.x, st.P, time)
-                monitor[:], t_prev, first_flags = 0.0, None, int(Flag.REINITIALIZED)
+                monitor[:3], t_prev, first_flags = 0.0, None, int(Flag.REINITIALIZED)
                 self.restarts.append((self.samples_done, "pending from the previous chunk"))
+        rest = self._rest_mask(Z, time, x, monitor, t_prev)
         k, last_restart, pending = 0, -1, False
         while True:
-            code, k = self._engine.run(x, P, monitor, t_prev, time, Z, out, k, first_flags)
+            code, k = self._engine.run(x, P, monitor, t_prev, time, Z, out, k, first_flags, rest)
             if code == DONE:
                 break
             reason = self._restart_reason(code, monitor, k, time, t_prev)
@@ -538,10 +614,39 @@ class Tracker:
                 pending = True
                 break
             x, P = self._start_state(Z[k:], recording.source, x, P, time[k:])
-            monitor[:], t_prev, first_flags, last_restart = 0.0, None, int(Flag.REINITIALIZED), k
+            monitor[:3], t_prev, first_flags, last_restart = 0.0, None, int(Flag.REINITIALIZED), k
         self.samples_done += n
+        self.last_out = out if self.record else None
         self.state = TrackerState(x, P, float(time[-1]), self.samples_done, monitor, pending)
         return self._estimates(recording.time, out)
+
+    def _rest_mask(self, Z: np.ndarray, time: np.ndarray, x: np.ndarray, monitor: np.ndarray,
+                   t_prev: float | None) -> np.ndarray:
+        """Samples at rest: every IMU quiet (gyro less bias, |accel| - g) for rest_duration.
+
+        The quiet time carries over chunks in ``monitor[3]`` [s].
+        """
+        s = self.settings
+        n = len(time)
+        if not s.zupt:
+            return np.zeros(n, dtype=np.bool_)
+        n_imu = len(self.limb.imus)
+        R = Z.reshape(n, n_imu, 6)
+        gyro = R[:, :, :3]
+        if self.layout.gyro_bias:
+            gyro = gyro - x[self.layout.bias].reshape(1, n_imu, 3)
+        g = float(np.linalg.norm(self.limb.gravity_world))
+        with np.errstate(invalid="ignore"):
+            quiet = (np.linalg.norm(gyro, axis=2) < s.rest_gyro).all(axis=1)
+            quiet &= (np.abs(np.linalg.norm(R[:, :, 3:], axis=2) - g) < s.rest_accel).all(axis=1)
+        dt = np.diff(time, prepend=time[0] if t_prev is None else t_prev)
+        rest = np.zeros(n, dtype=np.bool_)
+        run = float(monitor[3])
+        for k in range(n):
+            run = run + dt[k] if quiet[k] else 0.0
+            rest[k] = run >= s.rest_duration
+        monitor[3] = run
+        return rest
 
     def _restart_reason(self, code: int, monitor: np.ndarray, k: int, time: np.ndarray,
                         t_prev: float | None) -> str:
@@ -574,6 +679,11 @@ class Tracker:
             bias,
             out["flags"],
             out["nis"],
+            {
+                name: X[:, L.block(name)].reshape(len(time), -1, 3).copy()
+                for name in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset")
+                if L.block(name).stop > L.block(name).start
+            },
         )
 
     def with_settings(self, **changes: object) -> Tracker:

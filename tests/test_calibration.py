@@ -1,0 +1,108 @@
+"""Real-sensor effects: gyro bias, IMU mounting 5 deg off and 2 cm away, rest detection."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from conftest import rmse_deg
+from limbtrack.limb import ImuSite, Limb
+from limbtrack.measurement import SensorNoise
+from limbtrack.simulate import imu_readings, random_trajectory
+from limbtrack.tracker import FilterSettings, Flag, Tracker
+
+NOISE = SensorNoise(gyro=0.005, accel=0.03)
+
+
+def mis_mounted(nominal: Limb, seed: int, angle_deg: float = 5.0, offset_m: float = 0.02):
+    """The same limb with every IMU rotated angle_deg about a random axis and moved offset_m."""
+    rng = np.random.default_rng(seed)
+    sites, truth = {}, {}
+    for imu in nominal.imus:
+        axis = rng.normal(size=3)
+        rot = np.radians(angle_deg) * axis / np.linalg.norm(axis)
+        off = rng.normal(size=3)
+        off = offset_m * off / np.linalg.norm(off)
+        T = imu.T_joint_imu
+        R = T.rotation @ pin.exp3(rot)
+        parent = nominal.model.names[imu.parent_joint]
+        # the parent joint's child link carries the joint's frame
+        link = [f.name for f in nominal.model.frames if f.parentJoint == imu.parent_joint and f.type == pin.FrameType.BODY][0]
+        T_link = nominal.model.frames[nominal.model.getFrameId(link)].placement
+        T_link_imu = T_link.inverse() * pin.SE3(R, T.translation + off)
+        sites[imu.name] = ImuSite(link, tuple(T_link_imu.translation), tuple(pin.rpy.matrixToRpy(T_link_imu.rotation)))
+        truth[imu.name] = (rot, off, parent)
+    true_limb = Limb(nominal.urdf_path or "elbow_forearm", imus=sites, joints=nominal.joint_names)
+    return true_limb, truth
+
+
+CASES = {
+    "elbow_forearm": lambda: Limb("elbow_forearm", imus={"wrist": "wrist_imu"}),
+    "arm": lambda: Limb("arm", imus={"upper": "upper_arm_imu", "wrist": "wrist_imu"}),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_bias_and_mounting_error_are_estimated(name):
+    nominal = CASES[name]()
+    true_limb, true_mount = mis_mounted(nominal, seed=1)
+    truth = random_trajectory(true_limb, 60.0, 100.0, seed=2)
+    bias = np.random.default_rng(3).normal(0.0, 0.02, (len(nominal.imus), 3))
+    rec = imu_readings(true_limb, truth, NOISE, seed=4, gyro_bias=bias)
+    start = dict(zip(nominal.joint_names, truth.theta[0]))
+    plain = Tracker(nominal, FilterSettings(noise=NOISE), initial_pose=start).track(rec)
+    tracker = Tracker(nominal, FilterSettings(noise=NOISE, mounting=True), initial_pose=start)
+    est = tracker.track(rec)
+    after = 500  # the mounting is learnt over the first seconds of motion
+    rmse = dict(zip(nominal.joint_names, rmse_deg(est.angle, truth.theta, skip=after)))
+    print(name, "calibrated", rmse, "nominal only", rmse_deg(plain.angle, truth.theta, skip=after))
+    assert rmse.get("elbow_flexion", 0) <= 1.0
+    assert rmse.get("forearm_pronation", 0) <= 1.5
+    assert all(v <= 1.5 for v in rmse.values())
+    # Without calibration the same recording is tracked worse: the error is real.
+    assert rmse_deg(plain.angle, truth.theta, skip=after).max() > 2 * max(rmse.values())
+    # What was estimated: the mounting rotation to 1 deg, the offset to 5 mm, the bias.
+    for k, imu in enumerate(nominal.imus):
+        rot, off, _ = true_mount[imu.name]
+        assert np.degrees(np.linalg.norm(est.sensors["mount_rotation"][-1, k] - rot)) < 1.0
+        assert np.linalg.norm(est.sensors["mount_offset"][-1, k] - off) < 0.005
+        assert np.abs(est.sensors["gyro_bias"][-1, k] - bias[k]).max() < 0.005
+
+
+def test_fast_engine_equals_filterpy_with_every_sensor_state(elbow):
+    truth = random_trajectory(elbow, 4.0, 100.0, seed=5)
+    rec = imu_readings(elbow, truth, NOISE, seed=6, gyro_bias=np.full((1, 3), 0.01))
+    hold = np.arange(len(rec)) < 60  # at rest for the first 0.6 s: zero-velocity updates
+    from limbtrack.measurement import MeasurementModel
+
+    still = MeasurementModel(elbow)(truth.theta[60], np.zeros(2), np.zeros(2))
+    rec.gyro[hold] = 0.01 + np.random.default_rng(0).normal(0, 0.002, rec.gyro[hold].shape)
+    rec.accel[hold] = still[3:] + np.random.default_rng(1).normal(0, 0.03, rec.accel[hold].shape)
+    results = {}
+    for engine in ("filterpy", "fast"):
+        settings = FilterSettings(noise=NOISE, engine=engine, accel_bias=True, mounting=True)
+        results[engine] = Tracker(elbow, settings).track(rec)
+    ref, fast = results["filterpy"], results["fast"]
+    assert np.abs(fast.angle - ref.angle).max() < 1e-6
+    assert np.array_equal(fast.flags, ref.flags)
+    assert ref.flags[40] & Flag.REST and not ref.flags[200] & Flag.REST
+    for name in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset"):
+        assert np.abs(fast.sensors[name] - ref.sensors[name]).max() < 1e-6
+
+
+def test_rest_is_detected_and_zero_velocity_helps_the_bias(elbow):
+    """A still limb: the zero-velocity update pins the rates; the gyro then reads its bias."""
+    n = 1000
+    truth = random_trajectory(elbow, (n - 1) / 100.0, 100.0, seed=7)
+    truth.theta[:] = truth.theta[0]
+    truth.dtheta[:] = 0.0
+    truth.ddtheta[:] = 0.0
+    bias = np.array([[0.02, -0.015, 0.01]])
+    rec = imu_readings(elbow, truth, NOISE, seed=8, gyro_bias=bias)
+    est = Tracker(elbow, FilterSettings(noise=NOISE)).track(rec)
+    assert np.all(est.flags[100:] & Flag.REST)
+    assert not est.flags[0] & Flag.REST  # needs rest_duration of stillness first
+    assert np.abs(est.sensors["gyro_bias"][-1, 0] - bias[0]).max() < 0.003
+    off = Tracker(elbow, FilterSettings(noise=NOISE, zupt=False)).track(rec)
+    assert not np.any(off.flags & Flag.REST)
