@@ -1,7 +1,7 @@
 """The ``limbtrack`` command: thin argument parsing over the public API.
 
 Commands: ``demo`` (the paper's experiment), ``track`` (a recording CSV -> joint angles),
-``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
+``convert`` (vendor exports -> a recording CSV), ``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
 (the URDFs limbtrack can find by name). A user's mistake ends in one line on stderr,
 ``limbtrack: error: ...``, and exit status 1 (2 for malformed arguments); no traceback.
 """
@@ -130,9 +130,32 @@ def _build_parser() -> argparse.ArgumentParser:
     track.add_argument("--no-gyro-bias", action="store_true", help="do not estimate gyro biases")
     track.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
     track.add_argument("--limit-margin", type=float, default=0.0, metavar="RAD", help="relax every joint limit by RAD (default 0)")
+    track.add_argument("--smooth", action="store_true", help="Rauch-Tung-Striebel smoothing (offline: each estimate also uses later samples)")
+    track.add_argument("--calibrate-mounting", action="store_true", help="estimate each IMU's mounting rotation and offset on its segment (best with --initial)")
+    track.add_argument("--accel-bias", action="store_true", help="also estimate accelerometer biases")
+    track.add_argument("--no-zupt", action="store_true", help="no zero-velocity updates while the limb is at rest")
+    track.add_argument("--gyro-unit", choices=("rad/s", "deg/s"), default="rad/s", help="unit of the gyro columns (default rad/s)")
+    track.add_argument("--accel-unit", choices=("m/s2", "g"), default="m/s2", help="unit of the accelerometer columns (default m/s2)")
+    track.add_argument("--gyro-range", type=_positive, metavar="RAD_S", help="gyro full-scale range [rad/s]: readings there are saturated (default: detect flat tops)")
+    track.add_argument("--accel-range", type=_positive, metavar="M_S2", help="accelerometer full-scale range [m/s^2]")
+    track.add_argument("--no-unit-check", action="store_true", help="do not refuse readings that look like deg/s or g")
     track.add_argument("--height", type=_positive, metavar="M", help="scale the model to a subject of this body height [m] (shipped models are built for 1.75 m)")
     track.add_argument("--segment", action="append", metavar="LINK=M", help="scale one segment to its measured length [m] (repeatable; see limbtrack.scaling)")
     track.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar (default: on a terminal)")
+
+    convert = sub.add_parser(
+        "convert",
+        help="vendor IMU exports (Xsens, APDM, OpenAXES) -> a recording CSV",
+        description="Convert vendor exports into limbtrack's recording CSV. xsens: one MT Manager "
+        ".txt per IMU (--names gives one IMU name per file); apdm: one CSV with every sensor "
+        "(--names LABEL or LABEL=NAME selects and renames sensors); openaxes: one synced_imu CSV "
+        "per IMU. Units are converted to rad/s and m/s^2 from the files' own unit labels.",
+    )
+    convert.add_argument("kind", choices=("xsens", "apdm", "openaxes"))
+    convert.add_argument("sources", nargs="+", metavar="FILE")
+    convert.add_argument("--out", required=True, metavar="RECORDING.csv")
+    convert.add_argument("--names", metavar="N1,N2,...", help="IMU names (see above)")
+    convert.add_argument("--rate", type=_positive, metavar="HZ", help="sample rate when the files do not state it")
 
     inspect = sub.add_parser("inspect", help="list a URDF's movable joints and frames",
                              description="List the movable joints (type, limits) and the frames of a URDF, "
@@ -162,7 +185,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_track(args: argparse.Namespace) -> int:
     from limbtrack.limb import Limb
     from limbtrack.measurement import SensorNoise
-    from limbtrack.pipeline import track_file
+    from limbtrack.pipeline import InputOptions, track_file
     from limbtrack.tracker import FilterSettings, Tracker
 
     recording, out = Path(args.recording), Path(args.out)
@@ -191,6 +214,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
         noise=noise,
         engine=args.engine,
         gyro_bias=not args.no_gyro_bias,
+        accel_bias=args.accel_bias,
+        mounting=args.calibrate_mounting,
+        zupt=not args.no_zupt,
         joint_limits=not args.no_joint_limits,
         limit_margin=args.limit_margin,
     )
@@ -199,7 +225,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
     for line in _observability_warnings(tracker, initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
     out.parent.mkdir(parents=True, exist_ok=True)
-    report = track_file(tracker, recording, out, progress=args.progress)
+    options = InputOptions(args.gyro_unit, args.accel_unit, args.gyro_range, args.accel_range,
+                           check_units=not args.no_unit_check)
+    report = track_file(tracker, recording, out, progress=args.progress, options=options, smooth=args.smooth)
     print("\n".join(report.lines()))
     return 0
 
@@ -215,6 +243,15 @@ def _observability_warnings(tracker: Tracker, initial: dict[str, float] | None) 
             continue  # the starting pose fixes it; the gyros carry it from there
         out.append(message)
     return out
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from limbtrack.vendors import convert_to_csv
+
+    names = [n.strip() for n in args.names.split(",")] if args.names else None
+    rec = convert_to_csv(args.kind, args.sources, args.out, names=names, rate_hz=args.rate)
+    print(f"wrote {len(rec)} rows, IMUs {', '.join(rec.imu_names)}, {rec.rate_hz:.1f} Hz, to {args.out}")
+    return 0
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
@@ -253,7 +290,13 @@ def _cmd_models(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"demo": _cmd_demo, "track": _cmd_track, "inspect": _cmd_inspect, "models": _cmd_models}
+COMMANDS = {
+    "demo": _cmd_demo,
+    "track": _cmd_track,
+    "convert": _cmd_convert,
+    "inspect": _cmd_inspect,
+    "models": _cmd_models,
+}
 
 
 def _merge_negative_values(argv: list[str]) -> list[str]:

@@ -82,12 +82,12 @@ class Recording:
         return both.reshape(len(self), 6 * len(idx))
 
     def slice(self, start: int, stop: int) -> Recording:
-        """Rows start:stop as a new recording."""
+        """Rows start:stop as a new recording (a copy: changing it leaves this one as is)."""
         return Recording(
-            self.time[start:stop],
+            self.time[start:stop].copy(),
             list(self.imu_names),
-            self.gyro[start:stop],
-            self.accel[start:stop],
+            self.gyro[start:stop].copy(),
+            self.accel[start:stop].copy(),
             self.source,
             self.first_row + start,
         )

@@ -30,6 +30,9 @@ class TrackReport:
         flag_counts: flag name -> number of rows carrying it.
         gyro_bias: final gyro bias estimate per IMU [rad/s] (None if not estimated).
         out: the estimates file.
+        sensors: final estimates of every sensor state block (gyro_bias [rad/s], accel_bias
+            [m/s^2], mount_rotation [rad], mount_offset [m]) per IMU.
+        restarts: (row, reason) of every filter restart.
     """
 
     rows: int = 0
@@ -38,6 +41,8 @@ class TrackReport:
     flag_counts: dict[str, int] = field(default_factory=dict)
     gyro_bias: dict[str, list[float]] | None = None
     out: Path | None = None
+    sensors: dict[str, dict[str, list[float]]] = field(default_factory=dict)
+    restarts: list[tuple[int, str]] = field(default_factory=list)
 
     @property
     def realtime_factor(self) -> float:
@@ -53,11 +58,15 @@ class TrackReport:
         for name, count in self.flag_counts.items():
             if count:
                 out.append(f"  {count} rows flagged {name}")
-        if self.gyro_bias:
-            for imu, b in self.gyro_bias.items():
-                out.append(
-                    f"  gyro bias {imu}: " + ", ".join(f"{v:+.4f}" for v in b) + " rad/s (x, y, z)"
-                )
+        units = {"gyro_bias": ("gyro bias", "rad/s", 1.0), "accel_bias": ("accel bias", "m/s^2", 1.0),
+                 "mount_rotation": ("mounting rotation", "deg", 180 / np.pi),
+                 "mount_offset": ("mounting offset", "mm", 1000.0)}
+        for block, per_imu in self.sensors.items():
+            label, unit, scale = units[block]
+            for imu, v in per_imu.items():
+                out.append(f"  {label} {imu}: " + ", ".join(f"{scale * c:+.4f}" for c in v) + f" {unit} (x, y, z)")
+        for row, reason in self.restarts:
+            out.append(f"  filter restarted at row {row + 1}: {reason}")
         return out
 
 
@@ -91,6 +100,29 @@ class _Progress:
             sys.stderr.write("\n")
 
 
+@dataclass(frozen=True)
+class InputOptions:
+    """How to read the recording's numbers.
+
+    Attributes:
+        gyro_unit: ``"rad/s"`` or ``"deg/s"``.
+        accel_unit: ``"m/s2"`` or ``"g"``.
+        gyro_range, accel_range: the sensors' full-scale range [rad/s], [m/s^2] (None:
+            detect clipped flat tops instead).
+        check_units: refuse readings that look like deg/s or g (see :mod:`limbtrack.checks`).
+    """
+
+    gyro_unit: str = "rad/s"
+    accel_unit: str = "m/s2"
+    gyro_range: float | None = None
+    accel_range: float | None = None
+    check_units: bool = True
+
+
+#: Memory budget of the smoother's covariances per chunk [bytes].
+SMOOTHER_BYTES = 200e6
+
+
 def track_file(
     tracker: Tracker,
     recording: str | Path,
@@ -98,6 +130,8 @@ def track_file(
     chunk_rows: int = 20000,
     progress: bool | None = None,
     on_chunk: Callable[[int], None] | None = None,
+    options: InputOptions | None = None,
+    smooth: bool = False,
 ) -> TrackReport:
     """Track a recording CSV into an estimates CSV, chunk by chunk.
 
@@ -108,23 +142,45 @@ def track_file(
         chunk_rows: rows per chunk (memory is proportional to it, not to the file).
         progress: show a progress bar (default: when stderr is a terminal).
         on_chunk: called with the number of rows done after each chunk.
+        options: units and sensor ranges of the recording (:class:`InputOptions`).
+        smooth: Rauch-Tung-Striebel smoothing within each chunk (chunks shrink so that the
+            covariances fit in :data:`SMOOTHER_BYTES`).
 
     Returns:
         A :class:`TrackReport`.
+
+    Raises:
+        RecordingError: a malformed recording; rows estimated before the bad row are
+            already written.
     """
+    from limbtrack.checks import check_units, convert_units, saturation_mask
+
+    opts = options or InputOptions()
     start = _time.perf_counter()
     tracker.reset()
+    if smooth:
+        n = tracker.layout.size
+        chunk_rows = max(1000, min(chunk_rows, int(SMOOTHER_BYTES / (16 * n * n))))
     report = TrackReport(out=Path(out))
     counts = dict.fromkeys((f.name for f in Flag if f.value), 0)
     chunks = iter_recording_csv(recording, tracker.limb.imu_names, chunk_rows)
     first = next(chunks)  # validates the file before the output is created
+    convert_units(first, opts.gyro_unit, opts.accel_unit)
+    if opts.check_units:
+        check_units(first, float(np.linalg.norm(tracker.limb.gravity_world)))
     bar = _Progress(_estimate_rows(Path(recording)), progress)
     t0 = float(first.time[0])
     t_last = t0
     with EstimatesWriter(out, tracker.limb.joint_names) as writer:
         chunk: Recording | None = first
         while chunk is not None:
-            est = tracker.process(chunk)
+            saturated = saturation_mask(chunk, opts.gyro_range, opts.accel_range)
+            sat_rows = saturated.any(axis=(1, 2))
+            if sat_rows.any():  # left out of the update: a clipped reading is not a reading
+                chunk.gyro[saturated[:, :, :3]] = np.nan
+                chunk.accel[saturated[:, :, 3:]] = np.nan
+            est = tracker.process(chunk, smooth=smooth)
+            est.flags[sat_rows] |= int(Flag.SATURATED)
             writer.write(est.time, est.angle, est.angle_std, est.flags)
             for f in Flag:
                 if f.value:
@@ -135,11 +191,19 @@ def track_file(
                 on_chunk(writer.rows)
             bar.update(writer.rows / bar.total, writer.rows)
             chunk = next(chunks, None)
+            if chunk is not None:
+                convert_units(chunk, opts.gyro_unit, opts.accel_unit)
     bar.close()
     report.flag_counts = counts
     report.duration = t_last - t0
     report.seconds = _time.perf_counter() - start
-    if tracker.state is not None and tracker.layout.gyro_bias:
-        b = tracker.state.x[tracker.layout.bias].reshape(-1, 3)
-        report.gyro_bias = {name: [float(v) for v in b[i]] for i, name in enumerate(tracker.limb.imu_names)}
+    report.restarts = list(tracker.restarts)
+    if tracker.state is not None:
+        L, x = tracker.layout, tracker.state.x
+        names = tracker.limb.imu_names
+        for block in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset"):
+            values = x[L.block(block)].reshape(-1, 3) if L.block(block).stop > L.block(block).start else None
+            if values is not None:
+                report.sensors[block] = {n: [float(v) for v in values[i]] for i, n in enumerate(names)}
+        report.gyro_bias = report.sensors.get("gyro_bias")
     return report

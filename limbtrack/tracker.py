@@ -569,12 +569,45 @@ class Tracker:
         self.samples_done = 0
         self.restarts = []
 
-    def process(self, recording: Recording) -> Estimates:
+    def process(self, recording: Recording, smooth: bool = False) -> Estimates:
         """Filter the next chunk of a recording (stateful: chunks continue each other).
 
         Restarts (after a long gap, a run of rejected samples, or divergence) are flagged
         :attr:`Flag.REINITIALIZED` and listed in :attr:`restarts`.
+
+        Args:
+            recording: the next samples.
+            smooth: return Rauch-Tung-Striebel smoothed estimates of this chunk (each uses
+                the chunk's later samples too; the filter itself continues unchanged).
+                Memory grows as rows x states^2 for the chunk.
         """
+        record_before = self.record
+        self.record = record_before or smooth
+        try:
+            estimates = self._process(recording)
+        finally:
+            self.record = record_before
+        if smooth:
+            from limbtrack.smoother import rts_smooth
+
+            out = self.last_out
+            assert out is not None
+            xs, Ps = rts_smooth(recording.time, out["x"], out["P"], out["xp"], out["Pp"], out["flags"],
+                                self.layout, self.settings.process)
+            self.clamp_many(xs)
+            smoothed = {**out, "x": xs, "var": np.diagonal(Ps, axis1=1, axis2=2)}
+            estimates = self._estimates(recording.time, smoothed)
+            if not record_before:
+                self.last_out = None
+        return estimates
+
+    def clamp_many(self, X: np.ndarray) -> None:
+        """Clamp the angles of many states (N, n) to the joint limits in place."""
+        if self.settings.joint_limits:
+            L = self.layout
+            X[:, L.theta] = np.clip(X[:, L.theta], self._lower, self._upper)
+
+    def _process(self, recording: Recording) -> Estimates:
         n = len(recording)
         if n == 0:
             raise LimbtrackError(f"{recording.source}: no samples to track")
@@ -658,10 +691,10 @@ class Tracker:
             return f"mean NIS per channel {monitor[1]:.1f} > {self.divergence_nis:g} (diverging)"
         return f"time gap before t = {time[k]:.3f} s longer than max_gap = {self.settings.max_gap} s"
 
-    def track(self, recording: Recording) -> Estimates:
-        """Filter a whole recording from its first sample."""
+    def track(self, recording: Recording, smooth: bool = False) -> Estimates:
+        """Filter (or, with ``smooth``, filter and smooth) a whole recording from its start."""
         self.reset()
-        return self.process(recording)
+        return self.process(recording, smooth=smooth)
 
     def _estimates(self, time: np.ndarray, out: dict) -> Estimates:
         L = self.layout

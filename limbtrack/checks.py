@@ -1,0 +1,103 @@
+"""Checks on recordings before tracking: units, and saturated samples.
+
+The most common mistakes with real IMU exports are units: a gyroscope in deg/s read as
+rad/s (every rate 57 times too large), an accelerometer in g read as m/s^2 (gravity reads
+1.0). :func:`check_units` detects both from the data and names the fix; :func:`convert_units`
+applies it. Saturated samples — a channel pinned at the sensor's range — are found by the
+range when it is known, else by a flat top at the channel's extreme; they are left out of
+the update and flagged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from limbtrack.errors import RecordingError
+from limbtrack.io import Recording
+
+DEG = np.pi / 180.0
+G0 = 9.80665  # [m/s^2]
+GYRO_UNITS = {"rad/s": 1.0, "deg/s": DEG}
+ACCEL_UNITS = {"m/s2": 1.0, "m/s^2": 1.0, "g": G0}
+#: A gyro whose 99th-percentile rate exceeds this is taken to be in deg/s [rad/s] (human
+#: limbs rarely pass 20 rad/s; 35 rad/s is 2000 deg/s, the range of most MEMS gyros).
+MAX_PLAUSIBLE_RATE = 35.0
+
+
+def convert_units(recording: Recording, gyro_unit: str = "rad/s", accel_unit: str = "m/s2") -> Recording:
+    """The recording in SI units (rad/s, m/s^2) from the given units, in place.
+
+    Raises:
+        RecordingError: for an unknown unit, naming the valid ones.
+    """
+    if gyro_unit not in GYRO_UNITS:
+        raise RecordingError(f"unknown gyro unit {gyro_unit!r}; valid: {', '.join(GYRO_UNITS)}")
+    if accel_unit not in ACCEL_UNITS:
+        raise RecordingError(f"unknown accelerometer unit {accel_unit!r}; valid: {', '.join(ACCEL_UNITS)}")
+    recording.gyro *= GYRO_UNITS[gyro_unit]
+    recording.accel *= ACCEL_UNITS[accel_unit]
+    return recording
+
+
+def check_units(recording: Recording, gravity: float = 9.81) -> None:
+    """Raise if the readings look like deg/s or g rather than rad/s and m/s^2.
+
+    Raises:
+        RecordingError: naming the IMU, what was seen and the fix (``--gyro-unit deg/s`` or
+            ``--accel-unit g``).
+    """
+    for k, name in enumerate(recording.imu_names):
+        acc = np.linalg.norm(recording.accel[:, k], axis=1)
+        acc = acc[np.isfinite(acc)]
+        if acc.size and 0.3 * gravity / G0 < np.median(acc) < 3.0 * gravity / G0:
+            raise RecordingError(
+                f"{recording.source}: IMU {name!r} accelerometer magnitude has median "
+                f"{np.median(acc):.2f}; at about 1 it is in g, not m/s^2. Convert it or pass "
+                "--accel-unit g (API: limbtrack.checks.convert_units)"
+            )
+        rate = np.linalg.norm(recording.gyro[:, k], axis=1)
+        rate = rate[np.isfinite(rate)]
+        if rate.size and np.percentile(rate, 99) > MAX_PLAUSIBLE_RATE:
+            raise RecordingError(
+                f"{recording.source}: IMU {name!r} gyro reaches {np.percentile(rate, 99):.0f} "
+                f"(99th percentile), beyond {MAX_PLAUSIBLE_RATE:g} rad/s; it is probably in deg/s. "
+                "Convert it or pass --gyro-unit deg/s (API: limbtrack.checks.convert_units)"
+            )
+
+
+def saturation_mask(
+    recording: Recording,
+    gyro_range: float | None = None,
+    accel_range: float | None = None,
+    flat_run: int = 3,
+) -> np.ndarray:
+    """Channels at the sensor's range, shape (N, n_imu, 6) of bool ([gyro xyz, accel xyz]).
+
+    With a range [rad/s, m/s^2], a channel is saturated at 99.5 % of it or beyond. Without,
+    a channel is saturated where it sits at its own largest magnitude for ``flat_run`` or more
+    samples in a row, above a level no human limb reaches unsaturated-free (gyro 10 rad/s,
+    accelerometer 4 g): the flat top of a clipped signal.
+    """
+    data = np.concatenate([recording.gyro, recording.accel], axis=2)
+    mask = np.zeros(data.shape, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        for block, rng, level in ((slice(0, 3), gyro_range, 10.0), (slice(3, 6), accel_range, 4 * G0)):
+            values = np.abs(data[:, :, block])
+            if rng is not None:
+                mask[:, :, block] = values >= 0.995 * rng
+                continue
+            peak = np.nanmax(np.where(np.isfinite(values), values, -np.inf), axis=0)
+            at_peak = (values == peak) & (peak > level)
+            if not at_peak.any():
+                continue
+            # keep runs of at least flat_run samples
+            run = np.zeros(at_peak.shape[1:], dtype=int)
+            runs = np.zeros(at_peak.shape, dtype=int)
+            for i in range(len(at_peak)):
+                run = np.where(at_peak[i], run + 1, 0)
+                runs[i] = run
+            keep = runs >= flat_run
+            for i in range(len(at_peak) - 2, -1, -1):
+                keep[i] |= at_peak[i] & keep[i + 1]
+            mask[:, :, block] = keep
+    return mask

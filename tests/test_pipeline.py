@@ -1,0 +1,187 @@
+"""File in, file out: units, saturation, gaps, bad rows, interrupted runs, bounded memory."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, rmse_deg
+from limbtrack.errors import RecordingError, TimeStampError
+from limbtrack.io import read_estimates_csv
+from limbtrack.measurement import SensorNoise
+from limbtrack.pipeline import InputOptions, track_file
+from limbtrack.simulate import imu_readings, random_trajectory
+from limbtrack.tracker import FilterSettings, Flag, Tracker
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "limbtrack", *map(str, args)], capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def truth_and_csv(tmp_path_factory, elbow):
+    truth = random_trajectory(elbow, 20.0, 100.0, seed=41)
+    rec = imu_readings(elbow, truth, SensorNoise(0.01, 0.05), seed=42)
+    path = tmp_path_factory.mktemp("p") / "rec.csv"
+    rec.to_csv(path)
+    return truth, rec, path
+
+
+def _angles(path):
+    cols = read_estimates_csv(path)
+    return cols, np.column_stack([cols["elbow_flexion"], cols["forearm_pronation"]])
+
+
+def test_gyro_in_degrees_is_refused_with_the_fix_and_accepted_with_it(tmp_path, truth_and_csv):
+    truth, rec, _ = truth_and_csv
+    deg = rec.slice(0, len(rec))
+    deg.gyro = np.degrees(deg.gyro)
+    deg.to_csv(tmp_path / "deg.csv")
+    res = _run("track", tmp_path / "deg.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", tmp_path / "e.csv")
+    assert res.returncode == 1 and "probably in deg/s" in res.stderr and "--gyro-unit deg/s" in res.stderr
+    res = _run("track", tmp_path / "deg.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--gyro-unit", "deg/s", "--out", tmp_path / "e.csv")
+    assert res.returncode == 0, res.stderr
+    assert np.all(rmse_deg(_angles(tmp_path / "e.csv")[1], truth.theta, skip=100) < 0.5)
+
+
+def test_accelerometer_in_g_is_refused_with_the_fix(tmp_path, truth_and_csv):
+    _, rec, _ = truth_and_csv
+    g = rec.slice(0, len(rec))
+    g.accel = g.accel / 9.80665
+    g.to_csv(tmp_path / "g.csv")
+    res = _run("track", tmp_path / "g.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", tmp_path / "e.csv")
+    assert res.returncode == 1 and "it is in g, not m/s^2" in res.stderr and "--accel-unit g" in res.stderr
+    res = _run("track", tmp_path / "g.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--accel-unit", "g", "--out", tmp_path / "e.csv")
+    assert res.returncode == 0, res.stderr
+
+
+def test_missing_rows_are_written_and_flagged(tmp_path, elbow, truth_and_csv):
+    truth, rec, _ = truth_and_csv
+    bad = rec.slice(0, len(rec))
+    bad.gyro[500:520] = np.nan
+    bad.accel[500:520] = np.nan
+    bad.to_csv(tmp_path / "nan.csv")
+    report = track_file(Tracker(elbow), tmp_path / "nan.csv", tmp_path / "e.csv")
+    cols, angle = _angles(tmp_path / "e.csv")
+    assert len(cols["time"]) == len(rec) == report.rows
+    flags = cols["flags"].astype(int)
+    assert np.all(flags[500:520] & Flag.PREDICT_ONLY) and not np.any(flags[600:700] & Flag.PREDICT_ONLY)
+    assert report.flag_counts["PREDICT_ONLY"] == 20
+    assert np.all(np.isfinite(angle)) and np.all(rmse_deg(angle, truth.theta, skip=100) < 1.0)
+
+
+def test_saturated_samples_are_flagged_and_left_out(tmp_path, elbow, truth_and_csv):
+    truth, rec, _ = truth_and_csv
+    clipped = rec.slice(0, len(rec))
+    limit = 0.6 * np.abs(clipped.gyro).max()
+    clipped.gyro = np.clip(clipped.gyro, -limit, limit)
+    clipped.to_csv(tmp_path / "sat.csv")
+    plain = track_file(Tracker(elbow), tmp_path / "sat.csv", tmp_path / "plain.csv", options=InputOptions(check_units=True))
+    ranged = track_file(Tracker(elbow), tmp_path / "sat.csv", tmp_path / "ranged.csv", options=InputOptions(gyro_range=limit))
+    assert ranged.flag_counts["SATURATED"] > 0 and plain.flag_counts["SATURATED"] == 0
+    err_plain = rmse_deg(_angles(tmp_path / "plain.csv")[1], truth.theta, skip=100)
+    err_ranged = rmse_deg(_angles(tmp_path / "ranged.csv")[1], truth.theta, skip=100)
+    assert err_ranged.max() < err_plain.max()
+    assert err_ranged.max() < 1.0
+
+
+def test_bad_time_stamp_names_the_row_and_keeps_earlier_rows(tmp_path, elbow, truth_and_csv):
+    _, rec, _ = truth_and_csv
+    bad = rec.slice(0, len(rec))
+    bad.time[1500] = bad.time[1499]
+    bad.to_csv(tmp_path / "dup.csv")
+    with pytest.raises(TimeStampError, match="data row 1501 has time"):
+        track_file(Tracker(elbow), tmp_path / "dup.csv", tmp_path / "e.csv", chunk_rows=1000)
+    cols, _ = _angles(tmp_path / "e.csv")
+    assert len(cols["time"]) == 1000  # the first chunk was written before the bad row was met
+    res = _run("track", tmp_path / "dup.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", tmp_path / "e2.csv")
+    assert res.returncode == 1 and "data row 1501" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_outlier_is_rejected_by_the_gate(tmp_path, elbow, truth_and_csv):
+    truth, rec, _ = truth_and_csv
+    spiky = rec.slice(0, len(rec))
+    spiky.accel[[300, 900, 1400], 0, 1] += 60.0
+    est = Tracker(elbow).track(spiky)
+    assert all(est.flags[k] & Flag.OUTLIER for k in (300, 900, 1400))
+    assert np.count_nonzero(est.flags & Flag.OUTLIER) <= 6
+    assert np.all(rmse_deg(est.angle, truth.theta, skip=100) < 0.5)
+
+
+def test_divergence_is_detected_restarted_and_reported(tmp_path, elbow, truth_and_csv):
+    """Readings of another motion spliced in, jumping 70 deg: the filter restarts, not locks out."""
+    truth, rec, _ = truth_and_csv
+    assert truth.theta[1000, 0] < 0.0
+    other_truth = random_trajectory(elbow, 10.0, 100.0, seed=77, start={"elbow_flexion": 0.7, "forearm_pronation": 1.1})
+    other = imu_readings(elbow, other_truth, SensorNoise(0.01, 0.05), seed=78)
+    spliced = rec.slice(0, len(rec))
+    spliced.gyro[1000:] = other.gyro[: len(rec) - 1000]
+    spliced.accel[1000:] = other.accel[: len(rec) - 1000]
+    spliced.to_csv(tmp_path / "splice.csv")
+    report = track_file(Tracker(elbow), tmp_path / "splice.csv", tmp_path / "e.csv")
+    assert report.restarts and 1000 <= report.restarts[0][0] < 1100
+    assert "diverging" in report.restarts[0][1]
+    assert any("filter restarted at row" in line for line in report.lines())
+    cols, angle = _angles(tmp_path / "e.csv")
+    assert cols["flags"].astype(int)[report.restarts[0][0]] & Flag.REINITIALIZED
+    assert np.all(rmse_deg(angle[1300:], other_truth.theta[300 : len(rec) - 1000]) < 1.0)
+
+
+def test_smoothing_lowers_the_error(tmp_path, elbow):
+    noise = SensorNoise(0.05, 0.3)
+    truth = random_trajectory(elbow, 30.0, 100.0, seed=51)
+    rec = imu_readings(elbow, truth, noise, seed=52)
+    rec.to_csv(tmp_path / "noisy.csv")
+    settings = FilterSettings(noise=noise)
+    track_file(Tracker(elbow, settings), tmp_path / "noisy.csv", tmp_path / "f.csv")
+    track_file(Tracker(elbow, settings), tmp_path / "noisy.csv", tmp_path / "s.csv", smooth=True)
+    filtered = rmse_deg(_angles(tmp_path / "f.csv")[1], truth.theta, skip=100)
+    smoothed = rmse_deg(_angles(tmp_path / "s.csv")[1], truth.theta, skip=100)
+    print("filtered", filtered, "smoothed", smoothed)
+    assert np.all(smoothed < 0.9 * filtered)
+
+
+def test_interrupted_run_leaves_a_valid_partial_file(tmp_path, elbow):
+    truth = random_trajectory(elbow, 600.0, 100.0, seed=61)
+    imu_readings(elbow, truth, SensorNoise(0.01, 0.05), seed=62).to_csv(tmp_path / "long.csv")
+    out = tmp_path / "partial.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "limbtrack", "track", str(tmp_path / "long.csv"), "--urdf", "elbow_forearm",
+         "--imu", "wrist=wrist_imu", "--engine", "filterpy", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and (not out.exists() or out.stat().st_size < 200_000):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "rows written so far are kept" in err
+    cols = read_estimates_csv(out)
+    rows = len(cols["time"])
+    assert 0 < rows < len(truth.time) and rows % 20000 == 0
+    assert np.all(np.isfinite(cols["elbow_flexion"]))
+
+
+def test_streaming_memory_does_not_grow_with_the_recording(tmp_path, elbow):
+    """Peak traced memory of a 4x longer recording stays within 25 % of the short one's."""
+    truth = random_trajectory(elbow, 2000.0, 100.0, seed=71)
+    rec = imu_readings(elbow, truth, SensorNoise(0.01, 0.05), seed=72)
+    rec.slice(0, 50_000).to_csv(tmp_path / "short.csv")
+    rec.to_csv(tmp_path / "long.csv")
+    del rec, truth
+    peaks = []
+    for name in ("short.csv", "long.csv"):
+        tracker = Tracker(elbow)
+        tracemalloc.start()
+        track_file(tracker, tmp_path / name, tmp_path / "e.csv", chunk_rows=10_000)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    print("peak traced memory [MB]: short", peaks[0] / 1e6, "long (4x)", peaks[1] / 1e6)
+    assert peaks[1] < 1.25 * peaks[0]
