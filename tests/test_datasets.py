@@ -293,3 +293,31 @@ def test_tracking_with_nominal_mounting_and_identity_fails(trial):
     rmse, restarts = track(trial, "nominal")
     assert rmse < NOMINAL_RMSE_BOUND_DEG[trial.name] and restarts == 0
     assert track(trial, "identity")[0] > 10.0  # the mounting matters: a 90 deg error ruins it
+
+
+def track_calibrated(trial: OpenAxesTrial, **settings_kw) -> tuple[float, np.ndarray]:
+    """wrist_1_joint RMSE [deg] with in-filter mounting calibration from the nominal mounting."""
+    limb = openaxes_limb("nominal")
+    settings = FilterSettings(noise=SensorNoise(gyro=0.02, accel=1.0), gyro_bias=False, mounting=True, **settings_kw)
+    tracker = Tracker(limb, settings, initial_pose={j: START_POSE[j] for j in limb.joint_names})
+    est = tracker.track(trial.scaled_recording())
+    truth = trial.truth_for(limb)
+    i = limb.joint_names.index("wrist_1_joint")
+    rmse = float(np.degrees(np.sqrt(np.mean((est.angle[:, i] - truth[:, i]) ** 2))))
+    return rmse, est.sensors["mount_rotation"][-1]
+
+
+# Measured (in-filter calibration from the nominal mounting): 0.35 deg (circle-100),
+# 0.42 deg (circle-250); the smoother lowers it further. Bound: 0.6 deg.
+CALIBRATED_RMSE_BOUND_DEG = 0.6
+
+
+@pytest.mark.slow
+def test_tracking_with_in_filter_mounting_calibration(trial):
+    rmse, mount = track_calibrated(trial)
+    nominal, _ = track(trial, "nominal")
+    print(trial.name, "calibrated", rmse, "nominal", nominal, "mount [deg]", np.degrees(mount))
+    assert rmse < CALIBRATED_RMSE_BOUND_DEG
+    assert rmse < nominal
+    # the estimated correction is of the size the ground truth shows (about 1 deg)
+    assert np.all(np.degrees(np.linalg.norm(mount, axis=1)) < 3.0)
