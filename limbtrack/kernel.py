@@ -398,6 +398,7 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
     wc0 = wm0 + 1.0 - alpha_s * alpha_s + beta_s
     wi = 0.5 / (n + lam)
     sig = np.empty((n_sig, n))
+    Xd = np.empty((n_sig, n))
     hs = np.empty((n_sig, m))
     zfull = np.empty(m)
     L = np.empty((n, n))
@@ -523,19 +524,24 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
                 for s_ in range(1, n_sig):
                     acc_ += wi * hs[s_, i]
                 zp[i] = acc_
-            for a in range(mv):
-                for b in range(mv):
-                    S[a, b] = 0.0
-                for r in range(n):
-                    Pxz[r, a] = 0.0
+            # S = sum_s wc_s dh_s dh_s^T and Pxz = sum_s wc_s dx_s dh_s^T, as BLAS products
+            Hd = np.empty((n_sig, mv))
+            HdW = np.empty((n_sig, mv))
             for s_ in range(n_sig):
                 wc = wc0 if s_ == 0 else wi
                 for a in range(mv):
                     da = hs[s_, a] - zp[a]
-                    for b in range(mv):
-                        S[a, b] += wc * da * (hs[s_, b] - zp[b])
-                    for r in range(n):
-                        Pxz[r, a] += wc * (sig[s_, r] - x[r]) * da
+                    Hd[s_, a] = da
+                    HdW[s_, a] = wc * da
+                for r in range(n):
+                    Xd[s_, r] = sig[s_, r] - x[r]
+            S_mv = np.dot(HdW.T, Hd)
+            Pxz_mv = np.dot(Xd.T, HdW)
+            for a in range(mv):
+                for b in range(mv):
+                    S[a, b] = S_mv[a, b]
+                for r in range(n):
+                    Pxz[r, a] = Pxz_mv[r, a]
             for a in range(mv):
                 S[a, a] += r_diag[idx[a]]
                 y[a] = Z[k, idx[a]] - zp[a]
@@ -584,12 +590,11 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
                     if r < 2 * nv:
                         K_dot_y[r] = s
                 # P -= K S K^T = K Pxz^T
+                Kmv = np.ascontiguousarray(K[:, :mv])
+                KP = np.dot(Kmv, Pxz_mv.T)
                 for r in range(n):
                     for c in range(n):
-                        s = 0.0
-                        for a in range(mv):
-                            s += K[r, a] * Pxz[c, a]
-                        P[r, c] -= s
+                        P[r, c] -= KP[r, c]
                 if heading_lock:
                     # Readings do not depend on the heading: undo what the update moved it.
                     for i in range(nv):
