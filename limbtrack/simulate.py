@@ -43,6 +43,7 @@ def random_trajectory(
     start: Mapping[str, float] | None = None,
     start_blend: float = 2.0,
     max_amplitude: float = 1.3,
+    t0: float = 0.0,
 ) -> Trajectory:
     """Smooth random motion of every tracked joint within its limits.
 
@@ -58,6 +59,8 @@ def random_trajectory(
         start_blend: time constant [s] over which the motion leaves the start pose.
         max_amplitude: largest half-range of the motion about the middle of the limits
             [rad]: robot joints with +-2 pi limits still move like a human limb.
+        t0: time of the first sample [s]. The same seed gives the same motion at the same
+            times, so a long recording can be generated piece by piece.
 
     Returns:
         The sampled :class:`Trajectory`.
@@ -66,7 +69,7 @@ def random_trajectory(
         raise ValueError("duration and rate_hz must be positive, range_fraction in (0, 1]")
     rng = np.random.default_rng(seed)
     n = int(round(duration * rate_hz)) + 1
-    t = np.arange(n) / rate_hz
+    t = t0 + np.arange(n) / rate_hz
     lower = np.where(np.isfinite(limb.lower), limb.lower, -np.pi)
     upper = np.where(np.isfinite(limb.upper), limb.upper, np.pi)
     mid = (upper + lower) / 2
@@ -93,7 +96,7 @@ def random_trajectory(
                     f"the motion range [{mid[j] - half[j]:.3f}, {mid[j] + half[j]:.3f}] rad"
                 )
             c, T = np.arctanh(target) - u[0], start_blend
-            decay = np.exp(-t / T)
+            decay = np.exp(-(t - t0) / T)
             u += c * decay
             du += -c / T * decay
             ddu += c / T**2 * decay

@@ -89,10 +89,11 @@ class FilterSettings:
         divergence_nis: the filter is restarted when the mean NIS per channel, averaged
             over about 1 s, exceeds this (None: never). A consistent filter averages 1.
         restart_cooldown: no divergence restart within this long [s] of the last one.
-        heading_lock: where the chain's rotation about gravity (heading) is unobservable,
-            keep measurement updates from moving it: it then follows the gyros alone
-            (see :meth:`Tracker.undo_heading_change`). Without it, accelerometer corrections
-            leak into the heading and it drifts by degrees per minute.
+        heading_lock: where the chain's rotation about gravity (heading) is unobservable and
+            pose-dependent, keep measurement updates from moving it: it then follows the
+            gyros alone (see :meth:`Tracker.undo_heading_change`). Off by default: with the
+            process noise integrated over the step it no longer helps (hip triple, 60 s,
+            6 seeds: median worst-joint RMSE 0.88 deg with it, 0.52 deg without).
     """
 
     noise: SensorNoise = field(default_factory=SensorNoise)
@@ -116,7 +117,7 @@ class FilterSettings:
     restart_after_rejects: int = 25
     divergence_nis: float | None = 200.0
     restart_cooldown: float = 2.0
-    heading_lock: bool = True
+    heading_lock: bool = False
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:

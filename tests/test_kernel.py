@@ -84,7 +84,7 @@ def test_fast_engine_equals_filterpy_with_heading_lock():
     start = dict(zip(limb.joint_names, truth.theta[0]))
     results = {}
     for engine in ("filterpy", "fast"):
-        tracker = Tracker(limb, FilterSettings(engine=engine), initial_pose=start)
+        tracker = Tracker(limb, FilterSettings(engine=engine, heading_lock=True), initial_pose=start)
         assert tracker.heading_lock
         results[engine] = tracker.track(rec)
     assert np.abs(results["fast"].angle - results["filterpy"].angle).max() < 1e-6
