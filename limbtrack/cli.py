@@ -237,6 +237,16 @@ def _observability_warnings(tracker: Tracker, initial: dict[str, float] | None) 
     report = tracker.observability
     known = set(initial or {})
     out = []
+    limb = tracker.limb
+    heading_dims = sum(1 for d in report.absolute_unobservable if d.about_gravity)
+    missing = [j for j in limb.joint_names if j not in known]
+    if missing and tracker.gravity_rank + heading_dims < limb.nv:
+        out.append(
+            f"the starting pose is ambiguous: at rest the accelerometers fix only "
+            f"{tracker.gravity_rank} of the {limb.nv} joint angles, so several poses explain the "
+            "first readings and start-up may pick a wrong one. Give the starting pose of every "
+            "joint (--initial " + ",".join(f"{j}=RAD" for j in missing) + ")."
+        )
     for message in report.messages():
         heading = message.startswith("heading not observable")
         if heading and report.heading_joints and set(report.heading_joints) <= known:

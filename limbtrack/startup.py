@@ -166,3 +166,24 @@ def initial_state(
     theta_std[free] = np.clip(np.sqrt(var[:n_free]), MIN_INITIAL_STD, MAX_INITIAL_STD)
     dtheta_std = np.clip(np.sqrt(var[n_free : n_free + nv]), MIN_INITIAL_RATE_STD, UNKNOWN_RATE_STD)
     return theta, dtheta, ddtheta, theta_std, dtheta_std
+
+
+def gravity_rank(h: MeasurementModel, n_poses: int = 8, seed: int = 0) -> int:
+    """How many joint-angle directions the accelerometers fix at rest (the largest rank of
+    d f_imu / d theta over random poses within the limits).
+
+    Fewer than the number of joints means the starting pose cannot be found from a still
+    start alone: several poses explain the same gravity readings.
+    """
+    limb = h.limb
+    lo, hi = _finite_limits(h)
+    rng = np.random.default_rng(seed)
+    zeros = np.zeros(limb.nv)
+    acc = np.concatenate([np.arange(6 * k + 3, 6 * k + 6) for k in range(len(limb.imus))])
+    best = 0
+    for _ in range(n_poses):
+        theta = rng.uniform(lo, hi)
+        J = h.jacobian(theta, zeros, zeros)[acc][:, : limb.nv]
+        sv = np.linalg.svd(J, compute_uv=False)
+        best = max(best, int(np.sum(sv > 1e-6 * max(sv.max(), 1e-12))))
+    return best

@@ -37,7 +37,7 @@ from limbtrack.kernel import HEADING_DAMPING, HEADING_MAX_RATE, HEADING_RESIDUAL
 from limbtrack.limb import Limb
 from limbtrack.measurement import MeasurementModel, SensorNoise
 from limbtrack.process import ProcessModel, StateLayout, random_walk_variances, transition
-from limbtrack.startup import initial_state
+from limbtrack.startup import gravity_rank, initial_state
 
 ENGINES = ("fast", "filterpy")
 # Engine return codes: finished, restart needed before sample k, covariance failed at k.
@@ -403,6 +403,9 @@ class Tracker:
 
         #: What the IMUs cannot see (:class:`~limbtrack.observability.ObservabilityReport`).
         self.observability = analyze_observability(limb)
+        #: Joint-angle directions the accelerometers fix at rest: fewer than nv means the
+        #: starting pose is ambiguous without ``initial_pose``.
+        self.gravity_rank = gravity_rank(self.h)
         #: Heading unobservable and locked against measurement updates (see settings).
         # Only a pose-dependent heading has curved level sets in joint space; a heading that
         # is one joint about a vertical axis (a robot's base) is linear there and needs none.

@@ -92,8 +92,12 @@ def test_cli_warns_naming_the_joint_and_the_remedy(tmp_path):
     res = _cli("track", tmp_path / "rec.csv", "--urdf", "ur5", *imus, "--out", tmp_path / "e.csv")
     assert res.returncode == 0, res.stderr
     warning = [line for line in res.stderr.splitlines() if line.startswith("limbtrack: warning:")]
-    assert len(warning) == 1
-    assert "shoulder_pan_joint" in warning[0] and "--initial" in warning[0] and "about gravity" in warning[0]
+    assert len(warning) == 2
+    heading = [w for w in warning if "about gravity" in w]
+    assert len(heading) == 1 and "shoulder_pan_joint" in heading[0] and "--initial" in heading[0]
+    # two IMUs at rest fix 3 of the 6 angles: the start itself is ambiguous
+    ambiguous = [w for w in warning if "starting pose is ambiguous" in w]
+    assert len(ambiguous) == 1 and "fix only 3 of the 6 joint angles" in ambiguous[0]
     # With the starting pose given, the heading is known: no warning.
     initial = ",".join(f"{n}={v}" for n, v in zip(limb.joint_names, truth.theta[0]))
     res = _cli("track", tmp_path / "rec.csv", "--urdf", "ur5", *imus, "--initial", initial, "--out", tmp_path / "e.csv")
