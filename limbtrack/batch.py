@@ -42,15 +42,15 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
-from typing import Union
 
 from limbtrack.errors import LimbtrackError
 from limbtrack.limb import STANDARD_GRAVITY, ImuSite
+from limbtrack.pipeline import InputOptions
 from limbtrack.tracker import FilterSettings
 
 __all__ = ["BatchJob", "BatchResult", "run_job", "track_many"]
 
-ImuSpec = Union[str, ImuSite]
+ImuSpec = str | ImuSite
 
 
 def _require_distributed() -> ModuleType:
@@ -103,6 +103,8 @@ class BatchJob:
         settings: the filter settings (:class:`~limbtrack.tracker.FilterSettings`).
         initial_pose: joint name -> angle [rad] known at the first sample.
         chunk_rows: rows read and filtered at a time (bounds each worker's memory).
+        options: units and sensor ranges (:class:`~limbtrack.pipeline.InputOptions`).
+        smooth: Rauch-Tung-Striebel smoothing, as ``limbtrack track --smooth``.
     """
 
     urdf: str | Path
@@ -115,6 +117,8 @@ class BatchJob:
     settings: FilterSettings = field(default_factory=FilterSettings)
     initial_pose: Mapping[str, float] | tuple[tuple[str, float], ...] | None = None
     chunk_rows: int = 20000
+    options: InputOptions = field(default_factory=InputOptions)
+    smooth: bool = False
 
     def __post_init__(self) -> None:
         def put(name: str, value: object) -> None:
@@ -140,7 +144,9 @@ class BatchJob:
             raise ValueError(f"out {self.out} is the recording itself; choose another file")
         if self.joints is not None:
             if isinstance(self.joints, str):
-                raise ValueError(f"joints must be a sequence of names, got the string {self.joints!r}")
+                raise ValueError(
+                    f"joints must be a sequence of names, got the string {self.joints!r}"
+                )
             put("joints", tuple(self.joints))
         put("reference_pose", _pairs(self.reference_pose, "reference_pose") or None)
         put("initial_pose", _pairs(self.initial_pose, "initial_pose") or None)
@@ -152,7 +158,9 @@ class BatchJob:
             raise ValueError(f"gravity must be 3 finite numbers [m/s^2], got {self.gravity!r}")
         put("gravity", gravity)
         if not isinstance(self.settings, FilterSettings):
-            raise ValueError(f"settings must be a FilterSettings, got {type(self.settings).__name__}")
+            raise ValueError(
+                f"settings must be a FilterSettings, got {type(self.settings).__name__}"
+            )
         if not (isinstance(self.chunk_rows, int) and self.chunk_rows >= 1):
             raise ValueError(f"chunk_rows must be a positive integer, got {self.chunk_rows!r}")
 
@@ -209,16 +217,29 @@ def run_job(job: BatchJob) -> BatchResult:
         tracker = Tracker(limb, job.settings, dict(job.initial_pose or ()))
         out.parent.mkdir(parents=True, exist_ok=True)
         report = track_file(
-            tracker, recording, out, chunk_rows=job.chunk_rows, progress=False,
+            tracker,
+            recording,
+            out,
+            chunk_rows=job.chunk_rows,
+            progress=False,
             on_chunk=lambda rows: written.__setitem__(0, rows),
+            options=job.options,
+            smooth=job.smooth,
         )
     except LimbtrackError as e:  # a user's mistake: its message says what and what is valid
         seconds = _time.perf_counter() - start
         return BatchResult(job, False, str(e), written[0], seconds, 0.0)
     except Exception as e:  # a bug or an environment problem: keep the traceback
         seconds = _time.perf_counter() - start
-        return BatchResult(job, False, f"{type(e).__name__}: {e}", written[0], seconds, 0.0,
-                           traceback=_traceback.format_exc())
+        return BatchResult(
+            job,
+            False,
+            f"{type(e).__name__}: {e}",
+            written[0],
+            seconds,
+            0.0,
+            traceback=_traceback.format_exc(),
+        )
     seconds = _time.perf_counter() - start
     rtf = report.duration / seconds if seconds > 0 else math.inf
     return BatchResult(job, True, None, report.rows, seconds, rtf, report.duration)
@@ -239,9 +260,11 @@ class _Progress:
             return
         name = Path(result.job.recording).name
         if result.ok:
-            line = (f"[{self.done}/{self.total}] ok {name}: {result.rows} rows, "
-                    f"{result.duration:.1f} s in {result.seconds:.1f} s "
-                    f"({result.realtime_factor:.0f}x real time)")
+            line = (
+                f"[{self.done}/{self.total}] ok {name}: {result.rows} rows, "
+                f"{result.duration:.1f} s in {result.seconds:.1f} s "
+                f"({result.realtime_factor:.0f}x real time)"
+            )
         else:
             line = f"[{self.done}/{self.total}] FAILED {name}: {result.error}"
         if not self.bar:
@@ -250,8 +273,10 @@ class _Progress:
             if not result.ok:  # failures stay on screen above the bar
                 sys.stderr.write("\r\033[K" + line + "\n")
             n = int(30 * self.done / max(self.total, 1))
-            sys.stderr.write(f"\r[{'#' * n}{'.' * (30 - n)}] {self.done}/{self.total} recordings"
-                             + (f", {self.failed} failed" if self.failed else ""))
+            sys.stderr.write(
+                f"\r[{'#' * n}{'.' * (30 - n)}] {self.done}/{self.total} recordings"
+                + (f", {self.failed} failed" if self.failed else "")
+            )
         sys.stderr.flush()
 
     def close(self) -> None:
@@ -306,8 +331,10 @@ def track_many(
             raise TypeError(f"jobs must be BatchJob instances, got {type(job).__name__}")
     if n_workers is not None:
         if scheduler is not None:
-            raise ValueError("n_workers is for the local cluster (scheduler=None); a running "
-                             "scheduler has the workers it has")
+            raise ValueError(
+                "n_workers is for the local cluster (scheduler=None); a running "
+                "scheduler has the workers it has"
+            )
         if not (isinstance(n_workers, int) and n_workers >= 1):
             raise ValueError(f"n_workers must be a positive integer, got {n_workers!r}")
     distributed = _require_distributed()
@@ -336,8 +363,15 @@ def track_many(
                 try:
                     result = future.result()
                 except Exception as e:  # the worker died, the job was cancelled, ...
-                    result = BatchResult(jobs[i], False, f"{type(e).__name__}: {e}", 0,
-                                         math.nan, 0.0, traceback=_traceback.format_exc())
+                    result = BatchResult(
+                        jobs[i],
+                        False,
+                        f"{type(e).__name__}: {e}",
+                        0,
+                        math.nan,
+                        0.0,
+                        traceback=_traceback.format_exc(),
+                    )
                 results[i] = result
                 reporter.update(result)
         finally:

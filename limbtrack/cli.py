@@ -1,6 +1,7 @@
 """The ``limbtrack`` command: thin argument parsing over the public API.
 
 Commands: ``demo`` (the paper's experiment), ``track`` (a recording CSV -> joint angles),
+``batch`` (many recordings on a Dask cluster),
 ``convert`` (vendor exports -> a recording CSV), ``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
 (the URDFs limbtrack can find by name). A user's mistake ends in one line on stderr,
 ``limbtrack: error: ...``, and exit status 1 (2 for malformed arguments); no traceback.
@@ -20,7 +21,8 @@ from limbtrack import __version__
 from limbtrack.errors import LimbtrackError
 
 if TYPE_CHECKING:
-    from limbtrack.tracker import Tracker
+    from limbtrack.pipeline import InputOptions
+    from limbtrack.tracker import FilterSettings, Tracker
 
 # Options whose values may start with "-" (negative numbers): "--gravity -9.81,0,0" works.
 _VALUE_OPTIONS = ("--gravity", "--initial", "--reference")
@@ -82,6 +84,39 @@ def _positive(text: str) -> float:
     return value
 
 
+def _add_tracking_options(p: argparse.ArgumentParser) -> None:
+    """Options of the limb, the filter and the input, shared by track and batch."""
+    p.add_argument("--urdf", required=True, metavar="LIMB.urdf", help="URDF file or model name (see 'limbtrack models')")
+    p.add_argument(
+        "--imu", action="append", required=True, metavar="NAME=FRAME",
+        help="an IMU: NAME=FRAME (a link or fixed-joint child whose axes are the sensor's) or "
+        "NAME=PARENT_LINK@x,y,z[,roll,pitch,yaw] (metres, radians, in the parent frame); repeat per IMU",
+    )
+    p.add_argument("--joints", metavar="J1,J2,...", help="joints to track (default: every joint between the root and the IMUs); others are locked")
+    p.add_argument("--reference", metavar="J=RAD,...", help="angles at which untracked joints are locked (default 0)")
+    p.add_argument("--gravity", default="0,0,-9.81", metavar="GX,GY,GZ", help="gravity in the URDF root frame [m/s^2] (default: 0,0,-9.81)")
+    p.add_argument("--gyro-noise", type=_positive, metavar="RAD_S", help="gyro noise std per sample [rad/s] (default: 0.01)")
+    p.add_argument("--accel-noise", type=_positive, metavar="M_S2", help="accelerometer noise std per sample [m/s^2] (default: 0.1)")
+    p.add_argument("--initial", metavar="J=RAD,...", help="known joint angles at the first sample [rad]")
+    p.add_argument("--engine", choices=("fast", "filterpy"), default="fast", help="estimator engine (default: fast)")
+    p.add_argument("--no-gyro-bias", action="store_true", help="do not estimate gyro biases")
+    p.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
+    p.add_argument("--limit-margin", type=float, default=0.0, metavar="RAD", help="relax every joint limit by RAD (default 0)")
+    p.add_argument("--smooth", action="store_true", help="Rauch-Tung-Striebel smoothing (offline: each estimate also uses later samples)")
+    p.add_argument("--calibrate-mounting", action="store_true", help="estimate each IMU's mounting rotation and offset on its segment (best with --initial)")
+    p.add_argument("--accel-bias", action="store_true", help="also estimate accelerometer biases")
+    p.add_argument("--no-zupt", action="store_true", help="no zero-velocity updates while the limb is at rest")
+    p.add_argument("--gyro-unit", choices=("rad/s", "deg/s"), default="rad/s", help="unit of the gyro columns (default rad/s)")
+    p.add_argument("--accel-unit", choices=("m/s2", "g"), default="m/s2", help="unit of the accelerometer columns (default m/s2)")
+    p.add_argument("--gyro-range", type=_positive, metavar="RAD_S", help="gyro full-scale range [rad/s]: readings there are saturated (default: detect flat tops)")
+    p.add_argument("--accel-range", type=_positive, metavar="M_S2", help="accelerometer full-scale range [m/s^2]")
+    p.add_argument("--no-unit-check", action="store_true", help="do not refuse readings that look like deg/s or g")
+    p.add_argument("--height", type=_positive, metavar="M", help="scale the model to a subject of this body height [m] (shipped models are built for 1.75 m)")
+    p.add_argument("--segment", action="append", metavar="LINK=M", help="scale one segment to its measured length [m] (repeatable; see limbtrack.scaling)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar (default: on a terminal)")
+
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="limbtrack",
@@ -113,35 +148,22 @@ def _build_parser() -> argparse.ArgumentParser:
         "(1-sigma) and 'flags', one row per input row, written as it is computed.",
     )
     track.add_argument("recording", metavar="RECORDING.csv")
-    track.add_argument("--urdf", required=True, metavar="LIMB.urdf", help="URDF file or model name (see 'limbtrack models')")
-    track.add_argument(
-        "--imu", action="append", required=True, metavar="NAME=FRAME",
-        help="an IMU: NAME=FRAME (a link or fixed-joint child whose axes are the sensor's) or "
-        "NAME=PARENT_LINK@x,y,z[,roll,pitch,yaw] (metres, radians, in the parent frame); repeat per IMU",
-    )
-    track.add_argument("--joints", metavar="J1,J2,...", help="joints to track (default: every joint between the root and the IMUs); others are locked")
-    track.add_argument("--reference", metavar="J=RAD,...", help="angles at which untracked joints are locked (default 0)")
-    track.add_argument("--gravity", default="0,0,-9.81", metavar="GX,GY,GZ", help="gravity in the URDF root frame [m/s^2] (default: 0,0,-9.81)")
-    track.add_argument("--gyro-noise", type=_positive, metavar="RAD_S", help="gyro noise std per sample [rad/s] (default: 0.01)")
-    track.add_argument("--accel-noise", type=_positive, metavar="M_S2", help="accelerometer noise std per sample [m/s^2] (default: 0.1)")
-    track.add_argument("--initial", metavar="J=RAD,...", help="known joint angles at the first sample [rad]")
     track.add_argument("--out", required=True, metavar="ESTIMATES.csv", help="the estimates CSV to write")
-    track.add_argument("--engine", choices=("fast", "filterpy"), default="fast", help="estimator engine (default: fast)")
-    track.add_argument("--no-gyro-bias", action="store_true", help="do not estimate gyro biases")
-    track.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
-    track.add_argument("--limit-margin", type=float, default=0.0, metavar="RAD", help="relax every joint limit by RAD (default 0)")
-    track.add_argument("--smooth", action="store_true", help="Rauch-Tung-Striebel smoothing (offline: each estimate also uses later samples)")
-    track.add_argument("--calibrate-mounting", action="store_true", help="estimate each IMU's mounting rotation and offset on its segment (best with --initial)")
-    track.add_argument("--accel-bias", action="store_true", help="also estimate accelerometer biases")
-    track.add_argument("--no-zupt", action="store_true", help="no zero-velocity updates while the limb is at rest")
-    track.add_argument("--gyro-unit", choices=("rad/s", "deg/s"), default="rad/s", help="unit of the gyro columns (default rad/s)")
-    track.add_argument("--accel-unit", choices=("m/s2", "g"), default="m/s2", help="unit of the accelerometer columns (default m/s2)")
-    track.add_argument("--gyro-range", type=_positive, metavar="RAD_S", help="gyro full-scale range [rad/s]: readings there are saturated (default: detect flat tops)")
-    track.add_argument("--accel-range", type=_positive, metavar="M_S2", help="accelerometer full-scale range [m/s^2]")
-    track.add_argument("--no-unit-check", action="store_true", help="do not refuse readings that look like deg/s or g")
-    track.add_argument("--height", type=_positive, metavar="M", help="scale the model to a subject of this body height [m] (shipped models are built for 1.75 m)")
-    track.add_argument("--segment", action="append", metavar="LINK=M", help="scale one segment to its measured length [m] (repeatable; see limbtrack.scaling)")
-    track.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar (default: on a terminal)")
+    _add_tracking_options(track)
+
+    batch = sub.add_parser(
+        "batch",
+        help="many recordings, one per worker, on a Dask cluster",
+        description="Track many recordings of the same limb, one per worker on Dask's distributed "
+        "scheduler (pip install 'limbtrack[batch]'): a local cluster on all cores by default, or "
+        "the cluster at --scheduler. Each RECORDING.csv gets OUT_DIR/<name>_angles.csv. A failed "
+        "recording is reported and the others still finish; the exit status is 1 if any failed.",
+    )
+    batch.add_argument("recordings", nargs="+", metavar="RECORDING.csv")
+    batch.add_argument("--out-dir", required=True, metavar="DIR", help="folder for the estimates CSVs")
+    batch.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
+    batch.add_argument("--workers", type=int, metavar="N", help="local workers (default: one per core)")
+    _add_tracking_options(batch)
 
     convert = sub.add_parser(
         "convert",
@@ -182,35 +204,30 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_track(args: argparse.Namespace) -> int:
-    from limbtrack.limb import Limb
-    from limbtrack.measurement import SensorNoise
-    from limbtrack.pipeline import InputOptions, track_file
-    from limbtrack.tracker import FilterSettings, Tracker
-
-    recording, out = Path(args.recording), Path(args.out)
-    if not recording.is_file():
-        raise LimbtrackError(f"recording {recording} does not exist")
-    if out.exists() and out.resolve() == recording.resolve():
-        raise LimbtrackError(f"--out {out} is the recording itself; choose another file")
-    gravity = _parse_floats(args.gravity, 3, "--gravity")
-    joints = [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None
+def _limb_arguments(args: argparse.Namespace) -> dict:
+    """Keyword arguments of :class:`~limbtrack.limb.Limb` from the command line."""
     urdf: str | Path = args.urdf
     if args.height is not None or args.segment:
         from limbtrack.scaling import scale_urdf
 
         segments = _parse_assignments(",".join(args.segment), "--segment") if args.segment else None
         urdf = scale_urdf(args.urdf, height=args.height, segments=segments)
-    limb = Limb(
-        urdf,
-        imus=_parse_imus(args.imu),
-        joints=joints,
-        reference_pose=_parse_assignments(args.reference, "--reference") if args.reference else None,
-        gravity=gravity,
-    )
+    return {
+        "urdf": urdf,
+        "imus": _parse_imus(args.imu),
+        "joints": [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None,
+        "reference_pose": _parse_assignments(args.reference, "--reference") if args.reference else None,
+        "gravity": _parse_floats(args.gravity, 3, "--gravity"),
+    }
+
+
+def _settings(args: argparse.Namespace) -> FilterSettings:
+    from limbtrack.measurement import SensorNoise
+    from limbtrack.tracker import FilterSettings
+
     defaults = SensorNoise()
     noise = SensorNoise(args.gyro_noise or defaults.gyro, args.accel_noise or defaults.accel)
-    settings = FilterSettings(
+    return FilterSettings(
         noise=noise,
         engine=args.engine,
         gyro_bias=not args.no_gyro_bias,
@@ -220,16 +237,70 @@ def _cmd_track(args: argparse.Namespace) -> int:
         joint_limits=not args.no_joint_limits,
         limit_margin=args.limit_margin,
     )
+
+
+def _input_options(args: argparse.Namespace) -> InputOptions:
+    from limbtrack.pipeline import InputOptions
+
+    return InputOptions(args.gyro_unit, args.accel_unit, args.gyro_range, args.accel_range,
+                        check_units=not args.no_unit_check)
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    from limbtrack.limb import Limb
+    from limbtrack.pipeline import track_file
+    from limbtrack.tracker import Tracker
+
+    recording, out = Path(args.recording), Path(args.out)
+    if not recording.is_file():
+        raise LimbtrackError(f"recording {recording} does not exist")
+    if out.exists() and out.resolve() == recording.resolve():
+        raise LimbtrackError(f"--out {out} is the recording itself; choose another file")
+    kwargs = _limb_arguments(args)
+    limb = Limb(kwargs.pop("urdf"), **kwargs)
     initial = _parse_assignments(args.initial, "--initial") if args.initial else None
-    tracker = Tracker(limb, settings, initial)
+    tracker = Tracker(limb, _settings(args), initial)
     for line in _observability_warnings(tracker, initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
     out.parent.mkdir(parents=True, exist_ok=True)
-    options = InputOptions(args.gyro_unit, args.accel_unit, args.gyro_range, args.accel_range,
-                           check_units=not args.no_unit_check)
-    report = track_file(tracker, recording, out, progress=args.progress, options=options, smooth=args.smooth)
+    report = track_file(tracker, recording, out, progress=args.progress, options=_input_options(args),
+                        smooth=args.smooth)
     print("\n".join(report.lines()))
     return 0
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from limbtrack.batch import BatchJob, track_many
+    from limbtrack.limb import Limb
+    from limbtrack.tracker import Tracker
+
+    kwargs = _limb_arguments(args)
+    limb = Limb(kwargs["urdf"], imus=kwargs["imus"], joints=kwargs["joints"],
+                reference_pose=kwargs["reference_pose"], gravity=kwargs["gravity"])  # validates once
+    initial = _parse_assignments(args.initial, "--initial") if args.initial else None
+    settings = _settings(args)
+    for line in _observability_warnings(Tracker(limb, settings, initial), initial):
+        print(f"limbtrack: warning: {line}", file=sys.stderr)
+    out_dir = Path(args.out_dir)
+    stems = [Path(r).stem for r in args.recordings]
+    if len(set(stems)) != len(stems):
+        raise LimbtrackError("two recordings share a file name; their outputs would collide in --out-dir")
+    jobs = [
+        BatchJob(urdf=kwargs["urdf"], imus=kwargs["imus"], recording=r, out=out_dir / f"{Path(r).stem}_angles.csv",
+                 joints=kwargs["joints"], reference_pose=kwargs["reference_pose"], gravity=tuple(kwargs["gravity"]),
+                 settings=settings, initial_pose=initial, options=_input_options(args), smooth=args.smooth)
+        for r in args.recordings
+    ]
+    results = track_many(jobs, scheduler=args.scheduler, n_workers=args.workers, progress=args.progress)
+    failed = 0
+    for res in results:
+        if res.ok:
+            print(f"{res.job.recording}: {res.rows} rows -> {res.job.out} ({res.realtime_factor:.0f}x real time)")
+        else:
+            failed += 1
+            print(f"limbtrack: error: {res.job.recording}: {res.error}", file=sys.stderr)
+    print(f"{len(results) - failed} of {len(results)} recordings tracked")
+    return 1 if failed else 0
 
 
 def _observability_warnings(tracker: Tracker, initial: dict[str, float] | None) -> list[str]:
@@ -303,6 +374,7 @@ def _cmd_models(args: argparse.Namespace) -> int:
 COMMANDS = {
     "demo": _cmd_demo,
     "track": _cmd_track,
+    "batch": _cmd_batch,
     "convert": _cmd_convert,
     "inspect": _cmd_inspect,
     "models": _cmd_models,

@@ -697,3 +697,31 @@ class FastEngine:
             out["Pp"] if record else dummy3,
         )
         return int(code), int(k)
+
+
+class CompiledModel:
+    """The observation model of :class:`~limbtrack.measurement.MeasurementModel` through the
+    compiled kernel: same call signature, about ten times cheaper per call from Python.
+
+    Used by the fast engine's start-up fit, which evaluates the model thousands of times.
+    """
+
+    def __init__(self, limb: Limb, chain: Chain | None = None) -> None:
+        self.limb = limb
+        self.chain = chain or Chain(limb)
+        nj = self.chain.parent.shape[0]
+        self._scratch = (np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((nj, 3)), np.empty((nj, 3)))
+
+    @property
+    def size(self) -> int:
+        return 6 * len(self.limb.imus)
+
+    def __call__(self, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray) -> np.ndarray:
+        c = self.chain
+        out = np.empty(self.size)
+        _readings(
+            np.ascontiguousarray(theta, float), np.ascontiguousarray(dtheta, float),
+            np.ascontiguousarray(ddtheta, float), c.parent, c.R_parent_joint, c.t_parent_joint,
+            c.axis, c.imu_joint, c.R_joint_imu, c.t_joint_imu, c.gravity, *self._scratch, out,
+        )
+        return out

@@ -33,7 +33,13 @@ from scipy.stats import chi2
 
 from limbtrack.errors import FilterDivergence, LimbtrackError
 from limbtrack.io import Recording
-from limbtrack.kernel import HEADING_DAMPING, HEADING_MAX_RATE, HEADING_RESIDUAL
+from limbtrack.kernel import (
+    HEADING_DAMPING,
+    HEADING_MAX_RATE,
+    HEADING_RESIDUAL,
+    CompiledModel,
+    FastEngine,
+)
 from limbtrack.limb import Limb
 from limbtrack.measurement import MeasurementModel, SensorNoise
 from limbtrack.process import ProcessModel, StateLayout, random_walk_variances, transition
@@ -416,12 +422,22 @@ class Tracker:
         self._heading_data = limb.model.createData()
         self.state: TrackerState | None = None
         self.samples_done = 0
-        if self.settings.engine == "filterpy":
-            self._engine = _ReferenceEngine(self)
-        else:
-            from limbtrack.kernel import FastEngine
-
+        # The start-up fit calls the model thousands of times: use the compiled one for both
+        # engines (same numbers to rounding), Pinocchio's where the kernel cannot (prismatic).
+        self._startup_model: MeasurementModel | CompiledModel = self.h
+        try:
+            self._startup_model = CompiledModel(limb)
+        except NotImplementedError:
+            pass
+        #: The engine actually running: "fast" falls back to "filterpy" for chains the
+        #: compiled kernel does not support (prismatic joints).
+        self.engine = self.settings.engine
+        self._engine: _ReferenceEngine | FastEngine
+        if self.engine == "fast" and isinstance(self._startup_model, CompiledModel):
             self._engine = FastEngine(self)
+        else:
+            self.engine = "filterpy"
+            self._engine = _ReferenceEngine(self)
 
     # ------------------------------------------------------------------ model pieces
     def predict_measurement(self, x: np.ndarray) -> np.ndarray:
@@ -530,7 +546,7 @@ class Tracker:
             head = head.copy()
             head[:, self._gyro_idx] -= bias
         theta, dtheta, ddtheta, theta_std, dtheta_std = initial_state(
-            self.h, head, s.noise,
+            self._startup_model, head, s.noise,
             known=self.initial_pose if previous is None else None,
             prior=None if previous is None else previous[L.theta],
             times=None if head_times is None else head_times[: len(head)],

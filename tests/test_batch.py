@@ -1,0 +1,209 @@
+"""track_many on a real LocalCluster: good recordings tracked, a broken one reported."""
+
+from __future__ import annotations
+
+import builtins
+import pickle
+
+import numpy as np
+import pytest
+from conftest import rmse_deg
+
+from limbtrack.io import read_estimates_csv
+from limbtrack.limb import ImuSite
+from limbtrack.measurement import SensorNoise
+from limbtrack.simulate import imu_readings, random_trajectory
+from limbtrack.tracker import FilterSettings
+
+pytest.importorskip("dask.distributed")
+
+from limbtrack.batch import BatchJob, run_job, track_many  # noqa: E402
+
+NOISE = SensorNoise(0.01, 0.05)
+
+
+def _job(recording, out, **kw):
+    return BatchJob(
+        urdf="elbow_forearm",
+        imus={"wrist": "wrist_imu"},
+        recording=recording,
+        out=out,
+        settings=FilterSettings(noise=NOISE),
+        **kw,
+    )
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory, elbow):
+    """Two good 8 s recordings (and their truths) and one with a time stamp going backwards."""
+    folder = tmp_path_factory.mktemp("batch")
+    good = []
+    for seed in (21, 23):
+        truth = random_trajectory(elbow, 8.0, 100.0, seed=seed, start={"elbow_flexion": 0.7})
+        rec = imu_readings(elbow, truth, NOISE, seed=seed + 1)
+        path = folder / f"good_{seed}.csv"
+        rec.to_csv(path)
+        good.append((path, truth))
+    truth = random_trajectory(elbow, 8.0, 100.0, seed=25)
+    rec = imu_readings(elbow, truth, NOISE, seed=26)
+    rec.time[300] = rec.time[298]  # data row 301 goes back in time
+    broken = folder / "broken.csv"
+    rec.to_csv(broken)
+    return folder, good, broken
+
+
+def test_local_cluster_tracks_good_recordings_and_reports_the_broken_one(recordings):
+    folder, good, broken = recordings
+    jobs = [
+        _job(good[0][0], folder / "out" / "a.csv"),
+        _job(broken, folder / "out" / "broken.csv"),
+        _job(good[1][0], folder / "out" / "b.csv"),
+    ]
+    results = track_many(jobs, n_workers=2, progress=False)
+
+    assert [r.job for r in results] == jobs  # the order of the jobs
+    bad = results[1]
+    assert not bad.ok and bad.rows == 0 and bad.realtime_factor == 0.0
+    assert "time stamps must increase strictly; data row 301" in bad.error
+    assert not (folder / "out" / "broken.csv").exists()  # the file is checked before writing
+    for result, (_, truth) in zip([results[0], results[2]], good, strict=True):
+        assert result.ok and result.error is None, result.error
+        assert result.rows == len(truth.time)
+        assert result.duration == pytest.approx(truth.time[-1])
+        assert result.seconds > 0 and result.realtime_factor == pytest.approx(
+            result.duration / result.seconds
+        )
+        cols = read_estimates_csv(result.job.out)
+        assert len(cols["time"]) == len(truth.time)
+        assert np.allclose(cols["time"], truth.time, atol=1e-6)
+        est = np.column_stack([cols["elbow_flexion"], cols["forearm_pronation"]])
+        assert np.all(rmse_deg(est, truth.theta, skip=100) < 0.5)
+
+
+def test_running_scheduler_address_and_missing_column(recordings, capfd):
+    from dask.distributed import LocalCluster
+
+    folder, good, _ = recordings
+    jobs = [
+        _job(good[0][0], folder / "addr" / "a.csv"),
+        # the recording has no "fore" IMU: its columns are missing
+        BatchJob(
+            urdf="elbow_forearm",
+            imus={"wrist": "wrist_imu", "fore": ImuSite("forearm", (0, 0, 0.1))},
+            recording=good[1][0],
+            out=folder / "addr" / "b.csv",
+        ),
+    ]
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        results = track_many(jobs, scheduler=cluster.scheduler_address, progress=True)
+    assert results[0].ok and results[0].rows == len(good[0][1].time)
+    assert not results[1].ok
+    assert "missing column(s) fore_gyr_x" in results[1].error and "fore_acc_z" in results[1].error
+    assert not (folder / "addr" / "b.csv").exists()
+    err = capfd.readouterr().err  # not a terminal: one line per finished job
+    assert "ok good_21.csv: 801 rows" in err
+    assert "FAILED good_23.csv: " in err and "missing column(s) fore_gyr_x" in err
+
+
+def test_run_job_in_process_reports_a_missing_file_and_keeps_bug_tracebacks(tmp_path, monkeypatch):
+    result = run_job(_job(tmp_path / "nope.csv", tmp_path / "out.csv"))
+    assert not result.ok and "nope.csv does not exist" in result.error and result.traceback is None
+
+    import limbtrack.pipeline
+
+    def boom(*args, **kwargs):
+        raise ZeroDivisionError("simulated bug")
+
+    (tmp_path / "rec.csv").write_text("time\n0\n")
+    monkeypatch.setattr(limbtrack.pipeline, "track_file", boom)
+    result = run_job(_job(tmp_path / "rec.csv", tmp_path / "out.csv"))
+    assert not result.ok and result.error == "ZeroDivisionError: simulated bug"
+    assert "simulated bug" in result.traceback
+
+
+def test_jobs_are_plain_immutable_data(tmp_path):
+    job = BatchJob(
+        urdf="arm",
+        imus={"w": "wrist_imu", "h": ImuSite("hand", (0, 0, 0.05))},
+        recording="rec.csv",
+        out=tmp_path / "o.csv",
+        joints=["elbow_flexion"],
+        initial_pose={"elbow_flexion": 0.3},
+        gravity=[0, 0, -9.81],
+    )
+    assert pickle.loads(pickle.dumps(job)) == job
+    assert hash(job) == hash(pickle.loads(pickle.dumps(job)))
+    assert job.recording.is_absolute() and dict(job.imus)["w"] == "wrist_imu"
+    assert job.gravity == (0.0, 0.0, -9.81) and job.joints == ("elbow_flexion",)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"imus": {}}, "at least one IMU"),
+        ({"imus": {"w": 3}}, "frame name or an ImuSite"),
+        ({"gravity": (0, -9.81)}, "gravity must be 3 finite numbers"),
+        ({"out": "rec.csv"}, "is the recording itself"),
+        ({"joints": "elbow_flexion"}, "sequence of names"),
+        ({"chunk_rows": 0}, "chunk_rows must be a positive integer"),
+    ],
+)
+def test_bad_jobs_are_rejected_with_their_reason(kwargs, message):
+    args = {
+        "urdf": "elbow_forearm",
+        "imus": {"wrist": "wrist_imu"},
+        "recording": "rec.csv",
+        "out": "est.csv",
+        **kwargs,
+    }
+    with pytest.raises(ValueError, match=message):
+        BatchJob(**args)
+
+
+def test_track_many_argument_errors(tmp_path):
+    job = _job(tmp_path / "r.csv", tmp_path / "o.csv")
+    with pytest.raises(ValueError, match="n_workers is for the local cluster"):
+        track_many([job], scheduler="tcp://127.0.0.1:1", n_workers=2)
+    with pytest.raises(ValueError, match="n_workers must be a positive integer"):
+        track_many([job], n_workers=0)
+    with pytest.raises(TypeError, match="BatchJob"):
+        track_many([{"recording": "r.csv"}])
+    assert track_many([]) == []
+
+
+def test_missing_dask_names_the_extra(monkeypatch, tmp_path):
+    real_import = builtins.__import__
+
+    def no_dask(name, *args, **kwargs):
+        if name == "dask" or name.startswith(("dask.", "distributed")):
+            raise ModuleNotFoundError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_dask)
+    with pytest.raises(ImportError, match=r"pip install 'limbtrack\[batch\]'") as info:
+        track_many([_job(tmp_path / "r.csv", tmp_path / "o.csv")])
+    assert isinstance(info.value.__cause__, ModuleNotFoundError)
+
+
+def test_cli_batch_tracks_good_recordings_and_reports_the_bad_one(tmp_path, elbow_recording):
+    import subprocess
+    import sys
+
+    rec, truth = elbow_recording
+    rec.to_csv(tmp_path / "good.csv")
+    (tmp_path / "bad.csv").write_text("time,wrist_gyr_x\n0,1\n")
+    res = subprocess.run(
+        [sys.executable, "-m", "limbtrack", "batch", str(tmp_path / "good.csv"), str(tmp_path / "bad.csv"),
+         "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--workers", "2", "--no-progress",
+         "--out-dir", str(tmp_path / "out")],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert res.returncode == 1, res.stderr
+    assert "1 of 2 recordings tracked" in res.stdout
+    assert "bad.csv" in res.stderr and "missing column(s)" in res.stderr
+    from limbtrack.io import read_estimates_csv
+
+    cols = read_estimates_csv(tmp_path / "out" / "good_angles.csv")
+    assert len(cols["time"]) == len(rec)
