@@ -112,3 +112,33 @@ def test_recording_without_finite_start_is_refused(elbow, elbow_recording):
     bad.accel[:10] = np.nan
     with pytest.raises(LimbtrackError, match="no finite reading"):
         Tracker(elbow).track(bad)
+
+
+SLIDER_URDF = """<robot name="slider">
+  <link name="base"/>
+  <joint name="slide" type="prismatic"><parent link="base"/><child link="carriage"/>
+    <axis xyz="1 0 0"/><limit lower="-0.5" upper="0.5" effort="1" velocity="1"/></joint>
+  <link name="carriage"/>
+  <joint name="hinge" type="revolute"><parent link="carriage"/><child link="arm"/>
+    <axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5" effort="1" velocity="1"/></joint>
+  <link name="arm"/>
+  <joint name="imu_fixed" type="fixed"><parent link="arm"/><child link="imu"/>
+    <origin xyz="0 0 -0.3"/></joint>
+  <link name="imu"/>
+</robot>"""
+
+
+def test_prismatic_chain_falls_back_to_the_reference_engine():
+    from limbtrack.limb import Limb
+
+    limb = Limb(SLIDER_URDF, imus={"imu": "imu"})
+    truth = random_trajectory(limb, 5.0, 100.0, seed=3)
+    rec = imu_readings(limb, truth, SensorNoise(0.005, 0.03), seed=4)
+    tracker = Tracker(limb, FilterSettings(noise=SensorNoise(0.005, 0.03)), initial_pose=dict(zip(limb.joint_names, truth.theta[0])))
+    assert tracker.engine == "filterpy"
+    est = tracker.track(rec)
+    # The hinge is seen by gravity; the slide's position only through its double-integrated
+    # acceleration (no reading depends on where the carriage is), so check its velocity.
+    assert np.abs(est.angle[50:, 1] - truth.theta[50:, 1]).max() < np.radians(1.0)
+    assert np.sqrt(np.mean((est.velocity[50:, 0] - truth.dtheta[50:, 0]) ** 2)) < 0.05  # [m/s]
+    assert any(d.kind != "heading" and "slide" in d.joints for d in tracker.observability.absolute_unobservable)
