@@ -13,7 +13,7 @@ one recording is simulated (``random_trajectory`` + ``imu_readings``, SensorNois
   Pinocchio once per sigma point, on the first ``--baseline-seconds`` (default 10 s) of it;
 * fast: ``engine="fast"`` (numba), after a warm-up so that compiling is excluded (reported
   separately), on the same first seconds (to check it equals the baseline within 1e-6 rad)
-  and on the whole recording (``--seconds``, default 120 s) for the timing;
+  and on the whole recording (``--seconds``, default 600 s) for the timing;
 * end to end: the whole recording written as a CSV and tracked by ``limbtrack track`` in a
   subprocess (process start-up, CSV read, tracking, CSV write), and by ``track_file`` in
   this process (the same without the process start-up).
@@ -236,8 +236,9 @@ def head(truth: Trajectory, recording: Recording, seconds: float) -> tuple[Traje
 _REPORT_LINE = re.compile(r"of recording in ([0-9.]+) s")
 
 
-def run_cli(spec: ChainSpec, csv: Path, out: Path) -> tuple[float, float]:
+def run_cli(spec: ChainSpec, csv: Path, out: Path, initial: dict[str, float] | None) -> tuple[float, float]:
     """``limbtrack track`` in a subprocess: (wall time [s], the run's own seconds [s])."""
+    start = ["--initial", ",".join(f"{j}={float(v)!r}" for j, v in initial.items())] if initial else []
     cmd = [
         sys.executable,
         "-m",
@@ -245,6 +246,7 @@ def run_cli(spec: ChainSpec, csv: Path, out: Path) -> tuple[float, float]:
         "track",
         str(csv),
         *spec.cli_args,
+        *start,
         "--gyro-noise",
         str(NOISE.gyro),
         "--accel-noise",
@@ -269,13 +271,16 @@ def bench_chain(
     settings = lt.FilterSettings(noise=NOISE)
     truth, rec = simulate(limb, seconds, seed)
     truth_s, rec_s = head(truth, rec, baseline_seconds)
+    # Multi-joint chains start from a known pose, as they must (their heading is unobservable
+    # and gravity alone does not fix their starting pose); the elbow finds its own start.
+    initial = dict(zip(limb.joint_names, truth.theta[0])) if limb.nv > 2 else None
 
-    fast = lt.Tracker(limb, settings)
+    fast = lt.Tracker(limb, settings, initial)
     t0 = time.perf_counter()
     fast.track(rec_s.slice(0, 50))  # warm-up: numba compile or cache load
     warmup = time.perf_counter() - t0
 
-    base = lt.Tracker(limb, lt.FilterSettings(noise=NOISE, engine="filterpy"))
+    base = lt.Tracker(limb, lt.FilterSettings(noise=NOISE, engine="filterpy"), initial)
     est_base, t_base = timed_track(base, rec_s)
     est_fs, t_fs = timed_track(fast, rec_s)
     max_diff = float(np.abs(est_fs.angle - est_base.angle).max())
@@ -289,9 +294,9 @@ def bench_chain(
     csv = workdir / f"{spec.name}.csv"
     rec.to_csv(csv)
     out_cli = workdir / f"{spec.name}_cli.csv"
-    cli_wall, cli_seconds = run_cli(spec, csv, out_cli)
+    cli_wall, cli_seconds = run_cli(spec, csv, out_cli, initial)
     out_inproc = workdir / f"{spec.name}_inproc.csv"
-    report = track_file(lt.Tracker(limb, settings), csv, out_inproc, progress=False)
+    report = track_file(lt.Tracker(limb, settings, initial), csv, out_inproc, progress=False)
 
     def angles(path: Path) -> np.ndarray:
         cols = read_estimates_csv(path)
@@ -453,8 +458,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--seconds",
         type=float,
-        default=120.0,
-        help="recording for the fast engine and end to end [s] (default 120)",
+        default=600.0,
+        help="recording for the fast engine and end to end [s] (default 600)",
     )
     parser.add_argument(
         "--baseline-seconds",

@@ -29,7 +29,7 @@ from enum import IntFlag
 
 import numpy as np
 import pinocchio as pin
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from limbtrack.errors import FilterDivergence, LimbtrackError
 from limbtrack.io import Recording
@@ -509,7 +509,8 @@ class Tracker:
         if self.settings.gate is None:
             return math.inf
         if dim not in self._gates:
-            self._gates[dim] = float(chi2.ppf(self.settings.gate, dim))
+            # the chi-square quantile, chi2.ppf(gate, dim) (scipy.stats costs 0.6 s to import)
+            self._gates[dim] = float(2.0 * gammaincinv(0.5 * dim, self.settings.gate))
         return self._gates[dim]
 
     def clamp_mean(self, x: np.ndarray) -> bool:

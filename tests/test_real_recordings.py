@@ -44,9 +44,11 @@ from limbtrack.vendors import read_apdm_csv, read_xsens_txt
 def shared_file(*parts: str) -> Path:
     """A file of the shared real recordings; skips the test when it is not there."""
     root = shared_data_dir()
-    path = (root or Path("/nonexistent")).joinpath(*parts)
-    if root is None or not path.exists():
-        pytest.skip(f"real recording {path} not available (../shared/data or LIMBTRACK_SHARED_DATA)")
+    if root is None:
+        pytest.skip("real recordings not available (../shared/data or $LIMBTRACK_SHARED_DATA)")
+    path = root.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"real recording {path} not available")
     return path
 
 
@@ -85,9 +87,8 @@ SHANK_XYZ = (0.03, 0.0, -0.18)
 
 @pytest.fixture(scope="module")
 def xsens():
-    folder = shared_file(XSENS)
-    shared_file(XSENS, THIGH_FILE), shared_file(XSENS, SHANK_FILE)
-    return read_xsens_txt({"thigh": folder / THIGH_FILE, "shank": folder / SHANK_FILE})
+    files = {"thigh": shared_file(XSENS, THIGH_FILE), "shank": shared_file(XSENS, SHANK_FILE)}
+    return read_xsens_txt(files)
 
 
 def R_link_imu_from_gravity(accel: np.ndarray) -> np.ndarray:
@@ -133,7 +134,8 @@ def knee_sites(rec, mirror_shank: bool = False) -> dict[str, ImuSite]:
 
 def knee_axes(sites: dict[str, ImuSite]) -> tuple[np.ndarray, np.ndarray]:
     """The knee axis (link y) in the thigh IMU's and the shank IMU's axes."""
-    return tuple(pin.rpy.rpyToMatrix(*sites[n].rpy)[1] for n in ("thigh", "shank"))  # type: ignore[return-value]
+    R_t, R_s = (pin.rpy.rpyToMatrix(*sites[n].rpy) for n in ("thigh", "shank"))
+    return R_t[1], R_s[1]
 
 
 def gyro_knee_rate(rec, sites: dict[str, ImuSite]) -> np.ndarray:
@@ -216,13 +218,14 @@ def test_xsens_knee_through_the_cli(xsens, knee, tmp_path):
         return subprocess.run([sys.executable, "-m", "limbtrack", *map(str, args)],
                               capture_output=True, text=True, timeout=300)
 
-    res = cli("convert", "xsens", folder / THIGH_FILE, folder / SHANK_FILE, "--names", "thigh,shank",
-              "--out", recording)
+    res = cli("convert", "xsens", folder / THIGH_FILE, folder / SHANK_FILE,
+              "--names", "thigh,shank", "--out", recording)
     assert res.returncode == 0, res.stderr
     assert len(read_recording_csv(recording, ["thigh", "shank"])) == len(xsens)
     imu_args = []
     for name, site in sites.items():
-        imu_args += ["--imu", f"{name}={site.parent}@" + ",".join(repr(v) for v in site.xyz + site.rpy)]
+        placement = ",".join(repr(v) for v in site.xyz + site.rpy)  # full precision
+        imu_args += ["--imu", f"{name}={site.parent}@{placement}"]
     noise = KNEE_SETTINGS.noise
     res = cli("track", recording, "--urdf", "leg", *imu_args, "--joints", ",".join(LEG_JOINTS),
               "--initial", ",".join(f"{j}={v}" for j, v in STANDING.items()),
