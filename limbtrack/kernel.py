@@ -46,6 +46,8 @@ _MISSING, _PREDICT_ONLY, _OUTLIER, _AT_LIMIT, _REST = 1, 2, 4, 32, 64
 _DONE, _RESTART, _FAILED = 0, 1, 2
 # Per-channel NIS above this counts as this much in the running mean (one outlier moves it little).
 _NIS_CAP = 1000.0
+#: Largest factor the adaptive noise may put on R (a std 100 times the nominal).
+_SCALE_MAX = 1e4
 #: Damping of the least-squares heading direction: near a gimbal lock the joint combination
 #: that turns the chain about "up" needs unbounded rates; damping keeps it bounded.
 HEADING_DAMPING = 0.05
@@ -369,7 +371,7 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
          blocks, walk_var, zupt_var,
          accel_std, tau, within_step, limits_on, lower, upper, gate_table,
          alpha_s, beta_s, kappa_s, max_gap, restart_rejects, divergence_nis, cooldown,
-         heading_lock, support, up,
+         adapt_time, heading_lock, support, up,
          parent, Rpj, tpj, axis, imu_joint, Rji, tji, g,
          out_x, out_var, out_flags, out_nis, record, out_P, out_xp, out_Pp):  # pragma: no cover - compiled
     """Filter samples start.. of a chunk; x, P and monitor are updated in place.
@@ -543,7 +545,7 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
                 for r in range(n):
                     Pxz[r, a] = Pxz_mv[r, a]
             for a in range(mv):
-                S[a, a] += r_diag[idx[a]]
+                S[a, a] += r_diag[idx[a]] * (monitor[4] if idx[a] % 6 < 3 else monitor[5])
                 y[a] = Z[k, idx[a]] - zp[a]
             Ssub = S[:mv, :mv]
             Lsub = Ls[:mv, :mv]
@@ -565,6 +567,23 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
                 nis += y[a] * sol[a]
             w_ema = min(1.0, dt / 1.0) if dt > 0.0 else 0.01
             monitor[1] += w_ema * (min(nis / mv, _NIS_CAP) - monitor[1])
+            if adapt_time > 0.0:
+                # covariance matching: scale R per sensor type until its innovations fit
+                e_g = 0.0
+                e_a = 0.0
+                n_g = 0
+                for a in range(mv):
+                    e = y[a] * y[a] / S[a, a]
+                    if idx[a] % 6 < 3:
+                        e_g += e
+                        n_g += 1
+                    else:
+                        e_a += e
+                w_l = min(1.0, dt / adapt_time) if dt > 0.0 else 0.005
+                if n_g > 0:
+                    monitor[4] = min(_SCALE_MAX, max(1.0, monitor[4] * (1.0 + w_l * (min(e_g / n_g, 10.0) - 1.0))))
+                if mv > n_g:
+                    monitor[5] = min(_SCALE_MAX, max(1.0, monitor[5] * (1.0 + w_l * (min(e_a / (mv - n_g), 10.0) - 1.0))))
             if nis > gate_table[mv] * max(1.0, monitor[1]):
                 flags |= _OUTLIER | _PREDICT_ONLY
                 monitor[0] += 1.0
@@ -689,7 +708,7 @@ class FastEngine:
             s.joint_limits, t._lower, t._upper, self._gates,
             s.sigma_alpha, s.sigma_beta, s.sigma_kappa,
             s.max_gap, s.restart_after_rejects, t.divergence_nis, s.restart_cooldown,
-            t.heading_lock, c.support, c.up,
+            s.noise_adapt_time if s.adaptive_noise else 0.0, t.heading_lock, c.support, c.up,
             c.parent, c.R_parent_joint, c.t_parent_joint, c.axis, c.imu_joint,
             c.R_joint_imu, c.t_joint_imu, c.gravity,
             out["x"], out["var"], out["flags"], out["nis"], record,

@@ -31,12 +31,18 @@ class SensorNoise:
 
     Attributes:
         gyro: gyroscope noise [rad/s].
-        accel: accelerometer noise [m/s^2]. On a real limb this also absorbs soft-tissue
-            motion and model error, so the default is larger than a datasheet's.
+        accel: accelerometer noise [m/s^2].
+
+    The defaults are for skin-mounted sensors on a moving limb, where soft tissue, joints
+    that are not quite hinges and mounting error make the readings depart from the model
+    far more than a datasheet's noise: on a real Xsens knee recording, 0.01 rad/s and
+    0.1 m/s^2 gave a median NIS of 184 for 12 channels and 4 restarts; 0.03 and 0.3 none.
+    For bench rigs and simulations, give the sensors' own values (on simulated data the
+    defaults cost little: elbow 0.03 -> 0.04 deg RMSE).
     """
 
-    gyro: float = 0.01
-    accel: float = 0.1
+    gyro: float = 0.03
+    accel: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("gyro", "accel"):

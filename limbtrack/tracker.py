@@ -50,6 +50,8 @@ ENGINES = ("fast", "filterpy")
 DONE, RESTART, FAILED = 0, 1, 2
 # Per-channel NIS above this counts as this much in the running mean (one outlier moves it little).
 NIS_CAP = 1000.0
+#: Largest factor the adaptive noise may put on R (a std 100 times the nominal).
+SCALE_MAX = 1e4
 #: Std of the zero-velocity pseudo-measurements at rest: rate [rad/s], acceleration [rad/s^2].
 ZUPT_RATE_STD = 0.005
 ZUPT_ACCEL_STD = 0.05
@@ -95,6 +97,10 @@ class FilterSettings:
         divergence_nis: the filter is restarted when the mean NIS per channel, averaged
             over about 1 s, exceeds this (None: never). A consistent filter averages 1.
         restart_cooldown: no divergence restart within this long [s] of the last one.
+        adaptive_noise: scale the gyro and accelerometer noise up when the innovations show
+            more noise than ``noise`` says (covariance matching, never below ``noise``):
+            skin-mounted sensors on a moving limb read far noisier than a datasheet.
+        noise_adapt_time: time constant of that adaptation [s].
         heading_lock: where the chain's rotation about gravity (heading) is unobservable and
             pose-dependent, keep measurement updates from moving it: it then follows the
             gyros alone (see :meth:`Tracker.undo_heading_change`). Off by default: with the
@@ -123,6 +129,8 @@ class FilterSettings:
     restart_after_rejects: int = 25
     divergence_nis: float | None = 200.0
     restart_cooldown: float = 2.0
+    adaptive_noise: bool = False
+    noise_adapt_time: float = 2.0
     heading_lock: bool = False
 
     def __post_init__(self) -> None:
@@ -144,6 +152,11 @@ class FilterSettings:
             raise ValueError(f"divergence_nis must be > 1 or None, got {self.divergence_nis}")
 
 
+def _new_monitor() -> np.ndarray:
+    """[rejects, mean NIS, seconds since restart, quiet seconds, gyro scale, accel scale]."""
+    return np.array([0.0, 0.0, 0.0, 0.0, 1.0, 1.0])
+
+
 @dataclass
 class TrackerState:
     """Everything needed to continue filtering: save it to process a recording in chunks.
@@ -154,7 +167,8 @@ class TrackerState:
         time: time of the last processed sample [s].
         samples: number of samples processed so far.
         monitor: consecutive rejected samples, mean NIS per channel (about 1 s), seconds
-            since the last restart, seconds the limb has been quiet (rest detection).
+            since the last restart, seconds the limb has been quiet (rest detection), and
+            the adaptive factors on the gyro and accelerometer noise variances.
         restart_pending: the next sample must restart the filter.
     """
 
@@ -162,7 +176,7 @@ class TrackerState:
     P: np.ndarray
     time: float
     samples: int
-    monitor: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    monitor: np.ndarray = field(default_factory=lambda: _new_monitor())
     restart_pending: bool = False
 
     def copy(self) -> TrackerState:
@@ -240,6 +254,7 @@ class _ReferenceEngine:
         self._t = tracker
         self._F = np.eye(n)
         self._valid = np.ones(m, dtype=bool)
+        self._is_gyro = np.arange(m) % 6 < 3
         self.ukf = UnscentedKalmanFilter(
             dim_x=n, dim_z=m, dt=0.01, hx=self._hx, fx=self._fx, points=points
         )
@@ -311,14 +326,17 @@ class _ReferenceEngine:
             if valid.any():
                 self._valid = valid
                 x_prior, P_prior = ukf.x.copy(), ukf.P.copy()
+                scale = np.where(self._is_gyro, monitor[4], monitor[5])[valid]
                 try:
-                    ukf.update(z[valid], R=np.diag(r_diag[valid]))
+                    ukf.update(z[valid], R=np.diag(r_diag[valid] * scale))
                     nis = float(ukf.y @ np.linalg.solve(ukf.S, ukf.y))
                 except np.linalg.LinAlgError:
                     return finish(FAILED, k)
                 dim = int(valid.sum())
                 w_ema = min(1.0, dt / 1.0) if dt > 0 else 0.01
                 monitor[1] += w_ema * (min(nis / dim, NIS_CAP) - monitor[1])
+                if s.adaptive_noise:
+                    t.adapt_noise(monitor, ukf.y, np.diag(ukf.S), self._is_gyro[valid], dt)
                 if t.gate_threshold(dim) * max(1.0, monitor[1]) < nis:
                     ukf.x, ukf.P = x_prior, P_prior
                     flags |= Flag.OUTLIER | Flag.PREDICT_ONLY
@@ -504,6 +522,24 @@ class Tracker:
         dpsi -= half_dt * float(up @ (J[:3] @ dvel))
         x_post[L.theta] -= dpsi * d
 
+    def adapt_noise(self, monitor: np.ndarray, y: np.ndarray, s_diag: np.ndarray,
+                    is_gyro: np.ndarray, dt: float) -> None:
+        """Covariance matching: scale the gyro and accelerometer noise (monitor[4], [5]) by
+        the mean normalised innovation of their channels, ``lambda <- lambda (1 + w (e - 1))``
+        with ``w = dt / noise_adapt_time``, e capped at 10 per sample, lambda in [1, 1e4]."""
+        e = y * y / s_diag
+        w = min(1.0, dt / self.settings.noise_adapt_time) if dt > 0 else 0.005
+        for slot, mask in ((4, is_gyro), (5, ~is_gyro)):
+            if mask.any():
+                ratio = min(float(e[mask].sum()) / int(mask.sum()), 10.0)
+                monitor[slot] = min(SCALE_MAX, max(1.0, monitor[slot] * (1.0 + w * (ratio - 1.0))))
+
+    @property
+    def noise_scale(self) -> tuple[float, float]:
+        """Current factors on the gyro and accelerometer noise variances (adaptive noise)."""
+        m = self.state.monitor if self.state is not None else np.ones(6)
+        return float(m[4]), float(m[5])
+
     def gate_threshold(self, dim: int) -> float:
         """NIS beyond which a sample of ``dim`` channels is rejected (inf: no gate)."""
         if self.settings.gate is None:
@@ -581,7 +617,7 @@ class Tracker:
         """The state at the first sample, from its first readings (and ``initial_pose``)."""
         x, P = self._start_state(recording.measurements(self.limb.imu_names), recording.source,
                                  head_times=recording.time)
-        return TrackerState(x, P, math.nan, 0, np.zeros(4))
+        return TrackerState(x, P, math.nan, 0, _new_monitor())
 
     # ------------------------------------------------------------------ running
     def reset(self) -> None:
@@ -646,7 +682,7 @@ class Tracker:
         first_flags = 0
         if self.state is None:
             x, P = self._start_state(Z, recording.source, head_times=time)
-            monitor, t_prev = np.zeros(4), None
+            monitor, t_prev = _new_monitor(), None
         else:
             st = self.state
             x, P, monitor, t_prev = st.x.copy(), st.P.copy(), st.monitor.copy(), st.time

@@ -106,3 +106,25 @@ def test_rest_is_detected_and_zero_velocity_helps_the_bias(elbow):
     assert np.abs(est.sensors["gyro_bias"][-1, 0] - bias[0]).max() < 0.003
     off = Tracker(elbow, FilterSettings(noise=NOISE, zupt=False)).track(rec)
     assert not np.any(off.flags & Flag.REST)
+
+
+def test_adaptive_noise_learns_an_underestimated_noise_and_both_engines_agree(elbow):
+    """Told 5x less noise than the sensors have, covariance matching scales R up to it."""
+    true_noise = SensorNoise(0.05, 0.25)
+    truth = random_trajectory(elbow, 20.0, 100.0, seed=9)
+    rec = imu_readings(elbow, truth, true_noise, seed=10)
+    told = SensorNoise(0.01, 0.05)
+    results = {}
+    for engine in ("filterpy", "fast"):
+        tracker = Tracker(elbow, FilterSettings(noise=told, adaptive_noise=True, engine=engine))
+        results[engine] = (tracker.track(rec), tracker.noise_scale)
+    (ref, scale_ref), (fast, scale_fast) = results["filterpy"], results["fast"]
+    assert np.abs(fast.angle - ref.angle).max() < 1e-6 and np.allclose(scale_fast, scale_ref)
+    gyro_factor, accel_factor = np.sqrt(scale_fast)  # on the standard deviations
+    assert 3.0 < gyro_factor < 7.0 and 3.0 < accel_factor < 7.0
+    fixed = Tracker(elbow, FilterSettings(noise=told)).track(rec)
+    # the adapted filter's 1-sigma is honest; the fixed one claims far too much precision
+    covered = np.mean(np.abs(fast.angle - truth.theta)[500:] < 2 * fast.angle_std[500:])
+    covered_fixed = np.mean(np.abs(fixed.angle - truth.theta)[500:] < 2 * fixed.angle_std[500:])
+    print("2-sigma coverage: adaptive", covered, "fixed", covered_fixed)
+    assert covered > covered_fixed + 0.2

@@ -125,7 +125,8 @@ def test_divergence_is_detected_restarted_and_reported(tmp_path, elbow, truth_an
     spliced.gyro[1000:] = other.gyro[: len(rec) - 1000]
     spliced.accel[1000:] = other.accel[: len(rec) - 1000]
     spliced.to_csv(tmp_path / "splice.csv")
-    report = track_file(Tracker(elbow), tmp_path / "splice.csv", tmp_path / "e.csv")
+    tracker = Tracker(elbow, FilterSettings(noise=SensorNoise(0.01, 0.05)))  # the data's noise
+    report = track_file(tracker, tmp_path / "splice.csv", tmp_path / "e.csv")
     assert report.restarts and 1000 <= report.restarts[0][0] < 1100
     assert "diverging" in report.restarts[0][1]
     assert any("filter restarted at row" in line for line in report.lines())
