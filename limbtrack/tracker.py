@@ -611,7 +611,28 @@ class Tracker:
                               ("mount_rotation", pm.mount_std), ("mount_offset", pm.mount_offset_std)):
                 b = L.block(name)
                 P[b, b] = np.eye(b.stop - b.start) * std**2
+            if L.gyro_bias:
+                self._bias_from_static_start(head, x, P)
         return x, P
+
+    def _bias_from_static_start(self, head: np.ndarray, x: np.ndarray, P: np.ndarray) -> None:
+        """A still start (every IMU quiet over the start-up samples) reads its gyro bias."""
+        s, L = self.settings, self.layout
+        n_imu = len(self.limb.imus)
+        R = head.reshape(len(head), n_imu, 6)
+        if len(head) < 2 or not np.isfinite(R).all():
+            return
+        gyro = R[:, :, :3].mean(axis=0)
+        g = float(np.linalg.norm(self.limb.gravity_world))
+        quiet = (np.linalg.norm(R[:, :, :3], axis=2) < s.rest_gyro).all()
+        quiet &= (np.abs(np.linalg.norm(R[:, :, 3:], axis=2) - g) < s.rest_accel).all()
+        if not quiet:
+            return
+        b = L.bias
+        x[b] = gyro.reshape(-1)
+        x[L.dtheta] = 0.0
+        var = max(s.noise.gyro**2 / len(head), (0.1 * s.process.gyro_bias_std) ** 2)
+        P[b, b] = np.eye(3 * n_imu) * var
 
     def initial(self, recording: Recording) -> TrackerState:
         """The state at the first sample, from its first readings (and ``initial_pose``)."""

@@ -104,6 +104,8 @@ def test_rest_is_detected_and_zero_velocity_helps_the_bias(elbow):
     assert np.all(est.flags[100:] & Flag.REST)
     assert not est.flags[0] & Flag.REST  # needs rest_duration of stillness first
     assert np.abs(est.sensors["gyro_bias"][-1, 0] - bias[0]).max() < 0.003
+    # a still start reads the bias at once: five samples in, it is known to a few mrad/s
+    assert np.abs(est.sensors["gyro_bias"][5, 0] - bias[0]).max() < 0.006
     off = Tracker(elbow, FilterSettings(noise=NOISE, zupt=False)).track(rec)
     assert not np.any(off.flags & Flag.REST)
 
