@@ -67,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         rows = write_recording(rec, args.hours)
         print(
-            f"recording: {rows} rows, {rec.stat().st_size / 1e6:.0f} MB, written in {time.perf_counter() - t0:.0f} s"
+            f"recording: {rows} rows, {rec.stat().st_size / 1e6:.0f} MB, "
+            f"written in {time.perf_counter() - t0:.0f} s"
         )
         cmd = [
             sys.executable,
@@ -93,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         print(res.stdout.strip())
         duration = rows / RATE_HZ
         print(
-            f"{args.hours:g} h at 100 Hz: wall {wall:.1f} s, {duration / wall:.0f}x real time end to end, "
+            f"{args.hours:g} h at 100 Hz: wall {wall:.1f} s, "
+            f"{duration / wall:.0f}x real time end to end, "
             f"peak RSS of the tracking process {peak_mb:.0f} MB"
         )
     finally:

@@ -236,9 +236,13 @@ def head(truth: Trajectory, recording: Recording, seconds: float) -> tuple[Traje
 _REPORT_LINE = re.compile(r"of recording in ([0-9.]+) s")
 
 
-def run_cli(spec: ChainSpec, csv: Path, out: Path, initial: dict[str, float] | None) -> tuple[float, float]:
+def run_cli(
+    spec: ChainSpec, csv: Path, out: Path, initial: dict[str, float] | None
+) -> tuple[float, float]:
     """``limbtrack track`` in a subprocess: (wall time [s], the run's own seconds [s])."""
-    start = ["--initial", ",".join(f"{j}={float(v)!r}" for j, v in initial.items())] if initial else []
+    start = (
+        ["--initial", ",".join(f"{j}={float(v)!r}" for j, v in initial.items())] if initial else []
+    )
     cmd = [
         sys.executable,
         "-m",

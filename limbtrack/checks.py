@@ -24,7 +24,9 @@ ACCEL_UNITS = {"m/s2": 1.0, "m/s^2": 1.0, "g": G0}
 MAX_PLAUSIBLE_RATE = 35.0
 
 
-def convert_units(recording: Recording, gyro_unit: str = "rad/s", accel_unit: str = "m/s2") -> Recording:
+def convert_units(
+    recording: Recording, gyro_unit: str = "rad/s", accel_unit: str = "m/s2"
+) -> Recording:
     """The recording in SI units (rad/s, m/s^2) from the given units, in place.
 
     Raises:
@@ -33,7 +35,9 @@ def convert_units(recording: Recording, gyro_unit: str = "rad/s", accel_unit: st
     if gyro_unit not in GYRO_UNITS:
         raise RecordingError(f"unknown gyro unit {gyro_unit!r}; valid: {', '.join(GYRO_UNITS)}")
     if accel_unit not in ACCEL_UNITS:
-        raise RecordingError(f"unknown accelerometer unit {accel_unit!r}; valid: {', '.join(ACCEL_UNITS)}")
+        raise RecordingError(
+            f"unknown accelerometer unit {accel_unit!r}; valid: {', '.join(ACCEL_UNITS)}"
+        )
     recording.gyro *= GYRO_UNITS[gyro_unit]
     recording.accel *= ACCEL_UNITS[accel_unit]
     return recording
@@ -81,7 +85,10 @@ def saturation_mask(
     data = np.concatenate([recording.gyro, recording.accel], axis=2)
     mask = np.zeros(data.shape, dtype=bool)
     with np.errstate(invalid="ignore"):
-        for block, rng, level in ((slice(0, 3), gyro_range, 10.0), (slice(3, 6), accel_range, 4 * G0)):
+        for block, rng, level in (
+            (slice(0, 3), gyro_range, 10.0),
+            (slice(3, 6), accel_range, 4 * G0),
+        ):
             values = np.abs(data[:, :, block])
             if rng is not None:
                 mask[:, :, block] = values >= 0.995 * rng

@@ -14,7 +14,6 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 from limbtrack import __version__
@@ -53,7 +52,9 @@ def _parse_assignments(text: str, what: str) -> dict[str, float]:
         except ValueError:
             number = math.nan
         if not sep or not name.strip() or not math.isfinite(number):
-            raise UsageError(f"{what} must look like {what_kind},{what_kind}; got {item!r} in {text!r}")
+            raise UsageError(
+                f"{what} must look like {what_kind},{what_kind}; got {item!r} in {text!r}"
+            )
         out[name.strip()] = number
     return out
 
@@ -86,35 +87,127 @@ def _positive(text: str) -> float:
 
 def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     """Options of the limb, the filter and the input, shared by track and batch."""
-    p.add_argument("--urdf", required=True, metavar="LIMB.urdf", help="URDF file or model name (see 'limbtrack models')")
     p.add_argument(
-        "--imu", action="append", required=True, metavar="NAME=FRAME",
+        "--urdf",
+        required=True,
+        metavar="LIMB.urdf",
+        help="URDF file or model name (see 'limbtrack models')",
+    )
+    p.add_argument(
+        "--imu",
+        action="append",
+        required=True,
+        metavar="NAME=FRAME",
         help="an IMU: NAME=FRAME (a link or fixed-joint child whose axes are the sensor's) or "
         "NAME=PARENT_LINK@x,y,z[,roll,pitch,yaw] (metres, radians, in the parent frame); repeat per IMU",
     )
-    p.add_argument("--joints", metavar="J1,J2,...", help="joints to track (default: every joint between the root and the IMUs); others are locked")
-    p.add_argument("--reference", metavar="J=RAD,...", help="angles at which untracked joints are locked (default 0)")
-    p.add_argument("--gravity", default="0,0,-9.81", metavar="GX,GY,GZ", help="gravity in the URDF root frame [m/s^2] (default: 0,0,-9.81)")
-    p.add_argument("--gyro-noise", type=_positive, metavar="RAD_S", help="gyro noise std per sample [rad/s] (default: 0.03, for skin-mounted sensors; give the datasheet value for rigs and simulations)")
-    p.add_argument("--accel-noise", type=_positive, metavar="M_S2", help="accelerometer noise std per sample [m/s^2] (default: 0.3)")
-    p.add_argument("--initial", metavar="J=RAD,...", help="known joint angles at the first sample [rad]")
-    p.add_argument("--engine", choices=("fast", "filterpy"), default="fast", help="estimator engine (default: fast)")
+    p.add_argument(
+        "--joints",
+        metavar="J1,J2,...",
+        help="joints to track (default: every joint between the root and the IMUs); others are locked",
+    )
+    p.add_argument(
+        "--reference",
+        metavar="J=RAD,...",
+        help="angles at which untracked joints are locked (default 0)",
+    )
+    p.add_argument(
+        "--gravity",
+        default="0,0,-9.81",
+        metavar="GX,GY,GZ",
+        help="gravity in the URDF root frame [m/s^2] (default: 0,0,-9.81)",
+    )
+    p.add_argument(
+        "--gyro-noise",
+        type=_positive,
+        metavar="RAD_S",
+        help="gyro noise std per sample [rad/s] (default: 0.03, for skin-mounted sensors; give the datasheet value for rigs and simulations)",
+    )
+    p.add_argument(
+        "--accel-noise",
+        type=_positive,
+        metavar="M_S2",
+        help="accelerometer noise std per sample [m/s^2] (default: 0.3)",
+    )
+    p.add_argument(
+        "--initial", metavar="J=RAD,...", help="known joint angles at the first sample [rad]"
+    )
+    p.add_argument(
+        "--engine",
+        choices=("fast", "filterpy"),
+        default="fast",
+        help="estimator engine (default: fast)",
+    )
     p.add_argument("--no-gyro-bias", action="store_true", help="do not estimate gyro biases")
     p.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
-    p.add_argument("--limit-margin", type=float, default=0.0, metavar="RAD", help="relax every joint limit by RAD (default 0)")
-    p.add_argument("--smooth", action="store_true", help="Rauch-Tung-Striebel smoothing (offline: each estimate also uses later samples)")
-    p.add_argument("--calibrate-mounting", action="store_true", help="estimate each IMU's mounting rotation and offset on its segment (best with --initial)")
+    p.add_argument(
+        "--limit-margin",
+        type=float,
+        default=0.0,
+        metavar="RAD",
+        help="relax every joint limit by RAD (default 0)",
+    )
+    p.add_argument(
+        "--smooth",
+        action="store_true",
+        help="Rauch-Tung-Striebel smoothing (offline: each estimate also uses later samples)",
+    )
+    p.add_argument(
+        "--calibrate-mounting",
+        action="store_true",
+        help="estimate each IMU's mounting rotation and offset on its segment (best with --initial)",
+    )
     p.add_argument("--accel-bias", action="store_true", help="also estimate accelerometer biases")
-    p.add_argument("--no-zupt", action="store_true", help="no zero-velocity updates while the limb is at rest")
-    p.add_argument("--gyro-unit", choices=("rad/s", "deg/s"), default="rad/s", help="unit of the gyro columns (default rad/s)")
-    p.add_argument("--accel-unit", choices=("m/s2", "g"), default="m/s2", help="unit of the accelerometer columns (default m/s2)")
-    p.add_argument("--gyro-range", type=_positive, metavar="RAD_S", help="gyro full-scale range [rad/s]: readings there are saturated (default: detect flat tops)")
-    p.add_argument("--accel-range", type=_positive, metavar="M_S2", help="accelerometer full-scale range [m/s^2]")
-    p.add_argument("--no-unit-check", action="store_true", help="do not refuse readings that look like deg/s or g")
-    p.add_argument("--height", type=_positive, metavar="M", help="scale the model to a subject of this body height [m] (shipped models are built for 1.75 m)")
-    p.add_argument("--segment", action="append", metavar="LINK=M", help="scale one segment to its measured length [m] (repeatable; see limbtrack.scaling)")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar (default: on a terminal)")
-
+    p.add_argument(
+        "--no-zupt", action="store_true", help="no zero-velocity updates while the limb is at rest"
+    )
+    p.add_argument(
+        "--gyro-unit",
+        choices=("rad/s", "deg/s"),
+        default="rad/s",
+        help="unit of the gyro columns (default rad/s)",
+    )
+    p.add_argument(
+        "--accel-unit",
+        choices=("m/s2", "g"),
+        default="m/s2",
+        help="unit of the accelerometer columns (default m/s2)",
+    )
+    p.add_argument(
+        "--gyro-range",
+        type=_positive,
+        metavar="RAD_S",
+        help="gyro full-scale range [rad/s]: readings there are saturated (default: detect flat tops)",
+    )
+    p.add_argument(
+        "--accel-range",
+        type=_positive,
+        metavar="M_S2",
+        help="accelerometer full-scale range [m/s^2]",
+    )
+    p.add_argument(
+        "--no-unit-check",
+        action="store_true",
+        help="do not refuse readings that look like deg/s or g",
+    )
+    p.add_argument(
+        "--height",
+        type=_positive,
+        metavar="M",
+        help="scale the model to a subject of this body height [m] (shipped models are built for 1.75 m)",
+    )
+    p.add_argument(
+        "--segment",
+        action="append",
+        metavar="LINK=M",
+        help="scale one segment to its measured length [m] (repeatable; see limbtrack.scaling)",
+    )
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar (default: on a terminal)",
+    )
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -133,10 +226,26 @@ def _build_parser() -> argparse.ArgumentParser:
         "track it with the UKF, and compare the RMSE per joint with the paper's 2.1/3.1 deg. "
         "Writes DIR/summary.json, DIR/angles.csv and DIR/figure.png.",
     )
-    demo.add_argument("--out", default="limbtrack-demo", metavar="DIR", help="output folder (default: %(default)s)")
-    demo.add_argument("--duration", type=_positive, default=300.0, metavar="S", help="seconds of motion (default: 300)")
+    demo.add_argument(
+        "--out",
+        default="limbtrack-demo",
+        metavar="DIR",
+        help="output folder (default: %(default)s)",
+    )
+    demo.add_argument(
+        "--duration",
+        type=_positive,
+        default=300.0,
+        metavar="S",
+        help="seconds of motion (default: 300)",
+    )
     demo.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    demo.add_argument("--engine", choices=("fast", "filterpy"), default="fast", help="estimator engine (default: fast)")
+    demo.add_argument(
+        "--engine",
+        choices=("fast", "filterpy"),
+        default="fast",
+        help="estimator engine (default: fast)",
+    )
 
     track = sub.add_parser(
         "track",
@@ -148,7 +257,9 @@ def _build_parser() -> argparse.ArgumentParser:
         "(1-sigma) and 'flags', one row per input row, written as it is computed.",
     )
     track.add_argument("recording", metavar="RECORDING.csv")
-    track.add_argument("--out", required=True, metavar="ESTIMATES.csv", help="the estimates CSV to write")
+    track.add_argument(
+        "--out", required=True, metavar="ESTIMATES.csv", help="the estimates CSV to write"
+    )
     _add_tracking_options(track)
 
     batch = sub.add_parser(
@@ -160,9 +271,15 @@ def _build_parser() -> argparse.ArgumentParser:
         "recording is reported and the others still finish; the exit status is 1 if any failed.",
     )
     batch.add_argument("recordings", nargs="+", metavar="RECORDING.csv")
-    batch.add_argument("--out-dir", required=True, metavar="DIR", help="folder for the estimates CSVs")
-    batch.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
-    batch.add_argument("--workers", type=int, metavar="N", help="local workers (default: one per core)")
+    batch.add_argument(
+        "--out-dir", required=True, metavar="DIR", help="folder for the estimates CSVs"
+    )
+    batch.add_argument(
+        "--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786"
+    )
+    batch.add_argument(
+        "--workers", type=int, metavar="N", help="local workers (default: one per core)"
+    )
     _add_tracking_options(batch)
 
     convert = sub.add_parser(
@@ -177,15 +294,23 @@ def _build_parser() -> argparse.ArgumentParser:
     convert.add_argument("sources", nargs="+", metavar="FILE")
     convert.add_argument("--out", required=True, metavar="RECORDING.csv")
     convert.add_argument("--names", metavar="N1,N2,...", help="IMU names (see above)")
-    convert.add_argument("--rate", type=_positive, metavar="HZ", help="sample rate when the files do not state it")
+    convert.add_argument(
+        "--rate", type=_positive, metavar="HZ", help="sample rate when the files do not state it"
+    )
 
-    inspect = sub.add_parser("inspect", help="list a URDF's movable joints and frames",
-                             description="List the movable joints (type, limits) and the frames of a URDF, "
-                             "to choose --joints and --imu.")
+    inspect = sub.add_parser(
+        "inspect",
+        help="list a URDF's movable joints and frames",
+        description="List the movable joints (type, limits) and the frames of a URDF, "
+        "to choose --joints and --imu.",
+    )
     inspect.add_argument("urdf", metavar="URDF", help="URDF file or model name")
 
-    sub.add_parser("models", help="URDF model names limbtrack finds by itself",
-                   description="List the model names accepted wherever a URDF is expected.")
+    sub.add_parser(
+        "models",
+        help="URDF model names limbtrack finds by itself",
+        description="List the model names accepted wherever a URDF is expected.",
+    )
     return parser
 
 
@@ -216,7 +341,9 @@ def _limb_arguments(args: argparse.Namespace) -> dict:
         "urdf": urdf,
         "imus": _parse_imus(args.imu),
         "joints": [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None,
-        "reference_pose": _parse_assignments(args.reference, "--reference") if args.reference else None,
+        "reference_pose": _parse_assignments(args.reference, "--reference")
+        if args.reference
+        else None,
         "gravity": _parse_floats(args.gravity, 3, "--gravity"),
     }
 
@@ -242,8 +369,13 @@ def _settings(args: argparse.Namespace) -> FilterSettings:
 def _input_options(args: argparse.Namespace) -> InputOptions:
     from limbtrack.pipeline import InputOptions
 
-    return InputOptions(args.gyro_unit, args.accel_unit, args.gyro_range, args.accel_range,
-                        check_units=not args.no_unit_check)
+    return InputOptions(
+        args.gyro_unit,
+        args.accel_unit,
+        args.gyro_range,
+        args.accel_range,
+        check_units=not args.no_unit_check,
+    )
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
@@ -263,8 +395,14 @@ def _cmd_track(args: argparse.Namespace) -> int:
     for line in _observability_warnings(tracker, initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
     out.parent.mkdir(parents=True, exist_ok=True)
-    report = track_file(tracker, recording, out, progress=args.progress, options=_input_options(args),
-                        smooth=args.smooth)
+    report = track_file(
+        tracker,
+        recording,
+        out,
+        progress=args.progress,
+        options=_input_options(args),
+        smooth=args.smooth,
+    )
     print("\n".join(report.lines()))
     return 0
 
@@ -275,8 +413,13 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     from limbtrack.tracker import Tracker
 
     kwargs = _limb_arguments(args)
-    limb = Limb(kwargs["urdf"], imus=kwargs["imus"], joints=kwargs["joints"],
-                reference_pose=kwargs["reference_pose"], gravity=kwargs["gravity"])  # validates once
+    limb = Limb(
+        kwargs["urdf"],
+        imus=kwargs["imus"],
+        joints=kwargs["joints"],
+        reference_pose=kwargs["reference_pose"],
+        gravity=kwargs["gravity"],
+    )  # validates once
     initial = _parse_assignments(args.initial, "--initial") if args.initial else None
     settings = _settings(args)
     for line in _observability_warnings(Tracker(limb, settings, initial), initial):
@@ -284,18 +427,34 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     out_dir = Path(args.out_dir)
     stems = [Path(r).stem for r in args.recordings]
     if len(set(stems)) != len(stems):
-        raise LimbtrackError("two recordings share a file name; their outputs would collide in --out-dir")
+        raise LimbtrackError(
+            "two recordings share a file name; their outputs would collide in --out-dir"
+        )
     jobs = [
-        BatchJob(urdf=kwargs["urdf"], imus=kwargs["imus"], recording=r, out=out_dir / f"{Path(r).stem}_angles.csv",
-                 joints=kwargs["joints"], reference_pose=kwargs["reference_pose"], gravity=tuple(kwargs["gravity"]),
-                 settings=settings, initial_pose=initial, options=_input_options(args), smooth=args.smooth)
+        BatchJob(
+            urdf=kwargs["urdf"],
+            imus=kwargs["imus"],
+            recording=r,
+            out=out_dir / f"{Path(r).stem}_angles.csv",
+            joints=kwargs["joints"],
+            reference_pose=kwargs["reference_pose"],
+            gravity=tuple(kwargs["gravity"]),
+            settings=settings,
+            initial_pose=initial,
+            options=_input_options(args),
+            smooth=args.smooth,
+        )
         for r in args.recordings
     ]
-    results = track_many(jobs, scheduler=args.scheduler, n_workers=args.workers, progress=args.progress)
+    results = track_many(
+        jobs, scheduler=args.scheduler, n_workers=args.workers, progress=args.progress
+    )
     failed = 0
     for res in results:
         if res.ok:
-            print(f"{res.job.recording}: {res.rows} rows -> {res.job.out} ({res.realtime_factor:.0f}x real time)")
+            print(
+                f"{res.job.recording}: {res.rows} rows -> {res.job.out} ({res.realtime_factor:.0f}x real time)"
+            )
         else:
             failed += 1
             print(f"limbtrack: error: {res.job.recording}: {res.error}", file=sys.stderr)
@@ -331,7 +490,9 @@ def _cmd_convert(args: argparse.Namespace) -> int:
 
     names = [n.strip() for n in args.names.split(",")] if args.names else None
     rec = convert_to_csv(args.kind, args.sources, args.out, names=names, rate_hz=args.rate)
-    print(f"wrote {len(rec)} rows, IMUs {', '.join(rec.imu_names)}, {rec.rate_hz:.1f} Hz, to {args.out}")
+    print(
+        f"wrote {len(rec)} rows, IMUs {', '.join(rec.imu_names)}, {rec.rate_hz:.1f} Hz, to {args.out}"
+    )
     return 0
 
 
@@ -351,7 +512,9 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         lo = model.lowerPositionLimit[jm.idx_q : jm.idx_q + jm.nq]
         hi = model.upperPositionLimit[jm.idx_q : jm.idx_q + jm.nq]
         limits = f"[{lo[0]:.3f}, {hi[0]:.3f}]" if jm.nq == 1 and abs(lo[0]) < 1e10 else "none"
-        print(f"  {model.names[j]:<32} {jm.shortname():<28} {limits}  parent: {model.names[model.parents[j]]}")
+        print(
+            f"  {model.names[j]:<32} {jm.shortname():<28} {limits}  parent: {model.names[model.parents[j]]}"
+        )
     print("frames usable as IMU sites (links and fixed-joint children):")
     for f in model.frames:
         if f.type == pin.FrameType.BODY:
@@ -396,7 +559,9 @@ def _merge_negative_values(argv: list[str]) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``limbtrack`` command; returns the exit status."""
-    args = _build_parser().parse_args(_merge_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    args = _build_parser().parse_args(
+        _merge_negative_values(list(sys.argv[1:] if argv is None else argv))
+    )
     try:
         return COMMANDS[args.command](args)
     except LimbtrackError as e:

@@ -108,7 +108,11 @@ def write_outputs(result: DemoResult, out_dir: str | Path) -> dict[str, Path]:
         "us_per_step": result.us_per_step,
         "realtime_factor": result.realtime_factor,
     }
-    paths = {"summary": out / "summary.json", "angles": out / "angles.csv", "figure": out / "figure.png"}
+    paths = {
+        "summary": out / "summary.json",
+        "angles": out / "angles.csv",
+        "figure": out / "figure.png",
+    }
     paths["summary"].write_text(json.dumps(summary, indent=2) + "\n")
     header = ["time"]
     for n in est.joint_names:
@@ -116,10 +120,22 @@ def write_outputs(result: DemoResult, out_dir: str | Path) -> dict[str, Path]:
     cols = [truth.time]
     for j in range(len(est.joint_names)):
         cols += [truth.theta[:, j], est.angle[:, j], est.angle_std[:, j]]
-    np.savetxt(paths["angles"], np.column_stack(cols), delimiter=",", header=",".join(header),
-               comments="", fmt="%.6f")
+    np.savetxt(
+        paths["angles"],
+        np.column_stack(cols),
+        delimiter=",",
+        header=",".join(header),
+        comments="",
+        fmt="%.6f",
+    )
     from limbtrack.plot import plot_angles
 
-    plot_angles(truth.time, truth.theta, est.angle, est.joint_names, paths["figure"],
-                title="Synthetic elbow/forearm (El-Gohary & McNames, Fig. 2)")
+    plot_angles(
+        truth.time,
+        truth.theta,
+        est.angle,
+        est.joint_names,
+        paths["figure"],
+        title="Synthetic elbow/forearm (El-Gohary & McNames, Fig. 2)",
+    )
     return paths

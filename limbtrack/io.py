@@ -127,9 +127,8 @@ def _parse_rows(lines: list[str], cols: list[int], path: str, first_row: int) ->
             try:
                 out[r, c] = float(cell)
             except ValueError:
-                raise RecordingError(
-                    f"{path}: data row {first_row + r + 1}, column {col + 1}: {cell!r} is not a number"
-                ) from None
+                where = f"data row {first_row + r + 1}, column {col + 1}"
+                raise RecordingError(f"{path}: {where}: {cell!r} is not a number") from None
     return out
 
 
@@ -213,11 +212,17 @@ def read_recording_csv(path: str | Path, imu_names: Sequence[str]) -> Recording:
 class EstimatesWriter:
     """Writes the estimates CSV as rows are produced; usable as a context manager."""
 
-    def __init__(self, path: str | Path, joint_names: Sequence[str], extra: Sequence[str] = ()) -> None:
+    def __init__(
+        self, path: str | Path, joint_names: Sequence[str], extra: Sequence[str] = ()
+    ) -> None:
         self.path = Path(path)
         self.joint_names = list(joint_names)
         self.columns = (
-            ["time"] + self.joint_names + [f"{j}_std" for j in self.joint_names] + list(extra) + ["flags"]
+            ["time"]
+            + self.joint_names
+            + [f"{j}_std" for j in self.joint_names]
+            + list(extra)
+            + ["flags"]
         )
         try:
             self._file: TextIO = open(self.path, "w", newline="")

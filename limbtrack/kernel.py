@@ -36,7 +36,6 @@ from numba import njit
 
 from limbtrack.process import joint_noise
 
-
 if TYPE_CHECKING:
     from limbtrack.limb import Limb
     from limbtrack.tracker import Tracker
@@ -89,7 +88,10 @@ class Chain:
             v[jm.idx_v] = 1.0
             pin.forwardKinematics(model, data, q0, v)
             motion = data.v[j] - data.liMi[j].actInv(data.v[model.parents[j]])
-            if np.linalg.norm(motion.linear) > 1e-12 or abs(np.linalg.norm(motion.angular) - 1) > 1e-9:
+            if (
+                np.linalg.norm(motion.linear) > 1e-12
+                or abs(np.linalg.norm(motion.angular) - 1) > 1e-9
+            ):
                 raise NotImplementedError(f"joint {model.names[j]} is not revolute")
             self.axis[j] = motion.angular
         self.imu_joint = np.array([imu.parent_joint for imu in limb.imus], dtype=np.int64)
@@ -113,8 +115,9 @@ def _cross(a, b, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _readings(theta, dtheta, ddtheta, parent, Rpj, tpj, axis, imu_joint, Rji, tji, g,
-              Rw, w, dw, acc, out):  # pragma: no cover - compiled
+def _readings(
+    theta, dtheta, ddtheta, parent, Rpj, tpj, axis, imu_joint, Rji, tji, g, Rw, w, dw, acc, out
+):  # pragma: no cover - compiled
     """IMU readings [gyro, specific force] per IMU into out (6 n_imu,); scratch Rw, w, dw, acc."""
     nj = parent.shape[0] - 1
     Rw[0, :, :] = 0.0
@@ -146,10 +149,14 @@ def _readings(theta, dtheta, ddtheta, parent, Rpj, tpj, axis, imu_joint, Rji, tj
         Rot[2, 2] = c + kz * kz * v
         for a in range(3):
             for b in range(3):
-                Rrel[a, b] = Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
+                Rrel[a, b] = (
+                    Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
+                )
         for a in range(3):
             for b in range(3):
-                Rw[j, a, b] = Rw[p, a, 0] * Rrel[0, b] + Rw[p, a, 1] * Rrel[1, b] + Rw[p, a, 2] * Rrel[2, b]
+                Rw[j, a, b] = (
+                    Rw[p, a, 0] * Rrel[0, b] + Rw[p, a, 1] * Rrel[1, b] + Rw[p, a, 2] * Rrel[2, b]
+                )
         t = tpj[j]
         # a_p + domega_p x t + omega_p x (omega_p x t), in the parent frame
         _cross(dw[p], t, tmp)
@@ -181,7 +188,11 @@ def _readings(theta, dtheta, ddtheta, parent, Rpj, tpj, axis, imu_joint, Rji, tj
             wb = 0.0
             ab = 0.0
             for a in range(3):
-                R_w_imu_ab = Rw[j, a, 0] * Rji[k, 0, b] + Rw[j, a, 1] * Rji[k, 1, b] + Rw[j, a, 2] * Rji[k, 2, b]
+                R_w_imu_ab = (
+                    Rw[j, a, 0] * Rji[k, 0, b]
+                    + Rw[j, a, 1] * Rji[k, 1, b]
+                    + Rw[j, a, 2] * Rji[k, 2, b]
+                )
                 gw += R_w_imu_ab * g[a]
                 wb += Rji[k, a, b] * w[j, a]
                 ab += Rji[k, a, b] * tmp[a]
@@ -257,22 +268,29 @@ def _orientations(theta, parent, Rpj, axis, Rw):  # pragma: no cover - compiled
         Rot[2, 2] = c + kz * kz * v
         for a in range(3):
             for b in range(3):
-                Rrel[a, b] = Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
+                Rrel[a, b] = (
+                    Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
+                )
         for a in range(3):
             for b in range(3):
-                Rw[j, a, b] = Rw[p, a, 0] * Rrel[0, b] + Rw[p, a, 1] * Rrel[1, b] + Rw[p, a, 2] * Rrel[2, b]
+                Rw[j, a, b] = (
+                    Rw[p, a, 0] * Rrel[0, b] + Rw[p, a, 1] * Rrel[1, b] + Rw[p, a, 2] * Rrel[2, b]
+                )
 
 
 @njit(cache=True)
 def _imu_rotation(Rw, j, Rji_k, out):  # pragma: no cover - compiled
     for a in range(3):
         for b in range(3):
-            out[a, b] = Rw[j, a, 0] * Rji_k[0, b] + Rw[j, a, 1] * Rji_k[1, b] + Rw[j, a, 2] * Rji_k[2, b]
+            out[a, b] = (
+                Rw[j, a, 0] * Rji_k[0, b] + Rw[j, a, 1] * Rji_k[1, b] + Rw[j, a, 2] * Rji_k[2, b]
+            )
 
 
 @njit(cache=True)
-def _heading_change(theta_prior, theta_post, dvel, half_dt, parent, Rpj, axis, imu_joint, Rji,
-                    support, up, Rw, d):  # pragma: no cover - compiled
+def _heading_change(
+    theta_prior, theta_post, dvel, half_dt, parent, Rpj, axis, imu_joint, Rji, support, up, Rw, d
+):  # pragma: no cover - compiled
     """Heading change [rad] about ``up`` that an update gave the first IMU beyond what its
     correction of the joint rates explains, and into d the joint direction turning every IMU
     at unit rate about up (at the posterior).
@@ -309,7 +327,11 @@ def _heading_change(theta_prior, theta_post, dvel, half_dt, parent, Rpj, axis, i
         for j in range(1, nv + 1):
             if support[k, j]:
                 for a in range(3):
-                    J[3 * k + a, j - 1] = Rw[j, a, 0] * axis[j, 0] + Rw[j, a, 1] * axis[j, 1] + Rw[j, a, 2] * axis[j, 2]
+                    J[3 * k + a, j - 1] = (
+                        Rw[j, a, 0] * axis[j, 0]
+                        + Rw[j, a, 1] * axis[j, 1]
+                        + Rw[j, a, 2] * axis[j, 2]
+                    )
     A = np.empty((nv, nv))
     rhs = np.empty(nv)
     for r in range(nv):
@@ -355,25 +377,82 @@ def _heading_change(theta_prior, theta_post, dvel, half_dt, parent, Rpj, axis, i
     return dpsi - half_dt * legit
 
 
-def heading_change(chain: Chain, theta_prior: np.ndarray, theta_post: np.ndarray) -> tuple[float, np.ndarray]:
+def heading_change(
+    chain: Chain, theta_prior: np.ndarray, theta_post: np.ndarray
+) -> tuple[float, np.ndarray]:
     """Python entry to :func:`_heading_change` (for tests): (delta psi [rad], direction d)."""
     d = np.zeros(len(theta_prior))
     dpsi = _heading_change(
-        np.ascontiguousarray(theta_prior, float), np.ascontiguousarray(theta_post, float),
-        np.zeros(len(theta_prior)), 0.0, chain.parent, chain.R_parent_joint, chain.axis, chain.imu_joint, chain.R_joint_imu,
-        chain.support, chain.up, np.empty((chain.parent.shape[0], 3, 3)), d,
+        np.ascontiguousarray(theta_prior, float),
+        np.ascontiguousarray(theta_post, float),
+        np.zeros(len(theta_prior)),
+        0.0,
+        chain.parent,
+        chain.R_parent_joint,
+        chain.axis,
+        chain.imu_joint,
+        chain.R_joint_imu,
+        chain.support,
+        chain.up,
+        np.empty((chain.parent.shape[0], 3, 3)),
+        d,
     )
     return float(dpsi), d
 
 
 @njit(cache=True)
-def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_diag, nv, n_imu,
-         blocks, walk_var, zupt_var,
-         accel_std, tau, within_step, limits_on, lower, upper, gate_table,
-         alpha_s, beta_s, kappa_s, max_gap, restart_rejects, divergence_nis, cooldown,
-         adapt_time, heading_lock, support, up,
-         parent, Rpj, tpj, axis, imu_joint, Rji, tji, g,
-         out_x, out_var, out_flags, out_nis, record, out_P, out_xp, out_Pp):  # pragma: no cover - compiled
+def _run(
+    x,
+    P,
+    monitor,
+    have_prev,
+    t_prev,
+    time,
+    Z,
+    rest,
+    start,
+    first_flags,
+    r_diag,
+    nv,
+    n_imu,
+    blocks,
+    walk_var,
+    zupt_var,
+    accel_std,
+    tau,
+    within_step,
+    limits_on,
+    lower,
+    upper,
+    gate_table,
+    alpha_s,
+    beta_s,
+    kappa_s,
+    max_gap,
+    restart_rejects,
+    divergence_nis,
+    cooldown,
+    adapt_time,
+    heading_lock,
+    support,
+    up,
+    parent,
+    Rpj,
+    tpj,
+    axis,
+    imu_joint,
+    Rji,
+    tji,
+    g,
+    out_x,
+    out_var,
+    out_flags,
+    out_nis,
+    record,
+    out_P,
+    out_xp,
+    out_Pp,
+):  # pragma: no cover - compiled
     """Filter samples start.. of a chunk; x, P and monitor are updated in place.
 
     ``blocks`` holds the first state index of the gyro bias, accelerometer bias, mounting
@@ -503,16 +582,35 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
                 if mr >= 0 or mp >= 0:
                     for kk in range(n_imu):
                         if mr >= 0:
-                            _rotvec_to_matrix(sig[s_, mr + 3 * kk:mr + 3 * kk + 3], dR)
+                            _rotvec_to_matrix(sig[s_, mr + 3 * kk : mr + 3 * kk + 3], dR)
                             for a in range(3):
                                 for b in range(3):
-                                    Rji_s[kk, a, b] = (Rji[kk, a, 0] * dR[0, b] + Rji[kk, a, 1] * dR[1, b]
-                                                       + Rji[kk, a, 2] * dR[2, b])
+                                    Rji_s[kk, a, b] = (
+                                        Rji[kk, a, 0] * dR[0, b]
+                                        + Rji[kk, a, 1] * dR[1, b]
+                                        + Rji[kk, a, 2] * dR[2, b]
+                                    )
                         if mp >= 0:
                             for a in range(3):
                                 tji_s[kk, a] = tji[kk, a] + sig[s_, mp + 3 * kk + a]
-                _readings(th, sig[s_, nv:2 * nv], sig[s_, 2 * nv:3 * nv], parent, Rpj, tpj, axis,
-                          imu_joint, Rji_s, tji_s, g, Rw, w, dw, acc, zfull)
+                _readings(
+                    th,
+                    sig[s_, nv : 2 * nv],
+                    sig[s_, 2 * nv : 3 * nv],
+                    parent,
+                    Rpj,
+                    tpj,
+                    axis,
+                    imu_joint,
+                    Rji_s,
+                    tji_s,
+                    g,
+                    Rw,
+                    w,
+                    dw,
+                    acc,
+                    zfull,
+                )
                 for kk in range(n_imu):
                     for a in range(3):
                         if gb >= 0:
@@ -581,9 +679,15 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
                         e_a += e
                 w_l = min(1.0, dt / adapt_time) if dt > 0.0 else 0.005
                 if n_g > 0:
-                    monitor[4] = min(_SCALE_MAX, max(1.0, monitor[4] * (1.0 + w_l * (min(e_g / n_g, 10.0) - 1.0))))
+                    monitor[4] = min(
+                        _SCALE_MAX,
+                        max(1.0, monitor[4] * (1.0 + w_l * (min(e_g / n_g, 10.0) - 1.0))),
+                    )
                 if mv > n_g:
-                    monitor[5] = min(_SCALE_MAX, max(1.0, monitor[5] * (1.0 + w_l * (min(e_a / (mv - n_g), 10.0) - 1.0))))
+                    monitor[5] = min(
+                        _SCALE_MAX,
+                        max(1.0, monitor[5] * (1.0 + w_l * (min(e_a / (mv - n_g), 10.0) - 1.0))),
+                    )
             if nis > gate_table[mv] * max(1.0, monitor[1]):
                 flags |= _OUTLIER | _PREDICT_ONLY
                 monitor[0] += 1.0
@@ -619,8 +723,21 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
                     for i in range(nv):
                         th_post[i] = x[i]
                         th_prior[i] = x[i] - K_dot_y[i]
-                    dpsi = _heading_change(th_prior, th_post, K_dot_y[nv:], 0.5 * dt, parent, Rpj,
-                                           axis, imu_joint, Rji, support, up, Rw, d_head)
+                    dpsi = _heading_change(
+                        th_prior,
+                        th_post,
+                        K_dot_y[nv:],
+                        0.5 * dt,
+                        parent,
+                        Rpj,
+                        axis,
+                        imu_joint,
+                        Rji,
+                        support,
+                        up,
+                        Rw,
+                        d_head,
+                    )
                     if math.isfinite(dpsi):
                         for i in range(nv):
                             x[i] -= dpsi * d_head[i]
@@ -670,16 +787,29 @@ def _run(x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, r_
     return _DONE, time.shape[0]
 
 
-def readings(chain: Chain, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray) -> np.ndarray:
+def readings(
+    chain: Chain, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray
+) -> np.ndarray:
     """The compiled observation model at one state (for tests): shape (6 n_imu,)."""
     nj = chain.parent.shape[0]
     out = np.empty(6 * chain.imu_joint.shape[0])
     _readings(
-        np.ascontiguousarray(theta, float), np.ascontiguousarray(dtheta, float),
-        np.ascontiguousarray(ddtheta, float), chain.parent, chain.R_parent_joint,
-        chain.t_parent_joint, chain.axis, chain.imu_joint, chain.R_joint_imu, chain.t_joint_imu,
-        chain.gravity, np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((nj, 3)),
-        np.empty((nj, 3)), out,
+        np.ascontiguousarray(theta, float),
+        np.ascontiguousarray(dtheta, float),
+        np.ascontiguousarray(ddtheta, float),
+        chain.parent,
+        chain.R_parent_joint,
+        chain.t_parent_joint,
+        chain.axis,
+        chain.imu_joint,
+        chain.R_joint_imu,
+        chain.t_joint_imu,
+        chain.gravity,
+        np.empty((nj, 3, 3)),
+        np.empty((nj, 3)),
+        np.empty((nj, 3)),
+        np.empty((nj, 3)),
+        out,
     )
     return out
 
@@ -701,18 +831,55 @@ class FastEngine:
         record = "P" in out
         dummy3 = np.empty((1, 1, 1))
         code, k = _run(
-            x, P, monitor, t_prev is not None, 0.0 if t_prev is None else float(t_prev),
-            time, Z, rest, start, first_flags, t.r_diag, t.layout.nv, len(t.limb.imus),
-            t.layout.block_starts(), t.walk_var, t.zupt_var,
-            s.process.accel_std, s.process.accel_time_constant, s.process.within_step_noise,
-            s.joint_limits, t._lower, t._upper, self._gates,
-            s.sigma_alpha, s.sigma_beta, s.sigma_kappa,
-            s.max_gap, s.restart_after_rejects, t.divergence_nis, s.restart_cooldown,
-            s.noise_adapt_time if s.adaptive_noise else 0.0, t.heading_lock, c.support, c.up,
-            c.parent, c.R_parent_joint, c.t_parent_joint, c.axis, c.imu_joint,
-            c.R_joint_imu, c.t_joint_imu, c.gravity,
-            out["x"], out["var"], out["flags"], out["nis"], record,
-            out["P"] if record else dummy3, out["xp"] if record else np.empty((1, 1)),
+            x,
+            P,
+            monitor,
+            t_prev is not None,
+            0.0 if t_prev is None else float(t_prev),
+            time,
+            Z,
+            rest,
+            start,
+            first_flags,
+            t.r_diag,
+            t.layout.nv,
+            len(t.limb.imus),
+            t.layout.block_starts(),
+            t.walk_var,
+            t.zupt_var,
+            s.process.accel_std,
+            s.process.accel_time_constant,
+            s.process.within_step_noise,
+            s.joint_limits,
+            t._lower,
+            t._upper,
+            self._gates,
+            s.sigma_alpha,
+            s.sigma_beta,
+            s.sigma_kappa,
+            s.max_gap,
+            s.restart_after_rejects,
+            t.divergence_nis,
+            s.restart_cooldown,
+            s.noise_adapt_time if s.adaptive_noise else 0.0,
+            t.heading_lock,
+            c.support,
+            c.up,
+            c.parent,
+            c.R_parent_joint,
+            c.t_parent_joint,
+            c.axis,
+            c.imu_joint,
+            c.R_joint_imu,
+            c.t_joint_imu,
+            c.gravity,
+            out["x"],
+            out["var"],
+            out["flags"],
+            out["nis"],
+            record,
+            out["P"] if record else dummy3,
+            out["xp"] if record else np.empty((1, 1)),
             out["Pp"] if record else dummy3,
         )
         return int(code), int(k)
@@ -729,7 +896,12 @@ class CompiledModel:
         self.limb = limb
         self.chain = chain or Chain(limb)
         nj = self.chain.parent.shape[0]
-        self._scratch = (np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((nj, 3)), np.empty((nj, 3)))
+        self._scratch = (
+            np.empty((nj, 3, 3)),
+            np.empty((nj, 3)),
+            np.empty((nj, 3)),
+            np.empty((nj, 3)),
+        )
 
     @property
     def size(self) -> int:
@@ -739,8 +911,18 @@ class CompiledModel:
         c = self.chain
         out = np.empty(self.size)
         _readings(
-            np.ascontiguousarray(theta, float), np.ascontiguousarray(dtheta, float),
-            np.ascontiguousarray(ddtheta, float), c.parent, c.R_parent_joint, c.t_parent_joint,
-            c.axis, c.imu_joint, c.R_joint_imu, c.t_joint_imu, c.gravity, *self._scratch, out,
+            np.ascontiguousarray(theta, float),
+            np.ascontiguousarray(dtheta, float),
+            np.ascontiguousarray(ddtheta, float),
+            c.parent,
+            c.R_parent_joint,
+            c.t_parent_joint,
+            c.axis,
+            c.imu_joint,
+            c.R_joint_imu,
+            c.t_joint_imu,
+            c.gravity,
+            *self._scratch,
+            out,
         )
         return out

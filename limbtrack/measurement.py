@@ -128,12 +128,16 @@ class MeasurementModel:
             a = M.actInv(data.a[imu.parent_joint])
             R_world_imu = data.oMi[imu.parent_joint].rotation @ M.rotation
             out[6 * k : 6 * k + 3] = v.angular
-            out[6 * k + 3 : 6 * k + 6] = a.linear + np.cross(v.angular, v.linear) - R_world_imu.T @ self._g
+            out[6 * k + 3 : 6 * k + 6] = (
+                a.linear + np.cross(v.angular, v.linear) - R_world_imu.T @ self._g
+            )
         return out
 
     def batch(self, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray) -> np.ndarray:
         """Readings for many states: inputs shape (N, nv), output shape (N, 6 * n_imu)."""
-        theta, dtheta, ddtheta = (np.atleast_2d(np.asarray(a, float)) for a in (theta, dtheta, ddtheta))
+        theta, dtheta, ddtheta = (
+            np.atleast_2d(np.asarray(a, float)) for a in (theta, dtheta, ddtheta)
+        )
         return np.stack([self(t, d, a) for t, d, a in zip(theta, dtheta, ddtheta)])
 
     def jacobian(
@@ -148,6 +152,7 @@ class MeasurementModel:
             step[i] = eps
             hi, lo = x + step, x - step
             jac[:, i] = (
-                self(hi[:nv], hi[nv : 2 * nv], hi[2 * nv :]) - self(lo[:nv], lo[nv : 2 * nv], lo[2 * nv :])
+                self(hi[:nv], hi[nv : 2 * nv], hi[2 * nv :])
+                - self(lo[:nv], lo[nv : 2 * nv], lo[2 * nv :])
             ) / (2 * eps)
         return jac

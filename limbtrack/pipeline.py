@@ -58,13 +58,20 @@ class TrackReport:
         for name, count in self.flag_counts.items():
             if count:
                 out.append(f"  {count} rows flagged {name}")
-        units = {"gyro_bias": ("gyro bias", "rad/s", 1.0), "accel_bias": ("accel bias", "m/s^2", 1.0),
-                 "mount_rotation": ("mounting rotation", "deg", 180 / np.pi),
-                 "mount_offset": ("mounting offset", "mm", 1000.0)}
+        units = {
+            "gyro_bias": ("gyro bias", "rad/s", 1.0),
+            "accel_bias": ("accel bias", "m/s^2", 1.0),
+            "mount_rotation": ("mounting rotation", "deg", 180 / np.pi),
+            "mount_offset": ("mounting offset", "mm", 1000.0),
+        }
         for block, per_imu in self.sensors.items():
             label, unit, scale = units[block]
             for imu, v in per_imu.items():
-                out.append(f"  {label} {imu}: " + ", ".join(f"{scale * c:+.4f}" for c in v) + f" {unit} (x, y, z)")
+                out.append(
+                    f"  {label} {imu}: "
+                    + ", ".join(f"{scale * c:+.4f}" for c in v)
+                    + f" {unit} (x, y, z)"
+                )
         for row, reason in self.restarts:
             out.append(f"  filter restarted at row {row + 1}: {reason}")
         return out
@@ -202,8 +209,14 @@ def track_file(
         L, x = tracker.layout, tracker.state.x
         names = tracker.limb.imu_names
         for block in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset"):
-            values = x[L.block(block)].reshape(-1, 3) if L.block(block).stop > L.block(block).start else None
+            values = (
+                x[L.block(block)].reshape(-1, 3)
+                if L.block(block).stop > L.block(block).start
+                else None
+            )
             if values is not None:
-                report.sensors[block] = {n: [float(v) for v in values[i]] for i, n in enumerate(names)}
+                report.sensors[block] = {
+                    n: [float(v) for v in values[i]] for i, n in enumerate(names)
+                }
         report.gyro_bias = report.sensors.get("gyro_bias")
     return report

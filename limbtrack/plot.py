@@ -38,7 +38,9 @@ def plot_angles(
     for j, ax in enumerate(axes[:, 0]):
         if true_rad is not None:
             ax.plot(time, np.degrees(true_rad[:, j]), "-", color="k", lw=1.0, label="true")
-        ax.plot(time, np.degrees(estimate_rad[:, j]), "--", color="tab:red", lw=1.0, label="estimated")
+        ax.plot(
+            time, np.degrees(estimate_rad[:, j]), "--", color="tab:red", lw=1.0, label="estimated"
+        )
         if std_rad is not None:
             lo = np.degrees(estimate_rad[:, j] - std_rad[:, j])
             hi = np.degrees(estimate_rad[:, j] + std_rad[:, j])

@@ -73,15 +73,26 @@ class ProcessModel:
     within_step_noise: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("accel_std", "accel_time_constant", "gyro_bias_walk", "gyro_bias_std",
-                     "accel_bias_walk", "accel_bias_std", "mount_std", "mount_offset_std",
-                     "mount_walk", "mount_offset_walk"):
+        for name in (
+            "accel_std",
+            "accel_time_constant",
+            "gyro_bias_walk",
+            "gyro_bias_std",
+            "accel_bias_walk",
+            "accel_bias_std",
+            "mount_std",
+            "mount_offset_std",
+            "mount_walk",
+            "mount_offset_walk",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"ProcessModel.{name} must be a positive number, got {value!r}")
 
     @classmethod
-    def from_paper(cls, alpha: float, u_std: float, rate_hz: float, **kwargs: float) -> ProcessModel:
+    def from_paper(
+        cls, alpha: float, u_std: float, rate_hz: float, **kwargs: float
+    ) -> ProcessModel:
         """The model for the paper's per-sample alpha (0 < alpha < 1) and sigma_u [rad/s^2]."""
         if not 0 < alpha < 1:
             raise ValueError(f"alpha must be in (0, 1), got {alpha}")
@@ -162,7 +173,10 @@ class StateLayout:
         """First index of gyro bias, accel bias, mounting rotation, mounting offset (-1: absent)."""
         starts = dict(self._blocks())
         return np.array(
-            [starts.get(n, -1) for n in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset")],
+            [
+                starts.get(n, -1)
+                for n in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset")
+            ],
             dtype=np.int64,
         )
 
@@ -171,7 +185,9 @@ _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 
 
 @njit(cache=True)
-def joint_noise(dt: float, accel_std: float, tau: float, within_step: bool, out: np.ndarray) -> None:  # pragma: no cover - compiled
+def joint_noise(
+    dt: float, accel_std: float, tau: float, within_step: bool, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
     """Process noise of one joint's (theta, dtheta, ddtheta) over dt [s] into out (3, 3).
 
     ``Q = 2 sigma^2 / tau * integral_0^dt phi(s) phi(s)^T ds`` (8-point Gauss-Legendre,
@@ -198,7 +214,9 @@ def joint_noise(dt: float, accel_std: float, tau: float, within_step: bool, out:
     out[2, 2] = q33  # the closed form of the same integral, to rounding
 
 
-def transition(layout: StateLayout, process: ProcessModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def transition(
+    layout: StateLayout, process: ProcessModel, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
     """State transition matrix F and process noise covariance Q for a step of dt [s].
 
     Returns:
@@ -214,7 +232,9 @@ def transition(layout: StateLayout, process: ProcessModel, dt: float) -> tuple[n
     F[nv + idx, 2 * nv + idx] = dt
     F[2 * nv + idx, 2 * nv + idx] = alpha
     block = np.empty((3, 3))
-    joint_noise(dt, process.accel_std, process.accel_time_constant, process.within_step_noise, block)
+    joint_noise(
+        dt, process.accel_std, process.accel_time_constant, process.within_step_noise, block
+    )
     for a in range(3):
         for b in range(3):
             Q[a * nv + idx, b * nv + idx] = block[a, b]

@@ -137,4 +137,6 @@ def imu_readings(
         rng = np.random.default_rng(seed)
         z[:, :, :3] += rng.normal(0.0, noise.gyro, (n, n_imu, 3))
         z[:, :, 3:] += rng.normal(0.0, noise.accel, (n, n_imu, 3))
-    return Recording(trajectory.time.copy(), limb.imu_names, z[:, :, :3], z[:, :, 3:], "<simulated>")
+    return Recording(
+        trajectory.time.copy(), limb.imu_names, z[:, :, :3], z[:, :, 3:], "<simulated>"
+    )

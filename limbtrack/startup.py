@@ -114,7 +114,10 @@ def initial_state(
     def residual(params: np.ndarray) -> np.ndarray:
         theta, dtheta, ddtheta = unpack(params)
         r = [
-            (h(theta + tk * dtheta + 0.5 * tk * tk * ddtheta, dtheta + tk * ddtheta, ddtheta) - Z[k])
+            (
+                h(theta + tk * dtheta + 0.5 * tk * tk * ddtheta, dtheta + tk * ddtheta, ddtheta)
+                - Z[k]
+            )
             * weight[k]
             for k, tk in enumerate(t)
         ]
@@ -160,7 +163,9 @@ def initial_state(
         cov = np.linalg.inv(res.jac.T @ res.jac)
         var = np.clip(np.diag(cov), 0, None)
     except np.linalg.LinAlgError:
-        var = np.concatenate([np.full(n_free, MAX_INITIAL_STD**2), np.full(nv, UNKNOWN_RATE_STD**2)])
+        var = np.concatenate(
+            [np.full(n_free, MAX_INITIAL_STD**2), np.full(nv, UNKNOWN_RATE_STD**2)]
+        )
     theta_std = np.full(nv, KNOWN_ANGLE_STD)
     # The fit is local and approximate: never claim less than MIN_INITIAL_STD.
     theta_std[free] = np.clip(np.sqrt(var[:n_free]), MIN_INITIAL_STD, MAX_INITIAL_STD)

@@ -147,7 +147,9 @@ class FilterSettings:
         if not self.max_gap > 0:
             raise ValueError(f"max_gap must be positive [s], got {self.max_gap}")
         if self.restart_after_rejects < 1:
-            raise ValueError(f"restart_after_rejects must be >= 1, got {self.restart_after_rejects}")
+            raise ValueError(
+                f"restart_after_rejects must be >= 1, got {self.restart_after_rejects}"
+            )
         if self.divergence_nis is not None and not self.divergence_nis > 1:
             raise ValueError(f"divergence_nis must be > 1 or None, got {self.divergence_nis}")
 
@@ -181,7 +183,12 @@ class TrackerState:
 
     def copy(self) -> TrackerState:
         return TrackerState(
-            self.x.copy(), self.P.copy(), self.time, self.samples, self.monitor.copy(), self.restart_pending
+            self.x.copy(),
+            self.P.copy(),
+            self.time,
+            self.samples,
+            self.monitor.copy(),
+            self.restart_pending,
         )
 
 
@@ -250,7 +257,9 @@ class _ReferenceEngine:
 
         s = tracker.settings
         n, m = tracker.layout.size, tracker.h.size
-        points = MerweScaledSigmaPoints(n, alpha=s.sigma_alpha, beta=s.sigma_beta, kappa=s.sigma_kappa)
+        points = MerweScaledSigmaPoints(
+            n, alpha=s.sigma_alpha, beta=s.sigma_beta, kappa=s.sigma_kappa
+        )
         self._t = tracker
         self._F = np.eye(n)
         self._valid = np.ones(m, dtype=bool)
@@ -418,9 +427,13 @@ class Tracker:
         margin = self.settings.limit_margin
         self._lower = limb.lower - margin
         self._upper = limb.upper + margin
-        self._gyro_idx = np.concatenate([np.arange(6 * k, 6 * k + 3) for k in range(len(limb.imus))])
+        self._gyro_idx = np.concatenate(
+            [np.arange(6 * k, 6 * k + 3) for k in range(len(limb.imus))]
+        )
         self._gates: dict[int, float] = {}
-        self.divergence_nis = math.inf if self.settings.divergence_nis is None else self.settings.divergence_nis
+        self.divergence_nis = (
+            math.inf if self.settings.divergence_nis is None else self.settings.divergence_nis
+        )
         #: (sample index, reason) of every restart since the last reset.
         self.restarts: list[tuple[int, str]] = []
         from limbtrack.observability import analyze_observability
@@ -435,7 +448,10 @@ class Tracker:
         # is one joint about a vertical axis (a robot's base) is linear there and needs none.
         self.heading_lock = bool(
             self.settings.heading_lock
-            and any(d.about_gravity and d.pose_dependent for d in self.observability.absolute_unobservable)
+            and any(
+                d.about_gravity and d.pose_dependent
+                for d in self.observability.absolute_unobservable
+            )
         )
         self._heading_data = limb.model.createData()
         self.state: TrackerState | None = None
@@ -484,7 +500,9 @@ class Tracker:
             z[self._gyro_idx + 3] += x[L.block("accel_bias")]
         return z
 
-    def undo_heading_change(self, x_prior: np.ndarray, x_post: np.ndarray, half_dt: float = 0.0) -> None:
+    def undo_heading_change(
+        self, x_prior: np.ndarray, x_post: np.ndarray, half_dt: float = 0.0
+    ) -> None:
         """Remove, in place, the rotation about gravity that an update gave the chain.
 
         No reading depends on the heading (rotation of the whole chain about gravity), so an
@@ -508,10 +526,12 @@ class Tracker:
         R1 = data.oMf[fid].rotation
         dpsi = float(up @ pin.log3(R1 @ R0.T))
         pin.computeJointJacobians(model, data, q_post)
-        J = np.vstack([
-            pin.getFrameJacobian(model, data, imu.frame_id, pin.LOCAL_WORLD_ALIGNED)[3:]
-            for imu in self.limb.imus
-        ])
+        J = np.vstack(
+            [
+                pin.getFrameJacobian(model, data, imu.frame_id, pin.LOCAL_WORLD_ALIGNED)[3:]
+                for imu in self.limb.imus
+            ]
+        )
         target = np.tile(up, len(self.limb.imus))
         d = np.linalg.solve(J.T @ J + HEADING_DAMPING**2 * np.eye(L.nv), J.T @ target)
         if np.linalg.norm(J @ d - target) > HEADING_RESIDUAL * math.sqrt(len(self.limb.imus)):
@@ -522,8 +542,9 @@ class Tracker:
         dpsi -= half_dt * float(up @ (J[:3] @ dvel))
         x_post[L.theta] -= dpsi * d
 
-    def adapt_noise(self, monitor: np.ndarray, y: np.ndarray, s_diag: np.ndarray,
-                    is_gyro: np.ndarray, dt: float) -> None:
+    def adapt_noise(
+        self, monitor: np.ndarray, y: np.ndarray, s_diag: np.ndarray, is_gyro: np.ndarray, dt: float
+    ) -> None:
         """Covariance matching: scale the gyro and accelerometer noise (monitor[4], [5]) by
         the mean normalised innovation of their channels, ``lambda <- lambda (1 + w (e - 1))``
         with ``w = dt / noise_adapt_time``, e capped at 10 per sample, lambda in [1, 1e4]."""
@@ -561,9 +582,14 @@ class Tracker:
         return True
 
     # ------------------------------------------------------------------ start-up
-    def _start_state(self, Z_head: np.ndarray, source: str, previous: np.ndarray | None = None,
-                     P_previous: np.ndarray | None = None,
-                     head_times: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _start_state(
+        self,
+        Z_head: np.ndarray,
+        source: str,
+        previous: np.ndarray | None = None,
+        P_previous: np.ndarray | None = None,
+        head_times: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """State and covariance explaining the readings Z_head (first rows of a (re)start).
 
         At the first start the user's ``initial_pose`` is held; at a restart the previous
@@ -583,7 +609,9 @@ class Tracker:
             head = head.copy()
             head[:, self._gyro_idx] -= bias
         theta, dtheta, ddtheta, theta_std, dtheta_std = initial_state(
-            self._startup_model, head, s.noise,
+            self._startup_model,
+            head,
+            s.noise,
             known=self.initial_pose if previous is None else None,
             prior=None if previous is None else previous[L.theta],
             times=None if head_times is None else head_times[: len(head)],
@@ -607,8 +635,12 @@ class Tracker:
             P[extra, extra] = P_previous[extra, extra]
         else:
             pm = s.process
-            for name, std in (("gyro_bias", pm.gyro_bias_std), ("accel_bias", pm.accel_bias_std),
-                              ("mount_rotation", pm.mount_std), ("mount_offset", pm.mount_offset_std)):
+            for name, std in (
+                ("gyro_bias", pm.gyro_bias_std),
+                ("accel_bias", pm.accel_bias_std),
+                ("mount_rotation", pm.mount_std),
+                ("mount_offset", pm.mount_offset_std),
+            ):
                 b = L.block(name)
                 P[b, b] = np.eye(b.stop - b.start) * std**2
             if L.gyro_bias:
@@ -636,8 +668,9 @@ class Tracker:
 
     def initial(self, recording: Recording) -> TrackerState:
         """The state at the first sample, from its first readings (and ``initial_pose``)."""
-        x, P = self._start_state(recording.measurements(self.limb.imu_names), recording.source,
-                                 head_times=recording.time)
+        x, P = self._start_state(
+            recording.measurements(self.limb.imu_names), recording.source, head_times=recording.time
+        )
         return TrackerState(x, P, math.nan, 0, _new_monitor())
 
     # ------------------------------------------------------------------ running
@@ -670,8 +703,16 @@ class Tracker:
 
             out = self.last_out
             assert out is not None
-            xs, Ps = rts_smooth(recording.time, out["x"], out["P"], out["xp"], out["Pp"], out["flags"],
-                                self.layout, self.settings.process)
+            xs, Ps = rts_smooth(
+                recording.time,
+                out["x"],
+                out["P"],
+                out["xp"],
+                out["Pp"],
+                out["flags"],
+                self.layout,
+                self.settings.process,
+            )
             self.clamp_many(xs)
             smoothed = {**out, "x": xs, "var": np.diagonal(Ps, axis1=1, axis2=2)}
             estimates = self._estimates(recording.time, smoothed)
@@ -731,8 +772,14 @@ class Tracker:
         self.state = TrackerState(x, P, float(time[-1]), self.samples_done, monitor, pending)
         return self._estimates(recording.time, out)
 
-    def _rest_mask(self, Z: np.ndarray, time: np.ndarray, x: np.ndarray, monitor: np.ndarray,
-                   t_prev: float | None) -> np.ndarray:
+    def _rest_mask(
+        self,
+        Z: np.ndarray,
+        time: np.ndarray,
+        x: np.ndarray,
+        monitor: np.ndarray,
+        t_prev: float | None,
+    ) -> np.ndarray:
         """Samples at rest: every IMU quiet (gyro less bias, |accel| - g) for rest_duration.
 
         The quiet time carries over chunks in ``monitor[3]`` [s].
@@ -759,15 +806,18 @@ class Tracker:
         monitor[3] = run
         return rest
 
-    def _restart_reason(self, code: int, monitor: np.ndarray, k: int, time: np.ndarray,
-                        t_prev: float | None) -> str:
+    def _restart_reason(
+        self, code: int, monitor: np.ndarray, k: int, time: np.ndarray, t_prev: float | None
+    ) -> str:
         if code == FAILED:
             return "covariance lost positive definiteness (check noise settings and units)"
         if monitor[0] >= self.settings.restart_after_rejects:
             return f"{int(monitor[0])} consecutive samples rejected by the innovation gate"
         if monitor[1] > self.divergence_nis:
             return f"mean NIS per channel {monitor[1]:.1f} > {self.divergence_nis:g} (diverging)"
-        return f"time gap before t = {time[k]:.3f} s longer than max_gap = {self.settings.max_gap} s"
+        return (
+            f"time gap before t = {time[k]:.3f} s longer than max_gap = {self.settings.max_gap} s"
+        )
 
     def track(self, recording: Recording, smooth: bool = False) -> Estimates:
         """Filter (or, with ``smooth``, filter and smooth) a whole recording from its start."""

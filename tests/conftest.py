@@ -38,7 +38,9 @@ def elbow() -> Limb:
 @pytest.fixture(scope="session")
 def elbow_recording(elbow):
     """20 s of synthetic elbow/forearm motion with noise, and its true trajectory."""
-    truth = random_trajectory(elbow, 20.0, 100.0, seed=11, start={"elbow_flexion": 0.6, "forearm_pronation": -0.9})
+    truth = random_trajectory(
+        elbow, 20.0, 100.0, seed=11, start={"elbow_flexion": 0.6, "forearm_pronation": -0.9}
+    )
     rec = imu_readings(elbow, truth, SensorNoise(0.01, 0.05), seed=12)
     return rec, truth
 

@@ -17,7 +17,10 @@ def test_pinocchio_model_equals_paper_closed_form(elbow):
         theta = rng.uniform(-np.pi, np.pi, 2)
         dtheta = rng.uniform(-6, 6, 2)
         ddtheta = rng.uniform(-40, 40, 2)
-        worst = max(worst, np.abs(h(theta, dtheta, ddtheta) - elbow_forearm_imu(theta, dtheta, ddtheta)).max())
+        worst = max(
+            worst,
+            np.abs(h(theta, dtheta, ddtheta) - elbow_forearm_imu(theta, dtheta, ddtheta)).max(),
+        )
     assert worst < 1e-9
 
 
@@ -59,7 +62,9 @@ def test_rotation_about_one_joint_shows_on_gyro_along_its_axis(elbow):
             rate[j] = 1.5
             omega = h(theta, rate, np.zeros(2))[:3]
             joint_id = j + 1
-            axis_world = data.oMi[joint_id].rotation @ np.array([0.0, 0.0, 1.0])  # both joints turn about local z
+            axis_world = data.oMi[joint_id].rotation @ np.array(
+                [0.0, 0.0, 1.0]
+            )  # both joints turn about local z
             assert np.allclose(omega, 1.5 * R_world_imu.T @ axis_world, atol=1e-12)
     # The pronation axis is the sensor's z axis.
     assert np.allclose(h(np.zeros(2), np.array([0.0, 2.0]), np.zeros(2))[:3], [0, 0, 2.0])

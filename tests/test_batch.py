@@ -195,10 +195,26 @@ def test_cli_batch_tracks_good_recordings_and_reports_the_bad_one(tmp_path, elbo
     rec.to_csv(tmp_path / "good.csv")
     (tmp_path / "bad.csv").write_text("time,wrist_gyr_x\n0,1\n")
     res = subprocess.run(
-        [sys.executable, "-m", "limbtrack", "batch", str(tmp_path / "good.csv"), str(tmp_path / "bad.csv"),
-         "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--workers", "2", "--no-progress",
-         "--out-dir", str(tmp_path / "out")],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "limbtrack",
+            "batch",
+            str(tmp_path / "good.csv"),
+            str(tmp_path / "bad.csv"),
+            "--urdf",
+            "elbow_forearm",
+            "--imu",
+            "wrist=wrist_imu",
+            "--workers",
+            "2",
+            "--no-progress",
+            "--out-dir",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert res.returncode == 1, res.stderr
     assert "1 of 2 recordings tracked" in res.stdout

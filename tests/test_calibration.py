@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-
 from conftest import rmse_deg
+
 from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import SensorNoise
 from limbtrack.simulate import imu_readings, random_trajectory
@@ -28,10 +28,16 @@ def mis_mounted(nominal: Limb, seed: int, angle_deg: float = 5.0, offset_m: floa
         R = T.rotation @ pin.exp3(rot)
         parent = nominal.model.names[imu.parent_joint]
         # the parent joint's child link carries the joint's frame
-        link = [f.name for f in nominal.model.frames if f.parentJoint == imu.parent_joint and f.type == pin.FrameType.BODY][0]
+        link = [
+            f.name
+            for f in nominal.model.frames
+            if f.parentJoint == imu.parent_joint and f.type == pin.FrameType.BODY
+        ][0]
         T_link = nominal.model.frames[nominal.model.getFrameId(link)].placement
         T_link_imu = T_link.inverse() * pin.SE3(R, T.translation + off)
-        sites[imu.name] = ImuSite(link, tuple(T_link_imu.translation), tuple(pin.rpy.matrixToRpy(T_link_imu.rotation)))
+        sites[imu.name] = ImuSite(
+            link, tuple(T_link_imu.translation), tuple(pin.rpy.matrixToRpy(T_link_imu.rotation))
+        )
         truth[imu.name] = (rot, off, parent)
     true_limb = Limb(nominal.urdf_path or "elbow_forearm", imus=sites, joints=nominal.joint_names)
     return true_limb, truth

@@ -8,14 +8,19 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import ROOT, rmse_deg
+
 from limbtrack.io import read_estimates_csv
 
 
 def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "limbtrack", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "limbtrack", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +32,17 @@ def recording(tmp_path_factory, elbow_recording):
 
 
 def _track(recording, out, *extra):
-    return run("track", recording, "--urdf", ROOT / "urdf" / "elbow_forearm.urdf", "--imu", "wrist=wrist_imu",
-               "--out", out, *extra)
+    return run(
+        "track",
+        recording,
+        "--urdf",
+        ROOT / "urdf" / "elbow_forearm.urdf",
+        "--imu",
+        "wrist=wrist_imu",
+        "--out",
+        out,
+        *extra,
+    )
 
 
 def test_help_on_every_command():
@@ -43,7 +57,13 @@ def test_track_writes_one_row_per_input_row(recording, tmp_path):
     res = _track(path, out, "--gyro-noise", "0.01", "--accel-noise", "0.05")
     assert res.returncode == 0, res.stderr
     cols = read_estimates_csv(out)
-    assert list(cols)[:5] == ["time", "elbow_flexion", "forearm_pronation", "elbow_flexion_std", "forearm_pronation_std"]
+    assert list(cols)[:5] == [
+        "time",
+        "elbow_flexion",
+        "forearm_pronation",
+        "elbow_flexion_std",
+        "forearm_pronation_std",
+    ]
     assert len(cols["time"]) == len(truth.time)
     est = np.column_stack([cols["elbow_flexion"], cols["forearm_pronation"]])
     assert np.all(rmse_deg(est, truth.theta, skip=100) < 0.5)
@@ -53,8 +73,16 @@ def test_track_writes_one_row_per_input_row(recording, tmp_path):
 def test_track_with_initial_pose_joint_subset_and_gravity(recording, tmp_path):
     path, truth = recording
     out = tmp_path / "est.csv"
-    res = _track(path, out, "--joints", "elbow_flexion,forearm_pronation", "--gravity", "0,0,-9.81",
-                 "--initial", f"elbow_flexion={truth.theta[0, 0]},forearm_pronation={truth.theta[0, 1]}")
+    res = _track(
+        path,
+        out,
+        "--joints",
+        "elbow_flexion,forearm_pronation",
+        "--gravity",
+        "0,0,-9.81",
+        "--initial",
+        f"elbow_flexion={truth.theta[0, 0]},forearm_pronation={truth.theta[0, 1]}",
+    )
     assert res.returncode == 0, res.stderr
     cols = read_estimates_csv(out)
     assert abs(cols["elbow_flexion"][0] - truth.theta[0, 0]) < np.radians(1)
@@ -63,7 +91,9 @@ def test_track_with_initial_pose_joint_subset_and_gravity(recording, tmp_path):
 def test_track_accepts_a_model_name_and_an_imu_placement(recording, tmp_path):
     path, _ = recording
     out = tmp_path / "est.csv"
-    res = run("track", path, "--urdf", "elbow_forearm", "--imu", "wrist=forearm@0,0,0.2555", "--out", out)
+    res = run(
+        "track", path, "--urdf", "elbow_forearm", "--imu", "wrist=forearm@0,0,0.2555", "--out", out
+    )
     assert res.returncode == 0, res.stderr
 
 
@@ -83,10 +113,19 @@ def test_demo_writes_its_three_outputs(tmp_path):
     ("args", "message"),
     [
         (["--imu", "wrist=wrist"], "no frame 'wrist' in the URDF; frames: "),
-        (["--imu", "wrist=wrist_imu", "--joints", "elbow"], "no movable joint 'elbow' in the URDF; movable joints: elbow_flexion"),
+        (
+            ["--imu", "wrist=wrist_imu", "--joints", "elbow"],
+            "no movable joint 'elbow' in the URDF; movable joints: elbow_flexion",
+        ),
         (["--imu", "hand=wrist_imu"], r"missing column(s) hand_gyr_x"),
-        (["--imu", "wrist=wrist_imu", "--gravity", "0,-9.81"], "--gravity must be 3 comma-separated numbers"),
-        (["--imu", "wrist=wrist_imu", "--initial", "elbow_flexion"], "--initial must look like JOINT=RAD"),
+        (
+            ["--imu", "wrist=wrist_imu", "--gravity", "0,-9.81"],
+            "--gravity must be 3 comma-separated numbers",
+        ),
+        (
+            ["--imu", "wrist=wrist_imu", "--initial", "elbow_flexion"],
+            "--initial must look like JOINT=RAD",
+        ),
         (["--imu", "wrist=wrist_imu", "--initial", "elbow=0.2"], "no movable joint 'elbow'"),
         (["--imu", "wrist"], "--imu must be NAME=FRAME or NAME=PARENT_LINK@x,y,z"),
         (["--imu", "wrist=forearm@1,2"], "not PARENT@x,y,z"),
@@ -102,13 +141,39 @@ def test_user_mistakes_get_one_clear_line(recording, tmp_path, args, message):
 
 
 def test_missing_recording_and_malformed_urdf(tmp_path, recording):
-    res = run("track", tmp_path / "none.csv", "--urdf", "elbow_forearm", "--imu", "w=wrist_imu", "--out", tmp_path / "e.csv")
+    res = run(
+        "track",
+        tmp_path / "none.csv",
+        "--urdf",
+        "elbow_forearm",
+        "--imu",
+        "w=wrist_imu",
+        "--out",
+        tmp_path / "e.csv",
+    )
     assert res.returncode == 1 and "recording" in res.stderr and "does not exist" in res.stderr
     bad = tmp_path / "bad.urdf"
-    bad.write_text("<robot name='b'><joint name='j' type='revolute'><parent link='x'/></joint></robot>")
-    res = run("track", recording[0], "--urdf", bad, "--imu", "w=wrist_imu", "--out", tmp_path / "e.csv")
-    assert res.returncode == 1 and "could not be parsed as URDF" in res.stderr and "Traceback" not in res.stderr
-    res = run("track", recording[0], "--urdf", tmp_path / "nofile.urdf", "--imu", "w=wrist_imu", "--out", tmp_path / "e.csv")
+    bad.write_text(
+        "<robot name='b'><joint name='j' type='revolute'><parent link='x'/></joint></robot>"
+    )
+    res = run(
+        "track", recording[0], "--urdf", bad, "--imu", "w=wrist_imu", "--out", tmp_path / "e.csv"
+    )
+    assert (
+        res.returncode == 1
+        and "could not be parsed as URDF" in res.stderr
+        and "Traceback" not in res.stderr
+    )
+    res = run(
+        "track",
+        recording[0],
+        "--urdf",
+        tmp_path / "nofile.urdf",
+        "--imu",
+        "w=wrist_imu",
+        "--out",
+        tmp_path / "e.csv",
+    )
     assert res.returncode == 1 and "no URDF file" in res.stderr
 
 

@@ -298,7 +298,9 @@ def test_tracking_with_nominal_mounting_and_identity_fails(trial):
 def track_calibrated(trial: OpenAxesTrial, **settings_kw) -> tuple[float, np.ndarray]:
     """wrist_1_joint RMSE [deg] with in-filter mounting calibration from the nominal mounting."""
     limb = openaxes_limb("nominal")
-    settings = FilterSettings(noise=SensorNoise(gyro=0.02, accel=1.0), gyro_bias=False, mounting=True, **settings_kw)
+    settings = FilterSettings(
+        noise=SensorNoise(gyro=0.02, accel=1.0), gyro_bias=False, mounting=True, **settings_kw
+    )
     tracker = Tracker(limb, settings, initial_pose={j: START_POSE[j] for j in limb.joint_names})
     est = tracker.track(trial.scaled_recording())
     truth = trial.truth_for(limb)

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from limbtrack.errors import MissingColumns, RecordingError, TimeStampError
-from limbtrack.io import EstimatesWriter, imu_columns, iter_recording_csv, read_estimates_csv, read_recording_csv
+from limbtrack.io import (
+    EstimatesWriter,
+    imu_columns,
+    iter_recording_csv,
+    read_estimates_csv,
+    read_recording_csv,
+)
 
 
 def _write(path, header, rows):
@@ -32,14 +38,22 @@ def test_chunks_cover_the_file(tmp_path, elbow_recording):
 
 
 def test_extra_columns_ignored_and_order_free(tmp_path):
-    header = ["wrist_acc_z", "note", "time"] + [c for c in imu_columns("wrist") if c != "wrist_acc_z"]
-    p = _write(tmp_path / "r.csv", header, [[9.8, 7, 0.0, 0, 0, 0, 0, 0], [9.7, 7, 0.01, 0, 0, 0, 0, 0]])
+    header = ["wrist_acc_z", "note", "time"] + [
+        c for c in imu_columns("wrist") if c != "wrist_acc_z"
+    ]
+    p = _write(
+        tmp_path / "r.csv", header, [[9.8, 7, 0.0, 0, 0, 0, 0, 0], [9.7, 7, 0.01, 0, 0, 0, 0, 0]]
+    )
     rec = read_recording_csv(p, ["wrist"])
     assert np.allclose(rec.accel[:, 0, 2], [9.8, 9.7])
 
 
 def test_empty_cells_are_missing_samples(tmp_path):
-    p = _write(tmp_path / "r.csv", ["time", *imu_columns("w")], [[0, 1, 2, 3, 4, 5, 6], [0.01, "", 2, "nan", 4, 5, 6]])
+    p = _write(
+        tmp_path / "r.csv",
+        ["time", *imu_columns("w")],
+        [[0, 1, 2, 3, 4, 5, 6], [0.01, "", 2, "nan", 4, 5, 6]],
+    )
     rec = read_recording_csv(p, ["w"])
     assert np.isnan(rec.gyro[1, 0, 0]) and np.isnan(rec.gyro[1, 0, 2]) and rec.gyro[1, 0, 1] == 2
 
@@ -65,7 +79,11 @@ def test_time_must_increase_naming_the_row(tmp_path):
 
 
 def test_non_numeric_cell_named(tmp_path):
-    p = _write(tmp_path / "r.csv", ["time", *imu_columns("w")], [[0, 1, 2, 3, 4, 5, 6], [0.01, 1, "abc", 3, 4, 5, 6]])
+    p = _write(
+        tmp_path / "r.csv",
+        ["time", *imu_columns("w")],
+        [[0, 1, 2, 3, 4, 5, 6], [0.01, 1, "abc", 3, 4, 5, 6]],
+    )
     with pytest.raises(RecordingError, match=r"data row 2, column 3: 'abc' is not a number"):
         read_recording_csv(p, ["w"])
 

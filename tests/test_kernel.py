@@ -12,7 +12,13 @@ from limbtrack.measurement import MeasurementModel, SensorNoise
 from limbtrack.simulate import imu_readings, random_trajectory
 from limbtrack.tracker import FilterSettings, Tracker
 
-HUMAN_ARM = ["left_shoulder_Z", "left_shoulder_X", "left_shoulder_Y", "left_elbow_Z", "left_elbow_Y"]
+HUMAN_ARM = [
+    "left_shoulder_Z",
+    "left_shoulder_X",
+    "left_shoulder_Y",
+    "left_elbow_Z",
+    "left_elbow_Y",
+]
 
 
 def _limbs():
@@ -28,7 +34,10 @@ def _limbs():
     )
     yield Limb(
         "ur5",
-        imus={"a": ImuSite("forearm_link", (0.1, 0.02, 0.05), (0.3, 0, 1)), "b": ImuSite("wrist_3_link", (0.01, 0.02, 0.03), (0, 1, 0))},
+        imus={
+            "a": ImuSite("forearm_link", (0.1, 0.02, 0.05), (0.3, 0, 1)),
+            "b": ImuSite("wrist_3_link", (0.01, 0.02, 0.03), (0, 1, 0)),
+        },
     )
 
 
@@ -72,7 +81,9 @@ def test_fast_engine_equals_filterpy_on_human_arm():
     start = dict(zip(limb.joint_names, truth.theta[0]))
     results = {}
     for engine in ("filterpy", "fast"):
-        results[engine] = Tracker(limb, FilterSettings(engine=engine), initial_pose=start).track(rec)
+        results[engine] = Tracker(limb, FilterSettings(engine=engine), initial_pose=start).track(
+            rec
+        )
     assert np.abs(results["fast"].angle - results["filterpy"].angle).max() < 1e-6
 
 
@@ -84,7 +95,9 @@ def test_fast_engine_equals_filterpy_with_heading_lock():
     start = dict(zip(limb.joint_names, truth.theta[0]))
     results = {}
     for engine in ("filterpy", "fast"):
-        tracker = Tracker(limb, FilterSettings(engine=engine, heading_lock=True), initial_pose=start)
+        tracker = Tracker(
+            limb, FilterSettings(engine=engine, heading_lock=True), initial_pose=start
+        )
         assert tracker.heading_lock
         results[engine] = tracker.track(rec)
     assert np.abs(results["fast"].angle - results["filterpy"].angle).max() < 1e-6

@@ -28,21 +28,31 @@ def test_imu_site_in_code_equals_urdf_frame():
     in_urdf = Limb("elbow_forearm", imus={"w": "wrist_imu"})
     in_code = Limb("elbow_forearm", imus={"w": ImuSite("forearm", (0, 0, 0.2555))})
     state = (np.array([0.3, -0.4]), np.array([1.0, 2.0]), np.array([3.0, -1.0]))
-    assert np.allclose(MeasurementModel(in_urdf)(*state), MeasurementModel(in_code)(*state), atol=1e-12)
+    assert np.allclose(
+        MeasurementModel(in_urdf)(*state), MeasurementModel(in_code)(*state), atol=1e-12
+    )
 
 
 def test_locked_joint_is_held_at_reference_pose():
-    tracked = Limb("elbow_forearm", imus={"w": "wrist_imu"}, joints=["elbow_flexion"],
-                   reference_pose={"forearm_pronation": 0.5})
+    tracked = Limb(
+        "elbow_forearm",
+        imus={"w": "wrist_imu"},
+        joints=["elbow_flexion"],
+        reference_pose={"forearm_pronation": 0.5},
+    )
     full = Limb("elbow_forearm", imus={"w": "wrist_imu"})
     assert tracked.joint_names == ["elbow_flexion"]
     z_locked = MeasurementModel(tracked)(np.array([0.2]), np.array([1.0]), np.array([0.5]))
-    z_full = MeasurementModel(full)(np.array([0.2, 0.5]), np.array([1.0, 0.0]), np.array([0.5, 0.0]))
+    z_full = MeasurementModel(full)(
+        np.array([0.2, 0.5]), np.array([1.0, 0.0]), np.array([0.5, 0.0])
+    )
     assert np.allclose(z_locked, z_full, atol=1e-12)
 
 
 def test_default_joints_are_those_between_root_and_imus():
-    limb = Limb("human", imus={"fa": ImuSite("left_lowerarm", (0, -0.1, 0.03))}, gravity=(0, -9.81, 0))
+    limb = Limb(
+        "human", imus={"fa": ImuSite("left_lowerarm", (0, -0.1, 0.03))}, gravity=(0, -9.81, 0)
+    )
     assert "left_elbow_Y" in limb.joint_names and "left_shoulder_Z" in limb.joint_names
     assert not any(n.startswith("right_") or "hip" in n for n in limb.joint_names)
 
@@ -64,24 +74,35 @@ def test_unknown_frame_lists_frames():
 
 
 def test_unknown_joint_lists_movable_joints():
-    with pytest.raises(JointNotFound, match=r"no movable joint 'elbow'.*elbow_flexion, forearm_pronation"):
+    with pytest.raises(
+        JointNotFound, match=r"no movable joint 'elbow'.*elbow_flexion, forearm_pronation"
+    ):
         Limb("elbow_forearm", imus={"w": "wrist_imu"}, joints=["elbow"])
     with pytest.raises(JointNotFound, match=r"no movable joint 'wrist_imu_fixed'"):
         Limb("elbow_forearm", imus={"w": "wrist_imu"}, joints=["wrist_imu_fixed"])
 
 
 def test_imu_that_no_tracked_joint_moves_is_refused():
-    with pytest.raises(LimbtrackError, match=r"IMU 'w' is on frame 'upper_arm', which no tracked joint moves"):
+    with pytest.raises(
+        LimbtrackError, match=r"IMU 'w' is on frame 'upper_arm', which no tracked joint moves"
+    ):
         Limb("elbow_forearm", imus={"w": "upper_arm"}, joints=["elbow_flexion"])
-    with pytest.raises(LimbtrackError, match=r"no movable joint between the URDF root and the IMU frames \(upper_arm\)"):
+    with pytest.raises(
+        LimbtrackError,
+        match=r"no movable joint between the URDF root and the IMU frames \(upper_arm\)",
+    ):
         Limb("elbow_forearm", imus={"w": "upper_arm"})
 
 
 def test_malformed_and_missing_urdf():
     with pytest.raises(URDFError, match="could not be parsed"):
-        Limb("<robot name='x'><link name='a'/><joint name='j' type='revolute'><parent link='a'/></joint></robot>",
-             imus={"w": "a"})
-    with pytest.raises(URDFError, match=r"no URDF file 'nope.urdf'; give an existing .urdf path or a model name: .*elbow_forearm"):
+        broken = "<robot name='x'><link name='a'/><joint name='j' type='revolute'>"
+        Limb(broken + "<parent link='a'/></joint></robot>", imus={"w": "a"})
+    with pytest.raises(
+        URDFError,
+        match=r"no URDF file 'nope.urdf'; give an existing .urdf path or a model name: "
+        r".*elbow_forearm",
+    ):
         Limb("nope.urdf", imus={"w": "wrist_imu"})
 
 
@@ -104,5 +125,7 @@ def test_gravity_direction_is_configurable():
     z_up = Limb("elbow_forearm", imus={"w": "wrist_imu"})
     y_up = Limb("elbow_forearm", imus={"w": "wrist_imu"}, gravity=(0, -9.81, 0))
     zero = np.zeros(2)
-    assert not np.allclose(MeasurementModel(z_up)(zero, zero, zero), MeasurementModel(y_up)(zero, zero, zero))
+    assert not np.allclose(
+        MeasurementModel(z_up)(zero, zero, zero), MeasurementModel(y_up)(zero, zero, zero)
+    )
     assert np.isclose(np.linalg.norm(MeasurementModel(y_up)(zero, zero, zero)[3:]), 9.81)

@@ -73,12 +73,22 @@ CASES = {
             # distal of the locked wrist: its placement goes through the reduction
             "hand": ImuSite("left_hand", (0.01, -0.08, 0.02), (0.5, 0.0, -0.3)),
         },
-        joints=["left_shoulder_Z", "left_shoulder_X", "left_shoulder_Y", "left_elbow_Z",
-                "left_elbow_Y"],
+        joints=[
+            "left_shoulder_Z",
+            "left_shoulder_X",
+            "left_shoulder_Y",
+            "left_elbow_Z",
+            "left_elbow_Y",
+        ],
         gravity=(0.0, -9.81, 0.0),
         # Locked joints away from zero, so that the reduction is exercised too.
-        reference_pose={"middle_lumbar_Z": 0.2, "middle_thoracic_X": -0.15,
-                        "left_clavicle_joint_X": 0.1, "left_wrist_Z": 0.4, "left_wrist_X": -0.3},
+        reference_pose={
+            "middle_lumbar_Z": 0.2,
+            "middle_thoracic_X": -0.15,
+            "left_clavicle_joint_X": 0.1,
+            "left_wrist_Z": 0.4,
+            "left_wrist_X": -0.3,
+        },
         seed=4,
     ),
     "ur5": Case(

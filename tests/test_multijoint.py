@@ -12,8 +12,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import rmse_deg
+
 from limbtrack.catalog import find_urdf
 from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import SensorNoise
@@ -21,13 +21,22 @@ from limbtrack.simulate import imu_readings, random_trajectory
 from limbtrack.tracker import FilterSettings, Tracker
 
 NOISE = SensorNoise(gyro=0.005, accel=0.03)
-HUMAN_ARM = ["left_shoulder_Z", "left_shoulder_X", "left_shoulder_Y", "left_elbow_Z", "left_elbow_Y"]
+HUMAN_ARM = [
+    "left_shoulder_Z",
+    "left_shoulder_X",
+    "left_shoulder_Y",
+    "left_elbow_Z",
+    "left_elbow_Y",
+]
 
 
 def human_arm() -> Limb:
     return Limb(
         find_urdf("human"),
-        imus={"upper": ImuSite("left_upperarm", (0.0, -0.15, 0.05)), "fore": ImuSite("left_lowerarm", (0.0, -0.2, 0.03))},
+        imus={
+            "upper": ImuSite("left_upperarm", (0.0, -0.15, 0.05)),
+            "fore": ImuSite("left_lowerarm", (0.0, -0.2, 0.03)),
+        },
         joints=HUMAN_ARM,
         gravity=(0, -9.81, 0),
     )
@@ -38,10 +47,20 @@ def leg() -> Limb:
 
 
 def ur5() -> Limb:
-    return Limb("ur5", imus={"fore": ImuSite("forearm_link", (0.1, 0.0, 0.05)), "tool": ImuSite("wrist_3_link", (0.0, 0.05, 0.03))})
+    return Limb(
+        "ur5",
+        imus={
+            "fore": ImuSite("forearm_link", (0.1, 0.0, 0.05)),
+            "tool": ImuSite("wrist_3_link", (0.0, 0.05, 0.03)),
+        },
+    )
 
 
-CASES = {"human_left_arm_5_joints": (human_arm, 5, 2), "leg_6_joints": (leg, 6, 3), "ur5_6_joints": (ur5, 6, 2)}
+CASES = {
+    "human_left_arm_5_joints": (human_arm, 5, 2),
+    "leg_6_joints": (leg, 6, 3),
+    "ur5_6_joints": (ur5, 6, 2),
+}
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -52,7 +71,9 @@ def test_known_start_tracks_every_joint_below_one_degree(name, seed):
     assert limb.nv == nv and len(limb.imus) == n_imu
     truth = random_trajectory(limb, 30.0, 100.0, seed=seed)
     rec = imu_readings(limb, truth, NOISE, seed=seed + 50)
-    tracker = Tracker(limb, FilterSettings(noise=NOISE), initial_pose=dict(zip(limb.joint_names, truth.theta[0])))
+    tracker = Tracker(
+        limb, FilterSettings(noise=NOISE), initial_pose=dict(zip(limb.joint_names, truth.theta[0]))
+    )
     est = tracker.track(rec)
     rmse = rmse_deg(est.angle, truth.theta, skip=50)
     print(name, seed, dict(zip(limb.joint_names, rmse.round(3))))
@@ -72,7 +93,9 @@ def test_several_imus_enter_one_update():
     partial = Tracker(limb, FilterSettings(noise=NOISE), initial_pose=start).track(rec)
     ankle = limb.joint_names.index("ankle_dorsiflexion")
     assert rmse_deg(full.angle, truth.theta)[ankle] < 1.0
-    assert rmse_deg(partial.angle, truth.theta)[ankle] > 3 * rmse_deg(full.angle, truth.theta)[ankle]
+    assert (
+        rmse_deg(partial.angle, truth.theta)[ankle] > 3 * rmse_deg(full.angle, truth.theta)[ankle]
+    )
 
 
 def test_observability_warning_fires_for_vertical_first_joint_and_not_for_the_elbow():
@@ -81,7 +104,12 @@ def test_observability_warning_fires_for_vertical_first_joint_and_not_for_the_el
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "limbtrack", *map(str, args)], capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "limbtrack", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_cli_warns_naming_the_joint_and_the_remedy(tmp_path):
@@ -100,14 +128,33 @@ def test_cli_warns_naming_the_joint_and_the_remedy(tmp_path):
     assert len(ambiguous) == 1 and "fix only 3 of the 6 joint angles" in ambiguous[0]
     # With the starting pose given, the heading is known: no warning.
     initial = ",".join(f"{n}={v}" for n, v in zip(limb.joint_names, truth.theta[0]))
-    res = _cli("track", tmp_path / "rec.csv", "--urdf", "ur5", *imus, "--initial", initial, "--out", tmp_path / "e.csv")
+    res = _cli(
+        "track",
+        tmp_path / "rec.csv",
+        "--urdf",
+        "ur5",
+        *imus,
+        "--initial",
+        initial,
+        "--out",
+        tmp_path / "e.csv",
+    )
     assert res.returncode == 0 and "warning" not in res.stderr
 
 
 def test_cli_is_silent_when_nothing_is_hidden(tmp_path, elbow_recording):
     rec, _ = elbow_recording
     rec.to_csv(tmp_path / "rec.csv")
-    res = _cli("track", tmp_path / "rec.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", tmp_path / "e.csv")
+    res = _cli(
+        "track",
+        tmp_path / "rec.csv",
+        "--urdf",
+        "elbow_forearm",
+        "--imu",
+        "wrist=wrist_imu",
+        "--out",
+        tmp_path / "e.csv",
+    )
     assert res.returncode == 0 and "warning" not in res.stderr
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -11,9 +10,9 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from conftest import rmse_deg
 
-from conftest import ROOT, rmse_deg
-from limbtrack.errors import RecordingError, TimeStampError
+from limbtrack.errors import TimeStampError
 from limbtrack.io import read_estimates_csv
 from limbtrack.measurement import SensorNoise
 from limbtrack.pipeline import InputOptions, track_file
@@ -22,7 +21,12 @@ from limbtrack.tracker import FilterSettings, Flag, Tracker
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "limbtrack", *map(str, args)], capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "limbtrack", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +48,33 @@ def test_gyro_in_degrees_is_refused_with_the_fix_and_accepted_with_it(tmp_path, 
     deg = rec.slice(0, len(rec))
     deg.gyro = np.degrees(deg.gyro)
     deg.to_csv(tmp_path / "deg.csv")
-    res = _run("track", tmp_path / "deg.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", tmp_path / "e.csv")
-    assert res.returncode == 1 and "probably in deg/s" in res.stderr and "--gyro-unit deg/s" in res.stderr
-    res = _run("track", tmp_path / "deg.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--gyro-unit", "deg/s", "--out", tmp_path / "e.csv")
+    res = _run(
+        "track",
+        tmp_path / "deg.csv",
+        "--urdf",
+        "elbow_forearm",
+        "--imu",
+        "wrist=wrist_imu",
+        "--out",
+        tmp_path / "e.csv",
+    )
+    assert (
+        res.returncode == 1
+        and "probably in deg/s" in res.stderr
+        and "--gyro-unit deg/s" in res.stderr
+    )
+    res = _run(
+        "track",
+        tmp_path / "deg.csv",
+        "--urdf",
+        "elbow_forearm",
+        "--imu",
+        "wrist=wrist_imu",
+        "--gyro-unit",
+        "deg/s",
+        "--out",
+        tmp_path / "e.csv",
+    )
     assert res.returncode == 0, res.stderr
     assert np.all(rmse_deg(_angles(tmp_path / "e.csv")[1], truth.theta, skip=100) < 0.5)
 
@@ -56,9 +84,33 @@ def test_accelerometer_in_g_is_refused_with_the_fix(tmp_path, truth_and_csv):
     g = rec.slice(0, len(rec))
     g.accel = g.accel / 9.80665
     g.to_csv(tmp_path / "g.csv")
-    res = _run("track", tmp_path / "g.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", tmp_path / "e.csv")
-    assert res.returncode == 1 and "it is in g, not m/s^2" in res.stderr and "--accel-unit g" in res.stderr
-    res = _run("track", tmp_path / "g.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--accel-unit", "g", "--out", tmp_path / "e.csv")
+    res = _run(
+        "track",
+        tmp_path / "g.csv",
+        "--urdf",
+        "elbow_forearm",
+        "--imu",
+        "wrist=wrist_imu",
+        "--out",
+        tmp_path / "e.csv",
+    )
+    assert (
+        res.returncode == 1
+        and "it is in g, not m/s^2" in res.stderr
+        and "--accel-unit g" in res.stderr
+    )
+    res = _run(
+        "track",
+        tmp_path / "g.csv",
+        "--urdf",
+        "elbow_forearm",
+        "--imu",
+        "wrist=wrist_imu",
+        "--accel-unit",
+        "g",
+        "--out",
+        tmp_path / "e.csv",
+    )
     assert res.returncode == 0, res.stderr
 
 
@@ -72,7 +124,9 @@ def test_missing_rows_are_written_and_flagged(tmp_path, elbow, truth_and_csv):
     cols, angle = _angles(tmp_path / "e.csv")
     assert len(cols["time"]) == len(rec) == report.rows
     flags = cols["flags"].astype(int)
-    assert np.all(flags[500:520] & Flag.PREDICT_ONLY) and not np.any(flags[600:700] & Flag.PREDICT_ONLY)
+    assert np.all(flags[500:520] & Flag.PREDICT_ONLY) and not np.any(
+        flags[600:700] & Flag.PREDICT_ONLY
+    )
     assert report.flag_counts["PREDICT_ONLY"] == 20
     assert np.all(np.isfinite(angle)) and np.all(rmse_deg(angle, truth.theta, skip=100) < 1.0)
 
@@ -83,8 +137,18 @@ def test_saturated_samples_are_flagged_and_left_out(tmp_path, elbow, truth_and_c
     limit = 0.6 * np.abs(clipped.gyro).max()
     clipped.gyro = np.clip(clipped.gyro, -limit, limit)
     clipped.to_csv(tmp_path / "sat.csv")
-    plain = track_file(Tracker(elbow), tmp_path / "sat.csv", tmp_path / "plain.csv", options=InputOptions(check_units=True))
-    ranged = track_file(Tracker(elbow), tmp_path / "sat.csv", tmp_path / "ranged.csv", options=InputOptions(gyro_range=limit))
+    plain = track_file(
+        Tracker(elbow),
+        tmp_path / "sat.csv",
+        tmp_path / "plain.csv",
+        options=InputOptions(check_units=True),
+    )
+    ranged = track_file(
+        Tracker(elbow),
+        tmp_path / "sat.csv",
+        tmp_path / "ranged.csv",
+        options=InputOptions(gyro_range=limit),
+    )
     assert ranged.flag_counts["SATURATED"] > 0 and plain.flag_counts["SATURATED"] == 0
     err_plain = rmse_deg(_angles(tmp_path / "plain.csv")[1], truth.theta, skip=100)
     err_ranged = rmse_deg(_angles(tmp_path / "ranged.csv")[1], truth.theta, skip=100)
@@ -101,7 +165,16 @@ def test_bad_time_stamp_names_the_row_and_keeps_earlier_rows(tmp_path, elbow, tr
         track_file(Tracker(elbow), tmp_path / "dup.csv", tmp_path / "e.csv", chunk_rows=1000)
     cols, _ = _angles(tmp_path / "e.csv")
     assert len(cols["time"]) == 1000  # the first chunk was written before the bad row was met
-    res = _run("track", tmp_path / "dup.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", tmp_path / "e2.csv")
+    res = _run(
+        "track",
+        tmp_path / "dup.csv",
+        "--urdf",
+        "elbow_forearm",
+        "--imu",
+        "wrist=wrist_imu",
+        "--out",
+        tmp_path / "e2.csv",
+    )
     assert res.returncode == 1 and "data row 1501" in res.stderr and "Traceback" not in res.stderr
 
 
@@ -119,7 +192,9 @@ def test_divergence_is_detected_restarted_and_reported(tmp_path, elbow, truth_an
     """Readings of another motion spliced in, jumping 70 deg: the filter restarts, not locks out."""
     truth, rec, _ = truth_and_csv
     assert truth.theta[1000, 0] < 0.0
-    other_truth = random_trajectory(elbow, 10.0, 100.0, seed=77, start={"elbow_flexion": 0.7, "forearm_pronation": 1.1})
+    other_truth = random_trajectory(
+        elbow, 10.0, 100.0, seed=77, start={"elbow_flexion": 0.7, "forearm_pronation": 1.1}
+    )
     other = imu_readings(elbow, other_truth, SensorNoise(0.01, 0.05), seed=78)
     spliced = rec.slice(0, len(rec))
     spliced.gyro[1000:] = other.gyro[: len(rec) - 1000]
@@ -154,9 +229,24 @@ def test_interrupted_run_leaves_a_valid_partial_file(tmp_path, elbow):
     imu_readings(elbow, truth, SensorNoise(0.01, 0.05), seed=62).to_csv(tmp_path / "long.csv")
     out = tmp_path / "partial.csv"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "limbtrack", "track", str(tmp_path / "long.csv"), "--urdf", "elbow_forearm",
-         "--imu", "wrist=wrist_imu", "--engine", "filterpy", "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "limbtrack",
+            "track",
+            str(tmp_path / "long.csv"),
+            "--urdf",
+            "elbow_forearm",
+            "--imu",
+            "wrist=wrist_imu",
+            "--engine",
+            "filterpy",
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     deadline = time.time() + 120
     while time.time() < deadline and (not out.exists() or out.stat().st_size < 200_000):

@@ -32,8 +32,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-
 from conftest import shared_data_dir
+
 from limbtrack.io import read_estimates_csv, read_recording_csv
 from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import SensorNoise
@@ -202,8 +202,11 @@ def test_xsens_shank_sense_is_the_one_that_fits(xsens, knee):
     mounting tracks without restart too, but with a larger median NIS (11.3 against 7.0).
     """
     _, _, est = knee
-    mirrored = Tracker(Limb("leg", imus=knee_sites(xsens, mirror_shank=True), joints=LEG_JOINTS),
-                       KNEE_SETTINGS, STANDING).track(xsens)
+    mirrored = Tracker(
+        Limb("leg", imus=knee_sites(xsens, mirror_shank=True), joints=LEG_JOINTS),
+        KNEE_SETTINGS,
+        STANDING,
+    ).track(xsens)
     assert np.nanmedian(est.nis) < 10 < np.nanmedian(mirrored.nis)
 
 
@@ -215,11 +218,23 @@ def test_xsens_knee_through_the_cli(xsens, knee, tmp_path):
     recording, out = tmp_path / "knee.csv", tmp_path / "estimates.csv"
 
     def cli(*args: object) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "limbtrack", *map(str, args)],
-                              capture_output=True, text=True, timeout=300)
+        return subprocess.run(
+            [sys.executable, "-m", "limbtrack", *map(str, args)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
 
-    res = cli("convert", "xsens", folder / THIGH_FILE, folder / SHANK_FILE,
-              "--names", "thigh,shank", "--out", recording)
+    res = cli(
+        "convert",
+        "xsens",
+        folder / THIGH_FILE,
+        folder / SHANK_FILE,
+        "--names",
+        "thigh,shank",
+        "--out",
+        recording,
+    )
     assert res.returncode == 0, res.stderr
     assert len(read_recording_csv(recording, ["thigh", "shank"])) == len(xsens)
     imu_args = []
@@ -227,10 +242,25 @@ def test_xsens_knee_through_the_cli(xsens, knee, tmp_path):
         placement = ",".join(repr(v) for v in site.xyz + site.rpy)  # full precision
         imu_args += ["--imu", f"{name}={site.parent}@{placement}"]
     noise = KNEE_SETTINGS.noise
-    res = cli("track", recording, "--urdf", "leg", *imu_args, "--joints", ",".join(LEG_JOINTS),
-              "--initial", ",".join(f"{j}={v}" for j, v in STANDING.items()),
-              "--gyro-noise", noise.gyro, "--accel-noise", noise.accel, "--no-joint-limits",
-              "--smooth", "--out", out)
+    res = cli(
+        "track",
+        recording,
+        "--urdf",
+        "leg",
+        *imu_args,
+        "--joints",
+        ",".join(LEG_JOINTS),
+        "--initial",
+        ",".join(f"{j}={v}" for j, v in STANDING.items()),
+        "--gyro-noise",
+        noise.gyro,
+        "--accel-noise",
+        noise.accel,
+        "--no-joint-limits",
+        "--smooth",
+        "--out",
+        out,
+    )
     assert res.returncode == 0, res.stderr
     table = read_estimates_csv(out)
     assert len(table["time"]) == len(xsens)
@@ -305,8 +335,9 @@ def test_apdm_pendulum_hinge_tracks_the_gyros(pendulum):
     """
     rec = read_apdm_csv(shared_file(*APDM), sensors={"Upper": "upper", "Middle": "middle"})
     limb = Limb(PENDULUM_URDF, imus=PENDULUM_SITES)
-    tracker = Tracker(limb, FilterSettings(noise=PENDULUM_NOISE),
-                      {"upper_hinge": 0.0, "middle_hinge": 0.0})  # hanging still at the start
+    tracker = Tracker(
+        limb, FilterSettings(noise=PENDULUM_NOISE), {"upper_hinge": 0.0, "middle_hinge": 0.0}
+    )  # hanging still at the start
     est = tracker.track(rec)
     assert tracker.restarts == []
     assert np.all(np.isfinite(est.angle))

@@ -172,8 +172,11 @@ QUARTER = math.pi / 2
         ({"shoulder_abduction": QUARTER}, "elbow_flexion", [0, -L_UA, 0]),  # sideways (right)
         ({"elbow_flexion": QUARTER}, "wrist_flexion", [L_FA, 0, -L_UA]),  # hand forward
         # internal rotation with the elbow at 90 deg: hand toward the belly (+y)
-        ({"elbow_flexion": QUARTER, "shoulder_rotation": QUARTER}, "wrist_flexion",
-         [0, L_FA, -L_UA]),
+        (
+            {"elbow_flexion": QUARTER, "shoulder_rotation": QUARTER},
+            "wrist_flexion",
+            [0, L_FA, -L_UA],
+        ),
         # palmar flexion: fingers toward the palm, which faces the thigh (+y)
         ({"wrist_flexion": QUARTER}, "fingertip", [0, L_HAND, -L_UA - L_FA]),
         # ulnar deviation: fingers toward the little finger, posterior (-x)
@@ -235,8 +238,7 @@ def test_height_scales_every_position_by_the_ratio(name: str, height: float) -> 
     p, p_scaled = positions(name, q), positions(scale_urdf(name, height=height), q)
     assert p.keys() == p_scaled.keys()
     for frame in p:
-        np.testing.assert_allclose(p_scaled[frame], k * p[frame], rtol=0, atol=1e-14,
-                                   err_msg=frame)
+        np.testing.assert_allclose(p_scaled[frame], k * p[frame], rtol=0, atol=1e-14, err_msg=frame)
     assert any(np.linalg.norm(v) > 0.1 for v in p.values())  # not a trivial comparison
 
 
@@ -271,8 +273,9 @@ def test_measured_segment_length_is_met_exactly() -> None:
     # the wrist IMU stays at the same fraction of the forearm
     ratio = distance(p, "elbow_flexion", "wrist_imu") / distance(p0, "elbow_flexion", "wrist_imu")
     assert ratio == pytest.approx(0.27 / L_FA, rel=1e-12)
-    assert segment_lengths(text) == pytest.approx({"upper_arm": L_UA, "forearm": 0.27,
-                                                   "hand": L_HAND}, abs=1e-15)
+    assert segment_lengths(text) == pytest.approx(
+        {"upper_arm": L_UA, "forearm": 0.27, "hand": L_HAND}, abs=1e-15
+    )
 
 
 def test_segments_override_height() -> None:
@@ -319,10 +322,16 @@ ARM_SEGMENTS = r"segments with a length to scale: forearm, hand, upper_arm"
     ("kwargs", "error", "message"),
     [
         ({"segments": {"forarm": 0.27}}, SegmentNotFound, r"no link 'forarm'.*" + ARM_SEGMENTS),
-        ({"segments": {"humerus_flexion": 0.3}}, SegmentNotFound,
-         r"'humerus_flexion' has no length.*" + ARM_SEGMENTS),
-        ({"segments": {"forearm": 27}}, ScalingError,
-         r"= 27.0 m is 106 times the model's 0.2555 m.*metres"),
+        (
+            {"segments": {"humerus_flexion": 0.3}},
+            SegmentNotFound,
+            r"'humerus_flexion' has no length.*" + ARM_SEGMENTS,
+        ),
+        (
+            {"segments": {"forearm": 27}},
+            ScalingError,
+            r"= 27.0 m is 106 times the model's 0.2555 m.*metres",
+        ),
         ({"segments": {"forearm": 0.0}}, ScalingError, r"0 times the model's.*metres"),
         ({"segments": {"forearm": -0.27}}, ScalingError, r"metres"),
         ({"segments": {"forearm": float("nan")}}, ScalingError, r"metres"),

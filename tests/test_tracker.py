@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import rmse_deg
+
 from limbtrack.demo import PAPER_RMSE_DEG, run_demo
 from limbtrack.errors import JointNotFound, LimbtrackError
 from limbtrack.measurement import SensorNoise
@@ -43,7 +43,9 @@ def test_known_start_pose_is_used(elbow, elbow_recording):
     start = dict(zip(elbow.joint_names, truth.theta[0]))
     est = Tracker(elbow, initial_pose=start).track(rec)
     assert np.allclose(est.angle[0], truth.theta[0], atol=np.radians(1.0))
-    with pytest.raises(JointNotFound, match="no movable joint 'elbow'.*elbow_flexion, forearm_pronation"):
+    with pytest.raises(
+        JointNotFound, match="no movable joint 'elbow'.*elbow_flexion, forearm_pronation"
+    ):
         Tracker(elbow, initial_pose={"elbow": 0.1})
 
 
@@ -82,7 +84,13 @@ def test_time_gaps_use_actual_dt(elbow):
     keep[::7] = False  # jitter: irregular sampling
     from limbtrack.simulate import Trajectory
 
-    sub = Trajectory(truth.time[keep], truth.joint_names, truth.theta[keep], truth.dtheta[keep], truth.ddtheta[keep])
+    sub = Trajectory(
+        truth.time[keep],
+        truth.joint_names,
+        truth.theta[keep],
+        truth.dtheta[keep],
+        truth.ddtheta[keep],
+    )
     rec = imu_readings(elbow, sub, SensorNoise(0.01, 0.05), seed=32)
     est = Tracker(elbow).track(rec)
     assert np.all(rmse_deg(est.angle, sub.theta, skip=100) < 0.5)
@@ -134,11 +142,18 @@ def test_prismatic_chain_falls_back_to_the_reference_engine():
     limb = Limb(SLIDER_URDF, imus={"imu": "imu"})
     truth = random_trajectory(limb, 5.0, 100.0, seed=3)
     rec = imu_readings(limb, truth, SensorNoise(0.005, 0.03), seed=4)
-    tracker = Tracker(limb, FilterSettings(noise=SensorNoise(0.005, 0.03)), initial_pose=dict(zip(limb.joint_names, truth.theta[0])))
+    tracker = Tracker(
+        limb,
+        FilterSettings(noise=SensorNoise(0.005, 0.03)),
+        initial_pose=dict(zip(limb.joint_names, truth.theta[0])),
+    )
     assert tracker.engine == "filterpy"
     est = tracker.track(rec)
     # The hinge is seen by gravity; the slide's position only through its double-integrated
     # acceleration (no reading depends on where the carriage is), so check its velocity.
     assert np.abs(est.angle[50:, 1] - truth.theta[50:, 1]).max() < np.radians(1.0)
     assert np.sqrt(np.mean((est.velocity[50:, 0] - truth.dtheta[50:, 0]) ** 2)) < 0.05  # [m/s]
-    assert any(d.kind != "heading" and "slide" in d.joints for d in tracker.observability.absolute_unobservable)
+    assert any(
+        d.kind != "heading" and "slide" in d.joints
+        for d in tracker.observability.absolute_unobservable
+    )
