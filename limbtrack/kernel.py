@@ -823,7 +823,7 @@ class FastEngine:
         m = tracker.h.size
         self._gates = np.array([tracker.gate_threshold(d) if d else np.inf for d in range(m + 1)])
 
-    def run(self, x, P, monitor, t_prev, time, Z, out, start, first_flags, rest):  # type: ignore[no-untyped-def]
+    def run(self, x, P, monitor, t_prev, time, Z, out, start, first_flags, rest):
         """Same contract as the reference engine's ``run``."""
         t = self._t
         s = t.settings

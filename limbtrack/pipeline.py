@@ -169,7 +169,7 @@ def track_file(
         n = tracker.layout.size
         chunk_rows = max(1000, min(chunk_rows, int(SMOOTHER_BYTES / (16 * n * n))))
     report = TrackReport(out=Path(out))
-    counts = dict.fromkeys((f.name for f in Flag if f.value), 0)
+    counts: dict[str, int] = dict.fromkeys((str(f.name) for f in Flag if f.value), 0)
     chunks = iter_recording_csv(recording, tracker.limb.imu_names, chunk_rows)
     first = next(chunks)  # validates the file before the output is created
     convert_units(first, opts.gyro_unit, opts.accel_unit)
@@ -191,7 +191,7 @@ def track_file(
             writer.write(est.time, est.angle, est.angle_std, est.flags)
             for f in Flag:
                 if f.value:
-                    counts[f.name or str(f.value)] += int(np.count_nonzero(est.flags & f.value))
+                    counts[str(f.name)] += int(np.count_nonzero(est.flags & f.value))
             t_last = float(est.time[-1])
             report.rows = writer.rows
             if on_chunk is not None:

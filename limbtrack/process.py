@@ -91,7 +91,7 @@ class ProcessModel:
 
     @classmethod
     def from_paper(
-        cls, alpha: float, u_std: float, rate_hz: float, **kwargs: float
+        cls, alpha: float, u_std: float, rate_hz: float, **kwargs: float | bool
     ) -> ProcessModel:
         """The model for the paper's per-sample alpha (0 < alpha < 1) and sigma_u [rad/s^2]."""
         if not 0 < alpha < 1:
@@ -99,7 +99,8 @@ class ProcessModel:
         if not (u_std > 0 and rate_hz > 0):
             raise ValueError(f"u_std and rate_hz must be positive, got {u_std}, {rate_hz}")
         tau = -1.0 / (rate_hz * math.log(alpha))
-        return cls(accel_std=u_std / math.sqrt(1 - alpha**2), accel_time_constant=tau, **kwargs)
+        std = u_std / math.sqrt(1 - alpha**2)
+        return cls(accel_std=std, accel_time_constant=tau, **kwargs)  # type: ignore[arg-type]
 
     def alpha(self, dt: float) -> float:
         """The paper's alpha for a step of dt seconds."""

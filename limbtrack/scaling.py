@@ -86,12 +86,12 @@ def _parse(urdf: str | Path) -> tuple[list[str], ET.Element]:
         raise URDFError(f"the URDF's root element is <{root.tag}>, expected <robot>")
     # ElementTree keeps only comments inside the root; the header comment comes before it.
     prolog: list[str] = []
-    pull = ET.XMLPullParser(events=("start", "comment"))
+    pull: ET.XMLPullParser = ET.XMLPullParser(events=("start", "comment"))
     pull.feed(text)
-    for event, element in pull.read_events():
+    for event, element in pull.read_events():  # type: ignore[misc]
         if event == "start":
             break
-        prolog.append(element.text or "")
+        prolog.append(getattr(element, "text", None) or "")
     return prolog, root
 
 
@@ -105,7 +105,7 @@ def _xyz(origin: ET.Element | None) -> tuple[float, float, float]:
         values = ()
     if len(values) != 3:
         raise URDFError(f"origin xyz={text!r} is not three numbers")
-    return values  # type: ignore[return-value]
+    return (values[0], values[1], values[2])
 
 
 def _set_xyz(origin: ET.Element, xyz: Sequence[float]) -> None:

@@ -12,12 +12,16 @@ held at the given values.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from limbtrack.errors import JointNotFound
 from limbtrack.measurement import MeasurementModel, SensorNoise
+
+if TYPE_CHECKING:
+    from limbtrack.kernel import CompiledModel
 
 #: Prior std of a joint angle nobody knows, pulling toward the reference pose [rad].
 UNKNOWN_ANGLE_STD = 1.0
@@ -33,7 +37,7 @@ UNKNOWN_RATE_STD = 3.0
 MIN_INITIAL_RATE_STD = 0.2
 
 
-def _finite_limits(h: MeasurementModel) -> tuple[np.ndarray, np.ndarray]:
+def _finite_limits(h: MeasurementModel | CompiledModel) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = h.limb.lower.copy(), h.limb.upper.copy()
     lo[~np.isfinite(lo)] = -np.pi
     hi[~np.isfinite(hi)] = np.pi
@@ -41,7 +45,7 @@ def _finite_limits(h: MeasurementModel) -> tuple[np.ndarray, np.ndarray]:
 
 
 def initial_state(
-    h: MeasurementModel,
+    h: MeasurementModel | CompiledModel,
     z_first: np.ndarray,
     noise: SensorNoise,
     known: Mapping[str, float] | None = None,
