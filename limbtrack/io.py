@@ -244,9 +244,10 @@ class EstimatesWriter:
         parts = [np.asarray(time)[:, None], angle, angle_std]
         if extra is not None:
             parts.append(extra)
-        table = np.column_stack(parts)
-        fmt = ["%.6f"] + ["%.8g"] * (table.shape[1] - 1)
-        np.savetxt(self._file, np.column_stack([table, flags]), delimiter=",", fmt=fmt + ["%d"])
+        table = np.column_stack([*parts, np.asarray(flags, dtype=float)])
+        # One C-level format call for the whole chunk: np.savetxt formats row by row in Python.
+        row = ",".join(["%.6f"] + ["%.8g"] * (table.shape[1] - 2) + ["%d"]) + "\n"
+        self._file.write((row * len(table)) % tuple(table.ravel().tolist()))
         self._file.flush()
         self.rows += len(time)
 

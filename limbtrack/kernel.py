@@ -116,9 +116,30 @@ def _cross(a, b, out):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _readings(
-    theta, dtheta, ddtheta, parent, Rpj, tpj, axis, imu_joint, Rji, tji, g, Rw, w, dw, acc, out
+    theta,
+    dtheta,
+    ddtheta,
+    parent,
+    Rpj,
+    tpj,
+    axis,
+    imu_joint,
+    Rji,
+    tji,
+    g,
+    Rw,
+    w,
+    dw,
+    acc,
+    out,
+    scr33,
+    scr3,
 ):  # pragma: no cover - compiled
-    """IMU readings [gyro, specific force] per IMU into out (6 n_imu,); scratch Rw, w, dw, acc."""
+    """IMU readings [gyro, specific force] per IMU into out (6 n_imu,).
+
+    Scratch (no allocation per call, it is called once per sigma point): Rw (nj+1, 3, 3),
+    w, dw, acc (nj+1, 3), scr33 (2, 3, 3), scr3 (3, 3).
+    """
     nj = parent.shape[0] - 1
     Rw[0, :, :] = 0.0
     for i in range(3):
@@ -126,11 +147,11 @@ def _readings(
         w[0, i] = 0.0
         dw[0, i] = 0.0
         acc[0, i] = 0.0
-    Rrel = np.empty((3, 3))
-    Rot = np.empty((3, 3))
-    tmp = np.empty(3)
-    tmp2 = np.empty(3)
-    u = np.empty(3)
+    Rrel = scr33[0]
+    Rot = scr33[1]
+    tmp = scr3[0]
+    tmp2 = scr3[1]
+    u = scr3[2]
     for j in range(1, nj + 1):
         p = parent[j]
         th = theta[j - 1]
@@ -470,6 +491,8 @@ def _run(
     m = Z.shape[1]
     nj = parent.shape[0]
     Rw = np.empty((nj, 3, 3))
+    scr33 = np.empty((2, 3, 3))
+    scr3 = np.empty((3, 3))
     w = np.empty((nj, 3))
     dw = np.empty((nj, 3))
     acc = np.empty((nj, 3))
@@ -610,6 +633,8 @@ def _run(
                     dw,
                     acc,
                     zfull,
+                    scr33,
+                    scr3,
                 )
                 for kk in range(n_imu):
                     for a in range(3):
@@ -810,6 +835,8 @@ def readings(
         np.empty((nj, 3)),
         np.empty((nj, 3)),
         out,
+        np.empty((2, 3, 3)),
+        np.empty((3, 3)),
     )
     return out
 
@@ -902,6 +929,8 @@ class CompiledModel:
             np.empty((nj, 3)),
             np.empty((nj, 3)),
         )
+        self._scr33 = np.empty((2, 3, 3))
+        self._scr3 = np.empty((3, 3))
 
     @property
     def size(self) -> int:
@@ -924,5 +953,7 @@ class CompiledModel:
             c.gravity,
             *self._scratch,
             out,
+            self._scr33,
+            self._scr3,
         )
         return out
