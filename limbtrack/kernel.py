@@ -114,6 +114,32 @@ def _cross(a, b, out):  # pragma: no cover - compiled
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
+@njit(cache=True, inline="always")
+def _joint_rotation(Rpj, axis, Rw, j, p, c, s, Rot, Rrel):  # pragma: no cover - compiled
+    """Rrel = R_parent_joint Rot(axis_j, theta_j) and Rw[j] = Rw[p] Rrel (Rodrigues)."""
+    kx, ky, kz = axis[j, 0], axis[j, 1], axis[j, 2]
+    v = 1.0 - c
+    Rot[0, 0] = c + kx * kx * v
+    Rot[0, 1] = kx * ky * v - kz * s
+    Rot[0, 2] = kx * kz * v + ky * s
+    Rot[1, 0] = ky * kx * v + kz * s
+    Rot[1, 1] = c + ky * ky * v
+    Rot[1, 2] = ky * kz * v - kx * s
+    Rot[2, 0] = kz * kx * v - ky * s
+    Rot[2, 1] = kz * ky * v + kx * s
+    Rot[2, 2] = c + kz * kz * v
+    for a in range(3):
+        for b in range(3):
+            Rrel[a, b] = (
+                Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
+            )
+    for a in range(3):
+        for b in range(3):
+            Rw[j, a, b] = (
+                Rw[p, a, 0] * Rrel[0, b] + Rw[p, a, 1] * Rrel[1, b] + Rw[p, a, 2] * Rrel[2, b]
+            )
+
+
 @njit(cache=True)
 def _readings(
     theta,
@@ -157,27 +183,7 @@ def _readings(
         th = theta[j - 1]
         c = math.cos(th)
         s = math.sin(th)
-        kx, ky, kz = axis[j, 0], axis[j, 1], axis[j, 2]
-        v = 1.0 - c
-        Rot[0, 0] = c + kx * kx * v
-        Rot[0, 1] = kx * ky * v - kz * s
-        Rot[0, 2] = kx * kz * v + ky * s
-        Rot[1, 0] = ky * kx * v + kz * s
-        Rot[1, 1] = c + ky * ky * v
-        Rot[1, 2] = ky * kz * v - kx * s
-        Rot[2, 0] = kz * kx * v - ky * s
-        Rot[2, 1] = kz * ky * v + kx * s
-        Rot[2, 2] = c + kz * kz * v
-        for a in range(3):
-            for b in range(3):
-                Rrel[a, b] = (
-                    Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
-                )
-        for a in range(3):
-            for b in range(3):
-                Rw[j, a, b] = (
-                    Rw[p, a, 0] * Rrel[0, b] + Rw[p, a, 1] * Rrel[1, b] + Rw[p, a, 2] * Rrel[2, b]
-                )
+        _joint_rotation(Rpj, axis, Rw, j, p, c, s, Rot, Rrel)
         t = tpj[j]
         # a_p + domega_p x t + omega_p x (omega_p x t), in the parent frame
         _cross(dw[p], t, tmp)
@@ -276,27 +282,7 @@ def _orientations(theta, parent, Rpj, axis, Rw):  # pragma: no cover - compiled
         p = parent[j]
         c = math.cos(theta[j - 1])
         s = math.sin(theta[j - 1])
-        kx, ky, kz = axis[j, 0], axis[j, 1], axis[j, 2]
-        v = 1.0 - c
-        Rot[0, 0] = c + kx * kx * v
-        Rot[0, 1] = kx * ky * v - kz * s
-        Rot[0, 2] = kx * kz * v + ky * s
-        Rot[1, 0] = ky * kx * v + kz * s
-        Rot[1, 1] = c + ky * ky * v
-        Rot[1, 2] = ky * kz * v - kx * s
-        Rot[2, 0] = kz * kx * v - ky * s
-        Rot[2, 1] = kz * ky * v + kx * s
-        Rot[2, 2] = c + kz * kz * v
-        for a in range(3):
-            for b in range(3):
-                Rrel[a, b] = (
-                    Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
-                )
-        for a in range(3):
-            for b in range(3):
-                Rw[j, a, b] = (
-                    Rw[p, a, 0] * Rrel[0, b] + Rw[p, a, 1] * Rrel[1, b] + Rw[p, a, 2] * Rrel[2, b]
-                )
+        _joint_rotation(Rpj, axis, Rw, j, p, c, s, Rot, Rrel)
 
 
 @njit(cache=True)
