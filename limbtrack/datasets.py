@@ -128,13 +128,22 @@ MOUNTING_METHOD = (
 def default_data_root() -> Path:
     """The folder of the shared real recordings.
 
-    ``$LIMBTRACK_SHARED_DATA`` if set, else ``../shared/data`` beside the project root (the
-    folder holding ``limbtrack/``). The folder may not exist: :func:`load_openaxes` says so.
+    ``$LIMBTRACK_SHARED_DATA`` if set; else ``../shared/data`` beside the source checkout
+    (the folder holding ``limbtrack/``) or, for an installed package, beside the current
+    directory's project (``./../shared/data``). The folder may not exist:
+    :func:`load_openaxes` says so.
     """
     env = os.environ.get("LIMBTRACK_SHARED_DATA")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[1].parent / "shared" / "data"
+    candidates = [
+        Path(__file__).resolve().parents[1].parent / "shared" / "data",
+        Path.cwd().resolve().parent / "shared" / "data",
+    ]
+    for path in candidates:
+        if path.is_dir():
+            return path
+    return candidates[0]
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import shared_data_dir
 
 from limbtrack import FilterSettings, SensorNoise, Tracker
 from limbtrack.catalog import find_urdf
@@ -156,7 +157,7 @@ def test_limb_places_imus_on_forearm_and_wrist_1():
 
 @pytest.fixture(scope="module", params=["circle-100", "circle-250"])
 def trial(request) -> OpenAxesTrial:
-    root = default_data_root()
+    root = shared_data_dir() or default_data_root()
     if not (root / "openaxes_ur5" / "synced_imu" / request.param).is_dir():
         pytest.skip(f"OpenAXES recording {request.param} not available under {root}")
     return load_openaxes(root, request.param)
@@ -232,7 +233,7 @@ def test_estimated_mounting_is_a_quarter_turn_about_link_x(trial):
 
 
 def test_mounting_is_the_same_in_both_trials():
-    root = default_data_root()
+    root = shared_data_dir() or default_data_root()
     if not all(
         (root / "openaxes_ur5" / "synced_imu" / t).is_dir() for t in ("circle-100", "circle-250")
     ):
