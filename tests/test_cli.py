@@ -46,7 +46,7 @@ def _track(recording, out, *extra):
 
 
 def test_help_on_every_command():
-    for cmd in ([], ["demo"], ["track"], ["inspect"], ["models"]):
+    for cmd in ([], ["demo"], ["track"], ["batch"], ["convert"], ["inspect"], ["models"]):
         res = run(*cmd, "--help")
         assert res.returncode == 0 and "usage: limbtrack" in res.stdout
 
