@@ -440,6 +440,7 @@ def _run(
     divergence_nis,
     cooldown,
     adapt_time,
+    robust_c,
     heading_lock,
     support,
     up,
@@ -653,8 +654,9 @@ def _run(
                     S[a, b] = S_mv[a, b]
                 for r in range(n):
                     Pxz[r, a] = Pxz_mv[r, a]
+            lam_g, lam_a = monitor[4], monitor[5]  # the R scales of this update
             for a in range(mv):
-                S[a, a] += r_diag[idx[a]] * (monitor[4] if idx[a] % 6 < 3 else monitor[5])
+                S[a, a] += r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
                 y[a] = Z[k, idx[a]] - zp[a]
             Ssub = S[:mv, :mv]
             Lsub = Ls[:mv, :mv]
@@ -704,6 +706,18 @@ def _run(
                 monitor[0] += 1.0
             else:
                 monitor[0] = 0.0
+                if robust_c > 0.0:
+                    # Huber: a channel whose normalised innovation exceeds c counts with its
+                    # noise variance scaled by |nu| / c (an impact on one IMU, not the sample)
+                    changed = False
+                    for a in range(mv):
+                        nu = abs(y[a]) / math.sqrt(S[a, a])
+                        if nu > robust_c:
+                            r_a = r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
+                            S[a, a] += r_a * (nu / robust_c - 1.0)
+                            changed = True
+                    if changed and not _cholesky_lower(Ssub, Lsub):
+                        return _FAILED, k
                 # K = Pxz S^-1: solve S K^T = Pxz^T row by row of K
                 for r in range(n):
                     for a in range(mv):
@@ -875,6 +889,7 @@ class FastEngine:
             t.divergence_nis,
             s.restart_cooldown,
             s.noise_adapt_time if s.adaptive_noise else 0.0,
+            s.robust_threshold if s.robust_threshold is not None else 0.0,
             t.heading_lock,
             c.support,
             c.up,

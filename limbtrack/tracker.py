@@ -101,6 +101,9 @@ class FilterSettings:
             more noise than ``noise`` says (covariance matching, never below ``noise``):
             skin-mounted sensors on a moving limb read far noisier than a datasheet.
         noise_adapt_time: time constant of that adaptation [s].
+        robust_threshold: Huber threshold c: a channel whose innovation exceeds c of its
+            predicted standard deviations is weighted down (its noise variance scaled by
+            |nu| / c), so an impact on one sensor bends the estimate less (None: off).
         heading_lock: where the chain's rotation about gravity (heading) is unobservable and
             pose-dependent, keep measurement updates from moving it: it then follows the
             gyros alone (see :meth:`Tracker.undo_heading_change`). Off by default: with the
@@ -130,6 +133,7 @@ class FilterSettings:
     divergence_nis: float | None = 200.0
     restart_cooldown: float = 2.0
     adaptive_noise: bool = False
+    robust_threshold: float | None = 3.0
     noise_adapt_time: float = 2.0
     heading_lock: bool = False
 
@@ -352,6 +356,19 @@ class _ReferenceEngine:
                     monitor[0] += 1
                 else:
                     monitor[0] = 0
+                    c = s.robust_threshold
+                    if c is not None:
+                        # Huber: channels beyond c normalised innovations count with their
+                        # noise variance scaled by |nu| / c; redo the update with that R
+                        nu = np.abs(ukf.y) / np.sqrt(np.diag(ukf.S))
+                        if np.any(nu > c):
+                            r_eff = r_diag[valid] * scale
+                            r_eff = r_eff + np.where(nu > c, r_eff * (nu / c - 1.0), 0.0)
+                            ukf.x, ukf.P = x_prior.copy(), P_prior.copy()
+                            try:
+                                ukf.update(z[valid], R=np.diag(r_eff))
+                            except np.linalg.LinAlgError:
+                                return finish(FAILED, k)
                     if t.heading_lock:
                         t.undo_heading_change(x_prior, ukf.x, 0.5 * dt)
             else:

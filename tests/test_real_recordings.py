@@ -199,7 +199,8 @@ def test_xsens_shank_sense_is_the_one_that_fits(xsens, knee):
     """The shank tilting forward with the thigh explains the readings better than backward.
 
     The sense of the shank's 11 deg tilt cannot be told from gravity alone; the mirrored
-    mounting tracks without restart too, but with a larger median NIS (11.3 against 7.0).
+    mounting tracks without restart too, but with a larger median NIS (measured 7.0 against
+    11.3 without the Huber weighting; 6.2 against 8.9 with it).
     """
     _, _, est = knee
     mirrored = Tracker(
@@ -207,7 +208,9 @@ def test_xsens_shank_sense_is_the_one_that_fits(xsens, knee):
         KNEE_SETTINGS,
         STANDING,
     ).track(xsens)
-    assert np.nanmedian(est.nis) < 10 < np.nanmedian(mirrored.nis)
+    right, wrong = np.nanmedian(est.nis), np.nanmedian(mirrored.nis)
+    print("median NIS: forward", right, "mirrored", wrong)
+    assert right < 0.85 * wrong
 
 
 def test_xsens_knee_through_the_cli(xsens, knee, tmp_path):
