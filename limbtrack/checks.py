@@ -44,12 +44,21 @@ def convert_units(
 
 
 def check_units(recording: Recording, gravity: float = 9.81) -> None:
-    """Raise if the readings look like deg/s or g rather than rad/s and m/s^2.
+    """Raise if the readings look like deg/s or g rather than rad/s and m/s^2, or the time
+    stamps like milliseconds or microseconds rather than seconds (a step of 0.5 or more).
 
     Raises:
         RecordingError: naming the IMU, what was seen and the fix (``--gyro-unit deg/s`` or
             ``--accel-unit g``).
     """
+    if len(recording) > 2:
+        step = float(np.median(np.diff(recording.time)))
+        if step >= 0.5:
+            unit = "microseconds" if step >= 500 else "milliseconds"
+            raise RecordingError(
+                f"{recording.source}: the time column steps by {step:g} (median): it looks like "
+                f"{unit}, not seconds. Convert the 'time' column to seconds [s]"
+            )
     for k, name in enumerate(recording.imu_names):
         acc = np.linalg.norm(recording.accel[:, k], axis=1)
         acc = acc[np.isfinite(acc)]

@@ -276,3 +276,21 @@ def test_streaming_memory_does_not_grow_with_the_recording(tmp_path, elbow):
         tracemalloc.stop()
     print("peak traced memory [MB]: short", peaks[0] / 1e6, "long (4x)", peaks[1] / 1e6)
     assert peaks[1] < 1.25 * peaks[0]
+
+
+def test_time_in_milliseconds_is_refused_with_the_fix(tmp_path, truth_and_csv):
+    _, rec, _ = truth_and_csv
+    ms = rec.slice(0, len(rec))
+    ms.time = ms.time * 1000.0
+    ms.to_csv(tmp_path / "ms.csv")
+    res = _run(
+        "track",
+        tmp_path / "ms.csv",
+        "--urdf",
+        "elbow_forearm",
+        "--imu",
+        "wrist=wrist_imu",
+        "--out",
+        tmp_path / "e.csv",
+    )
+    assert res.returncode == 1 and "looks like milliseconds, not seconds" in res.stderr
