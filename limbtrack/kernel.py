@@ -269,6 +269,21 @@ def _cholesky_lower(A, L):  # pragma: no cover - compiled
     return True
 
 
+@njit(cache=True, inline="always")
+def _cho_solve(L, b, out, n):  # pragma: no cover - compiled
+    """out[:n] = (L L^T)^-1 b[:n] by forward and back substitution (out may not alias b)."""
+    for a in range(n):
+        acc = b[a]
+        for c in range(a):
+            acc -= L[a, c] * out[c]
+        out[a] = acc / L[a, a]
+    for a in range(n - 1, -1, -1):
+        acc = out[a]
+        for c in range(a + 1, n):
+            acc -= L[c, a] * out[c]
+        out[a] = acc / L[a, a]
+
+
 @njit(cache=True)
 def _orientations(theta, parent, Rpj, axis, Rw):  # pragma: no cover - compiled
     """R_world_joint of every joint into Rw (nj+1, 3, 3)."""
@@ -355,16 +370,7 @@ def _heading_change(
     L = np.empty((nv, nv))
     if not _cholesky_lower(A, L):
         return math.nan
-    for a in range(nv):
-        acc = rhs[a]
-        for b in range(a):
-            acc -= L[a, b] * d[b]
-        d[a] = acc / L[a, a]
-    for a in range(nv - 1, -1, -1):
-        acc = d[a]
-        for b in range(a + 1, nv):
-            acc -= L[b, a] * d[b]
-        d[a] = acc / L[a, a]
+    _cho_solve(L, rhs, d, nv)
     res = 0.0
     for k in range(n_imu):
         for a in range(3):
@@ -662,17 +668,7 @@ def _run(
             Lsub = Ls[:mv, :mv]
             if not _cholesky_lower(Ssub, Lsub):
                 return _FAILED, k
-            # sol = S^-1 y
-            for a in range(mv):
-                s = y[a]
-                for b in range(a):
-                    s -= Lsub[a, b] * sol[b]
-                sol[a] = s / Lsub[a, a]
-            for a in range(mv - 1, -1, -1):
-                s = sol[a]
-                for b in range(a + 1, mv):
-                    s -= Lsub[b, a] * sol[b]
-                sol[a] = s / Lsub[a, a]
+            _cho_solve(Lsub, y, sol, mv)  # sol = S^-1 y
             nis = 0.0
             for a in range(mv):
                 nis += y[a] * sol[a]
@@ -720,16 +716,7 @@ def _run(
                         return _FAILED, k
                 # K = Pxz S^-1: solve S K^T = Pxz^T row by row of K
                 for r in range(n):
-                    for a in range(mv):
-                        s = Pxz[r, a]
-                        for b in range(a):
-                            s -= Lsub[a, b] * K[r, b]
-                        K[r, a] = s / Lsub[a, a]
-                    for a in range(mv - 1, -1, -1):
-                        s = K[r, a]
-                        for b in range(a + 1, mv):
-                            s -= Lsub[b, a] * K[r, b]
-                        K[r, a] = s / Lsub[a, a]
+                    _cho_solve(Lsub, Pxz[r], K[r], mv)
                 for r in range(n):
                     s = 0.0
                     for a in range(mv):
