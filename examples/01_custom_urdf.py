@@ -45,10 +45,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 import limbtrack as lt
-from limbtrack.demo import rmse_deg
+from limbtrack.demo import report
 from limbtrack.plot import plot_angles
 from limbtrack.scaling import scale_urdf, segment_lengths
 from limbtrack.simulate import imu_readings, random_trajectory
@@ -135,15 +133,7 @@ def main(fast: bool = False, out_dir: Path | None = None) -> dict:
     t0 = time.perf_counter()
     est = tracker.track(recording)
     seconds = time.perf_counter() - t0
-    rmse = rmse_deg(est, truth)
-    mean_std = {
-        n: float(np.degrees(est.angle_std[:, j].mean())) for j, n in enumerate(est.joint_names)
-    }
-
-    print(f"\n{duration:g} s at 100 Hz, starting pose not given")
-    print(f"{'joint':<22}{'RMSE [deg]':>12}{'mean 1-sigma [deg]':>20}")
-    for name in est.joint_names:
-        print(f"{name:<22}{rmse[name]:>12.2f}{mean_std[name]:>20.2f}")
+    rmse, mean_std = report(est, truth, f"{duration:g} s at 100 Hz, starting pose not given")
     print(f"tracked in {seconds:.2f} s")
 
     figure = None

@@ -49,7 +49,7 @@ import numpy as np
 
 import limbtrack as lt
 from limbtrack.catalog import find_urdf
-from limbtrack.demo import rmse_deg
+from limbtrack.demo import report
 from limbtrack.io import read_estimates_csv
 from limbtrack.plot import plot_angles
 from limbtrack.simulate import imu_readings, random_trajectory
@@ -118,15 +118,7 @@ def main(fast: bool = False, out_dir: Path | None = None) -> dict:
     t0 = time.perf_counter()
     est = tracker.track(recording)
     seconds = time.perf_counter() - t0
-    rmse = rmse_deg(est, truth)
-    mean_std = {
-        n: float(np.degrees(est.angle_std[:, j].mean())) for j, n in enumerate(est.joint_names)
-    }
-
-    print(f"\n{duration:g} s at 100 Hz, 2 IMUs, known starting pose")
-    print(f"{'joint':<18}{'RMSE [deg]':>12}{'mean 1-sigma [deg]':>20}")
-    for name in est.joint_names:
-        print(f"{name:<18}{rmse[name]:>12.2f}{mean_std[name]:>20.2f}")
+    rmse, mean_std = report(est, truth, f"{duration:g} s at 100 Hz, 2 IMUs, known starting pose")
     print(f"tracked in {seconds:.2f} s, {len(tracker.restarts)} restarts")
 
     figure, cli_diff = None, None

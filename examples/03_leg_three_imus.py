@@ -35,11 +35,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 import limbtrack as lt
-from limbtrack.demo import rmse_deg
-from limbtrack.plot import plot_angles
+from limbtrack.demo import report, save_figure
 from limbtrack.simulate import imu_readings, random_trajectory
 
 DEFAULT_OUT = Path(tempfile.gettempdir()) / "limbtrack-examples" / Path(__file__).stem
@@ -73,31 +70,12 @@ def main(fast: bool = False, out_dir: Path | None = None) -> dict:
     t0 = time.perf_counter()
     est = tracker.track(recording)
     seconds = time.perf_counter() - t0
-    rmse = rmse_deg(est, truth)
-    mean_std = {
-        n: float(np.degrees(est.angle_std[:, j].mean())) for j, n in enumerate(est.joint_names)
-    }
-
-    print(f"\n{duration:g} s at 100 Hz, 3 IMUs, pelvis still, known (seated) starting pose")
-    print(f"{'joint':<20}{'RMSE [deg]':>12}{'mean 1-sigma [deg]':>20}")
-    for name in est.joint_names:
-        print(f"{name:<20}{rmse[name]:>12.2f}{mean_std[name]:>20.2f}")
+    rmse, mean_std = report(
+        est, truth, f"{duration:g} s at 100 Hz, 3 IMUs, pelvis still, known (seated) starting pose"
+    )
     print(f"tracked in {seconds:.2f} s, {len(tracker.restarts)} restarts")
 
-    figure = None
-    if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        figure = plot_angles(
-            truth.time,
-            truth.theta,
-            est.angle,
-            est.joint_names,
-            out_dir / "figure.png",
-            title="Human leg (pelvis still), thigh + shank + foot IMUs",
-            std_rad=est.angle_std,
-        )
-        print(f"figure: {figure}")
+    figure = save_figure(truth, est, out_dir, "Human leg (pelvis still), thigh + shank + foot IMUs")
     return {
         "rmse_deg": rmse,
         "mean_std_deg": mean_std,

@@ -60,6 +60,48 @@ def rmse_deg(estimates: Estimates, truth: Trajectory, skip_s: float = 0.0) -> di
     }
 
 
+def mean_std_deg(estimates: Estimates) -> dict[str, float]:
+    """Mean reported 1-sigma per joint [deg]."""
+    return {
+        n: float(np.degrees(estimates.angle_std[:, j].mean()))
+        for j, n in enumerate(estimates.joint_names)
+    }
+
+
+def report(estimates: Estimates, truth: Trajectory, heading: str) -> tuple[dict, dict]:
+    """Print RMSE and mean 1-sigma per joint [deg] under ``heading``; return both dicts."""
+    rmse, std = rmse_deg(estimates, truth), mean_std_deg(estimates)
+    width = max(18, *(len(n) + 2 for n in estimates.joint_names))
+    print(f"\n{heading}")
+    print(f"{'joint':<{width}}{'RMSE [deg]':>12}{'mean 1-sigma [deg]':>20}")
+    for name in estimates.joint_names:
+        print(f"{name:<{width}}{rmse[name]:>12.2f}{std[name]:>20.2f}")
+    return rmse, std
+
+
+def save_figure(
+    truth: Trajectory, estimates: Estimates, out_dir: str | Path | None, title: str
+) -> Path | None:
+    """``out_dir/figure.png`` (true solid, estimate dashed, 1-sigma band); None without out_dir."""
+    if out_dir is None:
+        return None
+    from limbtrack.plot import plot_angles
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = plot_angles(
+        truth.time,
+        truth.theta,
+        estimates.angle,
+        estimates.joint_names,
+        out / "figure.png",
+        title=title,
+        std_rad=estimates.angle_std,
+    )
+    print(f"figure: {path}")
+    return path
+
+
 def run_demo(
     duration: float = 300.0,
     rate_hz: float = 100.0,
@@ -102,9 +144,7 @@ def write_outputs(result: DemoResult, out_dir: str | Path) -> dict[str, Path]:
             n: float(np.degrees(est.angle[0, j] - truth.theta[0, j]))
             for j, n in enumerate(est.joint_names)
         },
-        "mean_std_deg": {
-            n: float(np.degrees(est.angle_std[:, j].mean())) for j, n in enumerate(est.joint_names)
-        },
+        "mean_std_deg": mean_std_deg(est),
         "us_per_step": result.us_per_step,
         "realtime_factor": result.realtime_factor,
     }
