@@ -20,6 +20,7 @@ SHIPPED: dict[str, str] = {
     "elbow_forearm": "elbow_forearm.urdf",
     "arm": "arm.urdf",
     "leg": "leg.urdf",
+    "ring_chain": "ring_chain.urdf",
 }
 
 #: Models of the example-robot-data package, relative to its ``robots/`` folder.

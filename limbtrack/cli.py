@@ -133,10 +133,11 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
         "--initial", metavar="J=RAD,...", help="known joint angles at the first sample [rad]"
     )
     p.add_argument(
-        "--engine",
-        choices=("fast", "filterpy"),
-        default="fast",
-        help="estimator engine (default: fast)",
+        "--base",
+        choices=("urdf", "fixed", "ball", "floating"),
+        default="urdf",
+        help="the chain's root: as the URDF says (default), fixed, ball (orientation only) or "
+        "floating (orientation and linear acceleration; position is not estimated)",
     )
     p.add_argument("--no-gyro-bias", action="store_true", help="do not estimate gyro biases")
     p.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
@@ -240,12 +241,6 @@ def _build_parser() -> argparse.ArgumentParser:
         help="seconds of motion (default: 300)",
     )
     demo.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    demo.add_argument(
-        "--engine",
-        choices=("fast", "filterpy"),
-        default="fast",
-        help="estimator engine (default: fast)",
-    )
 
     track = sub.add_parser(
         "track",
@@ -318,7 +313,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from limbtrack.demo import PAPER_RMSE_DEG, run_demo, write_outputs
 
     print(f"simulating {args.duration:g} s of elbow/forearm motion at 100 Hz, one wrist IMU ...")
-    result = run_demo(duration=args.duration, seed=args.seed, engine=args.engine)
+    result = run_demo(duration=args.duration, seed=args.seed)
     paths = write_outputs(result, args.out)
     print(f"{'joint':<20}{'RMSE [deg]':>12}{'paper [deg]':>13}")
     for name, value in result.rmse_deg.items():
@@ -345,6 +340,7 @@ def _limb_arguments(args: argparse.Namespace) -> dict:
         if args.reference
         else None,
         "gravity": _parse_floats(args.gravity, 3, "--gravity"),
+        "base": args.base,
     }
 
 
@@ -356,7 +352,6 @@ def _settings(args: argparse.Namespace) -> FilterSettings:
     noise = SensorNoise(args.gyro_noise or defaults.gyro, args.accel_noise or defaults.accel)
     return FilterSettings(
         noise=noise,
-        engine=args.engine,
         gyro_bias=not args.no_gyro_bias,
         accel_bias=args.accel_bias,
         mounting=args.calibrate_mounting,
@@ -504,7 +499,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     path = find_urdf(args.urdf)
     from limbtrack.limb import _load_full_model
 
-    model, _ = _load_full_model(path)
+    model, _ = _load_full_model(path, "urdf")
     print(f"{path}  (robot {model.name!r}, {model.njoints - 1} movable joints)")
     print("movable joints (name, type, limits [rad]):")
     for j in range(1, model.njoints):

@@ -107,7 +107,6 @@ def run_demo(
     rate_hz: float = 100.0,
     seed: int = 0,
     noise: SensorNoise = DEMO_NOISE,
-    engine: str = "fast",
 ) -> DemoResult:
     """Simulate and track the paper's elbow/forearm experiment.
 
@@ -116,12 +115,11 @@ def run_demo(
         rate_hz: sampling rate [Hz].
         seed: seed of the motion and the noise.
         noise: simulated white sensor noise, also given to the filter.
-        engine: tracker engine (``"fast"`` or ``"filterpy"``).
     """
     limb = Limb("elbow_forearm", imus={"wrist": "wrist_imu"})
     truth = random_trajectory(limb, duration, rate_hz, seed=seed, start=START_POSE)
     recording = imu_readings(limb, truth, noise, seed=seed + 1)
-    tracker = Tracker(limb, FilterSettings(noise=noise, engine=engine))
+    tracker = Tracker(limb, FilterSettings(noise=noise))
     start = time.perf_counter()
     estimates = tracker.track(recording)
     seconds = time.perf_counter() - start

@@ -49,14 +49,18 @@ class JointNotFound(LimbtrackError):
 
 
 class UnsupportedJoint(LimbtrackError):
-    """A joint type limbtrack cannot track yet (only 1-DoF joints are supported)."""
+    """A joint type limbtrack cannot track."""
 
-    def __init__(self, name: str, kind: str) -> None:
+    def __init__(self, name: str, kind: str, why: str = "") -> None:
         self.name = name
         self.kind = kind
         super().__init__(
-            f"joint {name!r} is of type {kind}; limbtrack tracks 1-DoF joints "
-            "(revolute, continuous, prismatic): lock it or split it into 1-DoF joints"
+            f"joint {name!r} is of type {kind}; "
+            + (
+                why
+                or "limbtrack tracks revolute, continuous, prismatic and ball joints and a "
+                "fixed, ball or floating root: lock it or split it into those"
+            )
         )
 
 

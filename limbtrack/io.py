@@ -5,8 +5,11 @@ columns ``NAME_gyr_x, NAME_gyr_y, NAME_gyr_z`` [rad/s] and ``NAME_acc_x, NAME_ac
 NAME_acc_z`` [m/s^2], in the IMU's own axes. Other columns are ignored. Empty cells and
 ``nan`` are missing samples: the tracker predicts through them and flags the row.
 
-The estimates CSV has ``time`` [s], one column per tracked joint named as in the URDF
-[rad] (or [m] for a prismatic joint), one ``JOINT_std`` column per joint (1-sigma) and a
+The estimates CSV has ``time`` [s], one column per 1-DoF joint named as in the URDF [rad]
+(or [m] for a prismatic joint) and, per ball joint or moving root ``J``, its orientation as
+a unit quaternion ``J_qw, J_qx, J_qy, J_qz`` (child in parent axes; a root in the world);
+then the 1-sigma of each: ``JOINT_std`` [rad] for a 1-DoF joint, ``J_std_x, J_std_y,
+J_std_z`` [rad] for a rotation (its error as a rotation vector in the child's axes); and a
 ``flags`` column (see :class:`limbtrack.tracker.Flag`); one row per input row. It is
 written chunk by chunk as the tracker produces it, so an interrupted run leaves a valid
 partial file.
@@ -210,45 +213,35 @@ def read_recording_csv(path: str | Path, imu_names: Sequence[str]) -> Recording:
 
 
 class EstimatesWriter:
-    """Writes the estimates CSV as rows are produced; usable as a context manager."""
+    """Writes the estimates CSV as rows are produced; usable as a context manager.
 
-    def __init__(
-        self, path: str | Path, joint_names: Sequence[str], extra: Sequence[str] = ()
-    ) -> None:
+    Args:
+        path: the file to write.
+        columns: the value columns between ``time`` and ``flags``
+            (:meth:`limbtrack.tracker.Estimates.column_names`).
+    """
+
+    def __init__(self, path: str | Path, columns: Sequence[str]) -> None:
         self.path = Path(path)
-        self.joint_names = list(joint_names)
-        self.columns = (
-            ["time"]
-            + self.joint_names
-            + [f"{j}_std" for j in self.joint_names]
-            + list(extra)
-            + ["flags"]
-        )
+        self.columns = ["time", *columns, "flags"]
         try:
             self._file: TextIO = open(self.path, "w", newline="")
+            self._file.write(",".join(self.columns) + "\n")
+            self._file.flush()
         except OSError as e:
             raise RecordingError(f"cannot write estimates to {self.path}: {e}") from None
-        self._file.write(",".join(self.columns) + "\n")
-        self._file.flush()
         self.rows = 0
 
-    def write(
-        self,
-        time: np.ndarray,
-        angle: np.ndarray,
-        angle_std: np.ndarray,
-        flags: np.ndarray,
-        extra: np.ndarray | None = None,
-    ) -> None:
-        """Append rows: time (N,), angle and angle_std (N, nv) [rad], flags (N,)."""
-        parts = [np.asarray(time)[:, None], angle, angle_std]
-        if extra is not None:
-            parts.append(extra)
-        table = np.column_stack([*parts, np.asarray(flags, dtype=float)])
+    def write(self, time: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
+        """Append rows: time (N,) [s], values (N, n_columns), flags (N,)."""
+        table = np.column_stack([np.asarray(time)[:, None], values, np.asarray(flags, dtype=float)])
         # One C-level format call for the whole chunk: np.savetxt formats row by row in Python.
         row = ",".join(["%.6f"] + ["%.8g"] * (table.shape[1] - 2) + ["%d"]) + "\n"
-        self._file.write((row * len(table)) % tuple(table.ravel().tolist()))
-        self._file.flush()
+        try:
+            self._file.write((row * len(table)) % tuple(table.ravel().tolist()))
+            self._file.flush()
+        except OSError as e:
+            raise RecordingError(f"cannot write estimates to {self.path}: {e}") from None
         self.rows += len(time)
 
     def close(self) -> None:

@@ -6,14 +6,26 @@ tracked are locked at a reference pose (zero unless given) with
 are frames of the URDF (a link, or the child of a fixed joint) whose axes are the sensor
 axes, or sites attached in code to a parent frame with a placement (:class:`ImuSite`).
 
-Frames: "world" is the URDF's root frame (the base is fixed). Gravity is a vector in that
-frame, (0, 0, -9.81) m/s^2 by default; many human models are y-up and want (0, -9.81, 0).
+Joint kinds (:data:`KINDS`): ``revolute``, ``continuous`` and ``prismatic`` (one coordinate
+[rad] or [m]); ``ball`` (a spherical joint: a shoulder or a hip as one joint, no gimbal
+lock); and a moving root, ``ball`` (orientation only) or ``floating`` (orientation and the
+root's linear acceleration). URDF has no ball joint: write ``type="ball"`` (or
+``"spherical"``, as Drake and SDFormat do) and limbtrack builds Pinocchio's spherical joint
+there; ``type="floating"`` on the joint from a root link is a free-flyer. ``base=`` (``--base``
+on the command line) overrides the root: ``fixed``, ``ball`` or ``floating``.
+
+A floating root's position and linear velocity are not observable from IMUs and are not
+estimated; its linear acceleration is (it enters every accelerometer, like gravity).
+
+Frames: "world" is the URDF's root frame. Gravity is a vector in that frame, (0, 0, -9.81)
+m/s^2 by default; many human models are y-up and want (0, -9.81, 0).
 """
 
 from __future__ import annotations
 
 import math
 import re
+import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from limbtrack import manifold
 from limbtrack.catalog import find_urdf
 from limbtrack.errors import (
     FrameNotFound,
@@ -86,38 +99,178 @@ class ImuSite:
         return cls(parent.strip(), tuple(xyz), tuple(rpy))  # type: ignore[arg-type]
 
 
+#: Joint kinds limbtrack tracks, as :attr:`JointInfo.kind`.
+KINDS = ("revolute", "continuous", "prismatic", "ball", "floating")
+#: Root choices of ``Limb(base=...)``: as the URDF says, or overridden.
+BASES = ("urdf", "fixed", "ball", "floating")
+#: URDF joint types read as a ball (spherical) joint.
+BALL_TYPES = ("ball", "spherical")
+
+_KIND_CODE = {
+    "revolute": manifold.REVOLUTE,
+    "continuous": manifold.REVOLUTE,
+    "prismatic": manifold.PRISMATIC,
+    "ball": manifold.SPHERICAL,
+    "floating": manifold.FLOATING,
+}
+
+
 def _is_xml(text: str) -> bool:
     return "<robot" in text
 
 
-def _load_full_model(urdf: str | Path) -> tuple[pin.Model, Path | None]:
-    """Build the Pinocchio model (fixed base) from a file path, a model name or XML text."""
+def _urdf_text(urdf: str | Path) -> tuple[str, Path | None]:
     if isinstance(urdf, str) and _is_xml(urdf):
-        try:
-            return pin.buildModelFromXML(urdf), None
-        except (RuntimeError, ValueError) as e:
-            raise URDFError(f"the URDF text could not be parsed: {e}") from e
+        return urdf, None
     path = find_urdf(urdf)
     try:
-        text = path.read_text()
-    except OSError as e:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
         raise URDFError(f"cannot read URDF {path}: {e}") from e
     if not _is_xml(text):
         raise URDFError(f"{path} is not a URDF: no <robot> element")
+    return text, path
+
+
+def _prepare(text: str, base: str, source: str) -> tuple[str, set[str], str | None]:
+    """URDF text Pinocchio can parse, the ball joints to rebuild, and a root joint to add.
+
+    Ball joints become ``floating`` for the parser and are rebuilt as spherical joints; the
+    root joint (the one joint leaving a root link that has no geometry of its own, or none)
+    takes the kind ``base`` asks for.
+    """
     try:
-        return pin.buildModelFromXML(text), path
+        robot = ET.fromstring(text.encode("utf-8"))
+    except ET.ParseError as e:
+        raise URDFError(f"{source} could not be parsed as XML: {e}") from e
+    balls: set[str] = set()
+    joints = robot.findall("joint")
+    for joint in joints:
+        if joint.get("type") in BALL_TYPES:
+            balls.add(joint.get("name", ""))
+            joint.set("type", "floating")
+    children = {j.find("child").get("link") for j in joints if j.find("child") is not None}
+    roots = [link.get("name") for link in robot.findall("link") if link.get("name") not in children]
+    root_joint: ET.Element | None = None
+    if len(roots) == 1:
+        leaving = [j for j in joints if (p := j.find("parent")) is not None and p.get("link") == roots[0]]
+        link = next(lk for lk in robot.findall("link") if lk.get("name") == roots[0])
+        empty = not list(link)
+        if len(leaving) == 1 and (empty or leaving[0].get("type") == "floating"):
+            root_joint = leaving[0]
+    add_root: str | None = None
+    if base != "urdf":
+        if root_joint is not None and root_joint.get("type") in ("floating", "fixed"):
+            name = root_joint.get("name", "")
+            balls.discard(name)
+            root_joint.set("type", "fixed" if base == "fixed" else "floating")
+            if base == "ball":
+                balls.add(name)
+        elif base != "fixed":
+            add_root = base
+    return ET.tostring(robot, encoding="unicode"), balls, add_root
+
+
+def _rebuild(model: pin.Model, balls: set[str]) -> pin.Model:
+    """The same model with the free-flyers named in ``balls`` made spherical joints."""
+    if not balls:
+        return model
+    new = pin.Model()
+    new.name = model.name
+    new.gravity = model.gravity
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if model.names[j] in balls:
+            jm = pin.JointModelSpherical()
+        jid = new.addJoint(
+            model.parents[j],
+            jm,
+            model.jointPlacements[j],
+            model.names[j],
+        )
+        new.appendBodyToJoint(jid, model.inertias[j], pin.SE3.Identity())
+    for j in range(1, model.njoints):  # 1-DoF limits (the ball joints have none)
+        old, jm = model.joints[j], new.joints[j]
+        if jm.nq == old.nq == 1:
+            new.lowerPositionLimit[jm.idx_q] = model.lowerPositionLimit[old.idx_q]
+            new.upperPositionLimit[jm.idx_q] = model.upperPositionLimit[old.idx_q]
+    for frame in list(model.frames)[1:]:
+        new.addFrame(
+            pin.Frame(
+                frame.name,
+                frame.parentJoint,
+                frame.parentFrame,
+                frame.placement,
+                frame.type,
+                frame.inertia,
+            ),
+            False,
+        )
+    return new
+
+
+def _load_full_model(urdf: str | Path, base: str) -> tuple[pin.Model, Path | None]:
+    """The Pinocchio model (all joints, ball joints and the root as asked) of a URDF."""
+    text, path = _urdf_text(urdf)
+    source = str(path) if path is not None else "the URDF text"
+    xml, balls, add_root = _prepare(text, base, source)
+    try:
+        if add_root == "floating":
+            model = pin.buildModelFromXML(xml, pin.JointModelFreeFlyer())
+        elif add_root == "ball":
+            model = pin.buildModelFromXML(xml, pin.JointModelSpherical())
+        else:
+            model = pin.buildModelFromXML(xml)
     except (RuntimeError, ValueError) as e:
-        raise URDFError(f"{path} could not be parsed as URDF: {e}") from e
+        raise URDFError(f"{source} could not be parsed as URDF: {e}") from e
+    return _rebuild(model, balls), path
+
+
+def _kind(model: pin.Model, j: int) -> str:
+    """limbtrack's kind of joint j of a Pinocchio model, or UnsupportedJoint."""
+    jm = model.joints[j]
+    short = jm.shortname()
+    if short == "JointModelSpherical":
+        return "ball"
+    if short == "JointModelFreeFlyer":
+        if model.parents[j] != 0:
+            raise UnsupportedJoint(
+                model.names[j], "floating", "a floating joint must be the root of the chain"
+            )
+        return "floating"
+    if jm.nv == 1 and jm.nq == 2:
+        return "continuous"
+    if jm.nv == 1 and jm.nq == 1:
+        return "prismatic" if "Prismatic" in short or short.startswith("JointModelP") else "revolute"
+    raise UnsupportedJoint(model.names[j], short)
 
 
 @dataclass(frozen=True)
 class JointInfo:
-    """A tracked joint: its name, type and position limits [rad] (or [m] if prismatic)."""
+    """A tracked joint and where it sits in the filter's state.
+
+    Attributes:
+        name: the URDF joint name.
+        kind: one of :data:`KINDS`.
+        lower, upper: position limits [rad] (or [m] if prismatic); infinite where none
+            (always for ball and floating joints).
+        idx_q, nq: first index and size in the configuration (1, or 4 for a quaternion).
+        idx_v, nv: first index and size in the tangent (1, or 3 for a rotation vector).
+    """
 
     name: str
     kind: str
     lower: float
     upper: float
+    idx_q: int = 0
+    nq: int = 1
+    idx_v: int = 0
+    nv: int = 1
+
+    @property
+    def is_rotation(self) -> bool:
+        """True for a ball joint or a moving root: a quaternion configuration."""
+        return self.kind in ("ball", "floating")
 
 
 @dataclass(frozen=True)
@@ -134,18 +287,25 @@ class ImuInfo:
 class Limb:
     """A kinematic chain from a URDF, the joints to track and the IMUs on it.
 
+    The filter's configuration ``q`` (size :attr:`nq`) holds one coordinate per 1-DoF joint
+    and a unit quaternion ``(x, y, z, w)`` per ball joint or moving root, in tree order; its
+    tangent (size :attr:`nv`) one coordinate per 1-DoF joint and a rotation vector [rad] in
+    the child segment's axes per rotation (see :mod:`limbtrack.manifold`).
+
     Args:
         urdf: a URDF file path, a model name (see :func:`limbtrack.catalog.find_urdf`), or
             the URDF's XML text.
         imus: IMU name -> a frame of the URDF (its axes are the sensor axes), or an
             :class:`ImuSite`. At least one IMU.
-        joints: names of the joints to track (1-DoF: revolute, continuous, prismatic).
-            Default: every movable joint between the root and an IMU. The state and all
+        joints: names of the joints to track (any of :data:`KINDS`). Default: every movable
+            joint between the root and an IMU, the root included. The state and all
             outputs follow the model's tree order (:attr:`joint_names`), not this list's.
-        reference_pose: joint name -> position [rad]. Joints that are not tracked are
-            locked there (default zero); for tracked joints it is the pose start-up pulls
-            toward where the sensors cannot tell (e.g. heading about gravity).
+        reference_pose: joint name -> position [rad] of a 1-DoF joint. Joints that are not
+            tracked are locked there (default zero; ball joints at the identity); for
+            tracked joints it is the pose start-up pulls toward where the sensors cannot
+            tell (e.g. heading about gravity).
         gravity: gravity in the URDF root frame [m/s^2], default (0, 0, -9.81).
+        base: the root: ``"urdf"`` (as written), ``"fixed"``, ``"ball"`` or ``"floating"``.
 
     Raises:
         URDFError, FrameNotFound, JointNotFound, UnsupportedJoint: with the valid choices.
@@ -163,8 +323,12 @@ class Limb:
         joints: Sequence[str] | None = None,
         reference_pose: Mapping[str, float] | None = None,
         gravity: Sequence[float] = (0.0, 0.0, -STANDARD_GRAVITY),
+        base: str = "urdf",
     ) -> None:
-        full, self.urdf_path = _load_full_model(urdf)
+        if base not in BASES:
+            raise LimbtrackError(f"base must be one of {', '.join(BASES)}, got {base!r}")
+        full, self.urdf_path = _load_full_model(urdf, base)
+        self.base = base
         self.robot_name: str = full.name
         if not imus:
             raise LimbtrackError("a limb needs at least one IMU (name -> frame)")
@@ -225,10 +389,9 @@ class Limb:
                 raise JointNotFound(name, movable)
         if len(set(joints)) != len(joints):
             raise LimbtrackError(f"joints listed twice in {joints}")
-        for name in joints:
-            jm = full.joints[full.getJointId(name)]
-            if jm.nv != 1:
-                raise UnsupportedJoint(name, jm.shortname())
+        for j in range(1, full.njoints):
+            if full.names[j] in joints:
+                _kind(full, j)  # raises for a kind limbtrack cannot track
 
         q_ref = pin.neutral(full)
         for name, value in (reference_pose or {}).items():
@@ -236,7 +399,11 @@ class Limb:
                 raise JointNotFound(name, movable)
             jm = full.joints[full.getJointId(name)]
             if jm.nv != 1:
-                raise UnsupportedJoint(name, jm.shortname())
+                raise LimbtrackError(
+                    f"reference_pose gives {name!r} one angle, but it is a "
+                    f"{_kind(full, full.getJointId(name))} joint: reference poses are for "
+                    "1-DoF joints (ball joints are locked at the identity)"
+                )
             q_ref[jm.idx_q : jm.idx_q + jm.nq] = pin.integrate(
                 _single_joint_model(jm), _single_neutral(jm), np.array([float(value)])
             )
@@ -248,20 +415,22 @@ class Limb:
         # Reduced-model order (tree order) is the state order.
         self.joint_names: list[str] = [model.names[j] for j in range(1, model.njoints)]
         self.joints: list[JointInfo] = []
+        iq = iv = 0
         for j in range(1, model.njoints):
             jm = model.joints[j]
-            kind = jm.shortname()
+            kind = _kind(model, j)
+            lower, upper = -math.inf, math.inf
             if jm.nq == 1:
                 lower = float(model.lowerPositionLimit[jm.idx_q])
                 upper = float(model.upperPositionLimit[jm.idx_q])
+                # Pinocchio fills missing limits with huge values: treat those as none.
                 if not (np.isfinite(lower) and np.isfinite(upper)) or lower >= upper:
                     lower, upper = -math.inf, math.inf
-                # Pinocchio fills missing limits with huge values: treat those as none.
                 if abs(lower) > 1e10 or abs(upper) > 1e10:
                     lower, upper = -math.inf, math.inf
-            else:
-                lower, upper = -math.inf, math.inf
-            self.joints.append(JointInfo(model.names[j], kind, lower, upper))
+            nq, nv = manifold.NQ[_KIND_CODE[kind]], manifold.NV[_KIND_CODE[kind]]
+            self.joints.append(JointInfo(model.names[j], kind, lower, upper, iq, nq, iv, nv))
+            iq, iv = iq + nq, iv + nv
 
         self.imus: list[ImuInfo] = []
         for name, frame_name in imu_frames.items():
@@ -274,44 +443,164 @@ class Limb:
                     f"IMU {imu.name!r} is on frame {imu.frame!r}, which no tracked joint moves;"
                     f" tracked joints: {', '.join(self.joint_names)}"
                 )
-        self._q_neutral = pin.neutral(model)
+        self.kind_codes = np.array(
+            [-1] + [_KIND_CODE[j.kind] for j in self.joints], dtype=np.int64
+        )
+        self.iq = np.array([0] + [j.idx_q for j in self.joints], dtype=np.int64)
+        self.iv = np.array([0] + [j.idx_v for j in self.joints], dtype=np.int64)
 
     # ------------------------------------------------------------------ properties
     @property
+    def nq(self) -> int:
+        """Size of the filter's configuration (1 per 1-DoF joint, 4 per rotation)."""
+        return sum(j.nq for j in self.joints)
+
+    @property
     def nv(self) -> int:
-        """Number of tracked joints (degrees of freedom)."""
-        return int(self.model.nv)
+        """Size of the tangent: degrees of freedom (1 per 1-DoF joint, 3 per rotation)."""
+        return sum(j.nv for j in self.joints)
+
+    @property
+    def floating(self) -> bool:
+        """True when the root is floating: its linear acceleration is a state too."""
+        return bool(self.joints) and self.joints[0].kind == "floating"
 
     @property
     def imu_names(self) -> list[str]:
         return [imu.name for imu in self.imus]
 
     @property
+    def tangent_names(self) -> list[str]:
+        """Name of every tangent coordinate: ``J`` for 1-DoF, ``J_x, J_y, J_z`` otherwise."""
+        out: list[str] = []
+        for j in self.joints:
+            out += [f"{j.name}_{a}" for a in "xyz"] if j.is_rotation else [j.name]
+        return out
+
+    @property
+    def tangent_joint(self) -> list[str]:
+        """The joint of every tangent coordinate."""
+        return [j.name for j in self.joints for _ in range(j.nv)]
+
+    @property
     def lower(self) -> np.ndarray:
-        """Lower position limit per tracked joint [rad] (-inf where none)."""
-        return np.array([j.lower for j in self.joints])
+        """Lower position limit per tangent coordinate [rad] (-inf where none)."""
+        return np.array([j.lower for j in self.joints for _ in range(j.nv)])
 
     @property
     def upper(self) -> np.ndarray:
-        """Upper position limit per tracked joint [rad] (+inf where none)."""
-        return np.array([j.upper for j in self.joints])
+        """Upper position limit per tangent coordinate [rad] (+inf where none)."""
+        return np.array([j.upper for j in self.joints for _ in range(j.nv)])
 
-    def configuration(self, theta: np.ndarray) -> np.ndarray:
-        """Pinocchio configuration q for joint coordinates theta [rad], shape (nv,).
+    @property
+    def scalar_mask(self) -> np.ndarray:
+        """True for tangent coordinates of 1-DoF joints (their q entry is the coordinate)."""
+        return np.array([not j.is_rotation for j in self.joints for _ in range(j.nv)])
 
-        q = integrate(neutral, theta): the identity for revolute and prismatic joints,
-        (cos, sin) for continuous ones. Joints whose configuration is not a plain angle
-        (spherical, free-flyer) would enter here through the same two functions.
+    # ------------------------------------------------------------------ configurations
+    def neutral(self) -> np.ndarray:
+        """The zero configuration (angles 0, identity rotations), shape (nq,)."""
+        return manifold.neutral(self.kind_codes, self.iq, self.nq)
+
+    def reference(self) -> np.ndarray:
+        """The reference configuration: ``reference_pose`` angles, identity rotations."""
+        q = self.neutral()
+        for j in self.joints:
+            if not j.is_rotation:
+                q[j.idx_q] = float(self.reference_pose.get(j.name, 0.0))
+        return q
+
+    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """q (+) dq: the configuration moved by a tangent step dq (nv,)."""
+        out = np.asarray(q, dtype=float).copy()
+        manifold.retract(self.kind_codes, self.iq, self.iv, out, np.asarray(dq, float), out)
+        return out
+
+    def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """q1 (-) q0: the tangent step dq (nv,) with q1 = q0 (+) dq."""
+        out = np.empty(self.nv)
+        manifold.difference(
+            self.kind_codes, self.iq, self.iv, np.asarray(q0, float), np.asarray(q1, float), out
+        )
+        return out
+
+    def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
+        """A configuration drawn uniformly within the limits ([-pi, pi] where none) and
+        uniform rotations."""
+        q = self.neutral()
+        for j in self.joints:
+            if j.is_rotation:
+                u = rng.normal(size=4)
+                q[j.idx_q : j.idx_q + 4] = u / np.linalg.norm(u)
+            else:
+                lo = j.lower if math.isfinite(j.lower) else -math.pi
+                hi = j.upper if math.isfinite(j.upper) else math.pi
+                q[j.idx_q] = rng.uniform(lo, hi)
+        return q
+
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration (model.nq) of a filter configuration q (nq,).
+
+        1-DoF angles as they are ((cos, sin) for continuous joints), quaternions as they
+        are, a floating root at the origin (its position is not estimated).
         """
-        return pin.integrate(self.model, self._q_neutral, np.asarray(theta, dtype=float))
+        q = np.asarray(q, dtype=float)
+        out = pin.neutral(self.model)
+        for j, info in zip(self.model.joints[1:], self.joints):
+            a = info.idx_q
+            if info.kind == "continuous":
+                out[j.idx_q : j.idx_q + 2] = (math.cos(q[a]), math.sin(q[a]))
+            elif info.kind == "floating":
+                out[j.idx_q + 3 : j.idx_q + 7] = q[a : a + 4]
+            else:
+                out[j.idx_q : j.idx_q + info.nq] = q[a : a + info.nq]
+        return out
 
-    def coordinates(self, q: np.ndarray) -> np.ndarray:
-        """Joint coordinates theta [rad] of a configuration q: difference(neutral, q)."""
-        return pin.difference(self.model, self._q_neutral, np.asarray(q, dtype=float))
+    def pinocchio_state(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        a: np.ndarray,
+        base_accel: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pinocchio's (q, v, a) for the filter's q (nq,), v and a (nv,) and, for a floating
+        root, its classical linear acceleration [m/s^2] in the root segment's axes.
 
-    def T_world_imu(self, theta: np.ndarray) -> list[pin.SE3]:
-        """Placement of every IMU frame in the world (URDF root) frame at joint angles theta."""
-        pin.framesForwardKinematics(self.model, self.data, self.configuration(theta))
+        A floating root has linear velocity 0 in Pinocchio (so its spatial acceleration
+        equals the classical one); no reading depends on that velocity.
+        """
+        v_pin = np.zeros(self.model.nv)
+        a_pin = np.zeros(self.model.nv)
+        for j, info in zip(self.model.joints[1:], self.joints):
+            src = slice(info.idx_v, info.idx_v + info.nv)
+            if info.kind == "floating":
+                v_pin[j.idx_v + 3 : j.idx_v + 6] = v[src]
+                a_pin[j.idx_v + 3 : j.idx_v + 6] = a[src]
+                if base_accel is not None:
+                    a_pin[j.idx_v : j.idx_v + 3] = base_accel
+            else:
+                v_pin[j.idx_v : j.idx_v + info.nv] = v[src]
+                a_pin[j.idx_v : j.idx_v + info.nv] = a[src]
+        return self.configuration(q), v_pin, a_pin
+
+    def coordinates(self, q_pin: np.ndarray) -> np.ndarray:
+        """The filter configuration (nq,) of a Pinocchio configuration (model.nq,)."""
+        q_pin = np.asarray(q_pin, dtype=float)
+        out = self.neutral()
+        for j, info in zip(self.model.joints[1:], self.joints):
+            a = info.idx_q
+            if info.kind == "continuous":
+                out[a] = math.atan2(q_pin[j.idx_q + 1], q_pin[j.idx_q])
+            elif info.kind == "floating":
+                out[a : a + 4] = q_pin[j.idx_q + 3 : j.idx_q + 7]
+            else:
+                out[a : a + info.nq] = q_pin[j.idx_q : j.idx_q + info.nq]
+        return out
+
+    def T_world_imu(self, q: np.ndarray) -> list[pin.SE3]:
+        """Placement of every IMU frame in the world (URDF root) frame at configuration q
+        (a floating root at the origin)."""
+        pin.framesForwardKinematics(self.model, self.data, self.configuration(q))
         return [self.data.oMf[imu.frame_id].copy() for imu in self.imus]
 
     def __repr__(self) -> str:

@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 import types
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -88,6 +88,7 @@ class UnobservableDirection:
     kind: str = "other"
     pose_dependent: bool = False
     dimension: int = 1
+    joint_of: Mapping[str, str] | None = field(default=None, hash=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
@@ -99,9 +100,19 @@ class UnobservableDirection:
         )
 
     @property
-    def joints(self) -> list[str]:
-        """Joints whose weight exceeds :data:`INVOLVED_WEIGHT` in magnitude, in chain order."""
+    def coordinates(self) -> list[str]:
+        """Tangent coordinates whose weight exceeds :data:`INVOLVED_WEIGHT` in magnitude."""
         return [name for name, w in self.weights.items() if abs(w) > INVOLVED_WEIGHT]
+
+    @property
+    def joints(self) -> list[str]:
+        """Joints of the involved coordinates (:attr:`coordinates`), in chain order."""
+        out: list[str] = []
+        for name in self.coordinates:
+            joint = (self.joint_of or {}).get(name, name)
+            if joint not in out:
+                out.append(joint)
+        return out
 
     @property
     def about_gravity(self) -> bool:
@@ -172,6 +183,15 @@ class ObservabilityReport:
                 f"initial_pose={initial_api} in the API) or start from a static calibration "
                 "pose whose angles are known"
             )
+            if d.kind == "heading" and len(names) == 1 and d.coordinates != names:
+                out.append(
+                    f"heading not observable: the rotation of {listed} about gravity turns the "
+                    "whole chain, which changes no accelerometer reading. Its heading is "
+                    "reported relative to the start-up estimate and drifts with the gyros; "
+                    "the angles of the joints below it are not affected. Remedy, if the "
+                    "absolute heading matters: a heading reference (magnetometer or optical)."
+                )
+                continue
             if d.kind == "heading":
                 if len(names) == 1 and not d.pose_dependent:
                     what = f"joint {listed} turns the whole chain about gravity"
@@ -201,10 +221,7 @@ class ObservabilityReport:
 def _sample_states(
     limb: Limb, n_samples: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    lo, hi = limb.lower.copy(), limb.upper.copy()
-    lo[~np.isfinite(lo)] = -math.pi
-    hi[~np.isfinite(hi)] = math.pi
-    theta = rng.uniform(lo, hi, size=(n_samples, limb.nv))
+    theta = np.stack([limb.random_configuration(rng) for _ in range(n_samples)])
     dtheta = rng.normal(0.0, SAMPLE_VELOCITY_STD, size=(n_samples, limb.nv))
     ddtheta = rng.normal(0.0, SAMPLE_ACCELERATION_STD, size=(n_samples, limb.nv))
     return theta, dtheta, ddtheta
@@ -266,6 +283,13 @@ class _ImuKinematics:
     def __init__(self, limb: Limb, seen: np.ndarray) -> None:
         self.limb = limb
         self.seen = seen
+        # Pinocchio's velocity index of every tangent coordinate (a floating root: its
+        # angular part; no reading depends on its translation)
+        cols: list[int] = []
+        for jm, info in zip(limb.model.joints[1:], limb.joints):
+            first = jm.idx_v + (3 if info.kind == "floating" else 0)
+            cols += list(range(first, first + info.nv))
+        self.columns = np.array(cols, dtype=int)
         self.data = limb.model.createData()
         self.up = -limb.gravity_world / np.linalg.norm(limb.gravity_world)
 
@@ -285,7 +309,7 @@ class _ImuKinematics:
             ]
         )
         pos = np.stack([data.oMf[imu.frame_id].translation for imu in self.limb.imus])
-        return jac[:, :, self.seen], pos
+        return jac[:, :, self.columns][:, :, self.seen], pos
 
     def _heading_system(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The heading equations at theta, ``jac d + E v0 = rhs`` with E = [-I; 0] per IMU.
@@ -358,7 +382,7 @@ def _heading_directions(
     The heading is unobservable when h does not change along that direction at every state:
     ``|dh/dx delta x| <= tol |dh/dx| |delta x|``. Derivatives of d by central differences.
     """
-    nv = theta.shape[1]
+    nv = dtheta.shape[1]
     seen = kin.seen
     v0 = kin.heading_offset(theta)
     out = []
@@ -367,7 +391,7 @@ def _heading_directions(
         if r0 > tol or not np.linalg.norm(d0) > 0:
             return None
         fields = [
-            kin.heading_field(theta[s] + sign * eps * v, v0)
+            kin.heading_field(kin.limb.integrate(theta[s], sign * eps * v), v0)
             for v in (dtheta[s], ddtheta[s])
             for sign in (1, -1)
         ]
@@ -406,13 +430,18 @@ def analyze_states(
     theta, dtheta, ddtheta = (
         np.atleast_2d(np.asarray(a, dtype=float)) for a in (theta, dtheta, ddtheta)
     )
-    nv = limb.nv
-    if not (theta.shape == dtheta.shape == ddtheta.shape and theta.shape[1] == nv):
+    nv, nq = limb.nv, limb.nq
+    if not (
+        dtheta.shape == ddtheta.shape
+        and theta.shape[0] == dtheta.shape[0]
+        and theta.shape[1] == nq
+        and dtheta.shape[1] == nv
+    ):
         raise ValueError(
-            f"theta, dtheta, ddtheta must all have shape (N, {nv}); got "
-            f"{theta.shape}, {dtheta.shape}, {ddtheta.shape}"
+            f"configurations must have shape (N, {nq}), rates and accelerations (N, {nv}); "
+            f"got {theta.shape}, {dtheta.shape}, {ddtheta.shape}"
         )
-    if theta.shape[0] < 1 or not np.all(np.isfinite(np.concatenate([theta, dtheta, ddtheta]))):
+    if theta.shape[0] < 1 or not all(np.all(np.isfinite(x)) for x in (theta, dtheta, ddtheta)):
         raise ValueError("need at least one state, all values finite")
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0 < tol < 1:
         raise ValueError(f"tol must be a number in (0, 1), got {tol!r}")
@@ -425,11 +454,16 @@ def analyze_states(
     # (b) joints that affect no reading: angle, velocity and acceleration columns all zero.
     magnitude = np.abs(jac_h).reshape(n, h.size, 3, nv).max(axis=(0, 1, 2))
     seen = magnitude > tol * max(float(magnitude.max()), 1e-300)
-    unseen = tuple(name for name, ok in zip(limb.joint_names, seen) if not ok)
-    names = [name for name, ok in zip(limb.joint_names, seen) if ok]
+    owner = limb.tangent_joint
+    unseen = tuple(
+        j.name for j in limb.joints if not seen[j.idx_v : j.idx_v + j.nv].any()
+    )
+    names = [name for name, ok in zip(limb.tangent_names, seen) if ok]
+    joint_of = {t: owner[i] for i, t in enumerate(limb.tangent_names)}
     directions: list[UnobservableDirection] = []
     if names:
         directions = _directions(limb, jac_h, theta, dtheta, ddtheta, seen, names, tol, loose)
+        directions = [replace(d, joint_of=joint_of) for d in directions]
 
     child, distal = _links(limb)
     return ObservabilityReport(

@@ -178,7 +178,9 @@ def track_file(
     bar = _Progress(_estimate_rows(Path(recording)), progress)
     t0 = float(first.time[0])
     t_last = t0
-    with EstimatesWriter(out, tracker.limb.joint_names) as writer:
+    from limbtrack.tracker import Estimates
+
+    with EstimatesWriter(out, Estimates.column_names(tracker.limb.joints)) as writer:
         chunk: Recording | None = first
         while chunk is not None:
             saturated = saturation_mask(chunk, opts.gyro_range, opts.accel_range)
@@ -188,7 +190,7 @@ def track_file(
                 chunk.accel[saturated[:, :, 3:]] = np.nan
             est = tracker.process(chunk, smooth=smooth)
             est.flags[sat_rows] |= int(Flag.SATURATED)
-            writer.write(est.time, est.angle, est.angle_std, est.flags)
+            writer.write(est.time, est.table(), est.flags)
             for f in Flag:
                 if f.value:
                     counts[str(f.name)] += int(np.count_nonzero(est.flags & f.value))
@@ -210,7 +212,7 @@ def track_file(
         names = tracker.limb.imu_names
         for block in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset"):
             values = (
-                x[L.block(block)].reshape(-1, 3)
+                x[L.mean(L.block(block))].reshape(-1, 3)
                 if L.block(block).stop > L.block(block).start
                 else None
             )

@@ -1,10 +1,16 @@
 """The process model of El-Gohary & McNames, for every joint, plus slowly drifting biases.
 
-Each tracked joint i carries angle, velocity and acceleration. Over a step of dt seconds:
+Each tracked joint carries its configuration q, velocity v and acceleration a, the last two
+in the tangent space (one coordinate for a 1-DoF joint, three for a ball joint or a moving
+root, see :mod:`limbtrack.manifold`). Over a step of dt seconds, per tangent coordinate:
 
-    theta_i   <- theta_i + dt * dtheta_i + dt^2 / 2 * ddtheta_i
-    dtheta_i  <- dtheta_i + dt * ddtheta_i
-    ddtheta_i <- alpha * ddtheta_i + u_i,       u_i ~ N(0, sigma_u^2)
+    q <- q (+) (dt v + dt^2 / 2 a)          (theta + dt dtheta + dt^2/2 ddtheta for a hinge)
+    v <- v + dt a
+    a <- alpha a + u,       u ~ N(0, sigma_u^2)
+
+A floating root also carries its linear acceleration (classical, in its own axes [m/s^2]),
+a Gauss-Markov process of its own (``base_accel_std``, ``base_accel_time_constant``); its
+position and linear velocity are not states (no IMU reading depends on them).
 
 The paper gives alpha and sigma_u per sample. limbtrack states them for any sampling
 interval, so that gaps and jitter in the time stamps use the actual dt: the joint
@@ -27,17 +33,28 @@ integral_0^dt phi(s) phi(s)^T ds`` with ``phi(s) = ((s/tau - 1 + e^{-s/tau}) tau
 (1 - e^{-s/tau}) tau, e^{-s/tau})``; its acceleration entry equals the paper's sigma_u^2.
 ``ProcessModel(within_step_noise=False)`` gives the paper's diagonal Q.
 
-The state vector is laid out in blocks: ``[theta (nv), dtheta (nv), ddtheta (nv),
-gyro bias (3 per IMU, if estimated)]``; see :class:`StateLayout`.
+The covariance of a rotation's tangent error is carried along the step by the Jacobians of
+the retraction (``q exp(d) exp(D + dD) = q exp(D) exp(R(D)^T d + J_r(D) dD)``, D the step):
+the process model's F is the paper's for 1-DoF joints and its exact linearisation on SO(3).
+The state is laid out in blocks, see :class:`StateLayout`.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+from limbtrack.manifold import (
+    PRISMATIC,
+    REVOLUTE,
+    quat_times_exp,
+    right_jacobian,
+    rotvec_to_matrix,
+)
 
 
 @dataclass(frozen=True)
@@ -56,6 +73,9 @@ class ProcessModel:
         mount_offset_std: prior std of each IMU's position along each axis [m].
         mount_walk, mount_offset_walk: random-walk densities of the mounting (near constant;
             strapped sensors slip a little) [rad/sqrt(s)], [m/sqrt(s)].
+        base_accel_std, base_accel_time_constant: stationary std [m/s^2] and correlation
+            time [s] of a floating root's linear acceleration (a trunk or pelvis carried by
+            a walking person: a few m/s^2, changing within a tenth of a second).
         within_step_noise: Q from the continuous-time acceleration model over the step (True)
             or the paper's noise on the acceleration only (False).
     """
@@ -70,6 +90,8 @@ class ProcessModel:
     mount_offset_std: float = 0.03
     mount_walk: float = 1e-5
     mount_offset_walk: float = 1e-5
+    base_accel_std: float = 3.0
+    base_accel_time_constant: float = 0.1
     within_step_noise: bool = True
 
     def __post_init__(self) -> None:
@@ -84,6 +106,8 @@ class ProcessModel:
             "mount_offset_std",
             "mount_walk",
             "mount_offset_walk",
+            "base_accel_std",
+            "base_accel_time_constant",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -111,14 +135,37 @@ class ProcessModel:
         return self.accel_std * math.sqrt(-math.expm1(-2.0 * dt / self.accel_time_constant))
 
 
+#: Block names of the state after the joints, in state order. The blocks that enter the
+#: readings nonlinearly come first (the mounting); the biases, which add to the readings,
+#: come last, so that the sigma points along them need no kinematics (see
+#: :mod:`limbtrack.ukf`).
+BLOCKS = ("base_accel", "mount_rotation", "mount_offset", "gyro_bias", "accel_bias")
+
+#: Sizes and offsets for compiled code: nq, nv, n (tangent size), nx (mean size),
+#: off (= nq - nv: mean index = tangent index + off after the configuration), n_imu,
+#: n_nl (tangent coordinates that enter the readings nonlinearly), m (measurement size),
+#: and the tangent start of each of BLOCKS (-1: absent).
+Layout = namedtuple(
+    "Layout", "nq nv n nx off n_imu n_nl m base mrot moff gbias abias"
+)
+
+
 @dataclass(frozen=True)
 class StateLayout:
-    """Where each quantity sits in the filter's state vector.
+    """Where each quantity sits in the filter's state.
 
-    Blocks, in order: theta, dtheta, ddtheta (nv each); then, 3 per IMU each and only when
-    estimated, the gyro bias [rad/s], the accelerometer bias [m/s^2], the mounting rotation
-    (rotation vector of the IMU's true axes in its nominal axes, [rad]) and the mounting
-    offset (the IMU's true position minus its nominal one, in the parent joint frame, [m]).
+    The mean is ``[q (nq), v (nv), a (nv), blocks...]``, the covariance is over the
+    tangent ``[dq (nv), v (nv), a (nv), blocks...]`` (size :attr:`size`). The blocks, each
+    only when present: a floating root's linear acceleration (3) [m/s^2], then per IMU (3
+    each) the mounting rotation (rotation vector of the IMU's true axes in its nominal
+    axes, [rad]), the mounting offset (true minus nominal position, parent joint frame,
+    [m]), the gyro bias [rad/s] and the accelerometer bias [m/s^2].
+
+    Attributes:
+        nv: tangent size of the joints; nq: their configuration size (default nv).
+        n_imu: number of IMUs.
+        gyro_bias, accel_bias, mounting: which sensor blocks are estimated.
+        base_accel: a floating root's linear acceleration is a state.
     """
 
     nv: int
@@ -126,59 +173,113 @@ class StateLayout:
     gyro_bias: bool
     accel_bias: bool = False
     mounting: bool = False
+    nq: int = -1
+    base_accel: bool = False
 
-    def _blocks(self) -> list[tuple[str, int]]:
-        names = []
-        if self.gyro_bias:
-            names.append("gyro_bias")
-        if self.accel_bias:
-            names.append("accel_bias")
-        if self.mounting:
-            names += ["mount_rotation", "mount_offset"]
-        start, out = 3 * self.nv, []
-        for name in names:
-            out.append((name, start))
-            start += 3 * self.n_imu
+    def __post_init__(self) -> None:
+        if self.nq < 0:
+            object.__setattr__(self, "nq", self.nv)
+
+    def _sizes(self) -> list[tuple[str, int]]:
+        present = {
+            "base_accel": self.base_accel,
+            "mount_rotation": self.mounting,
+            "mount_offset": self.mounting,
+            "gyro_bias": self.gyro_bias,
+            "accel_bias": self.accel_bias,
+        }
+        return [
+            (name, 3 if name == "base_accel" else 3 * self.n_imu)
+            for name in BLOCKS
+            if present[name]
+        ]
+
+    def _starts(self) -> dict[str, int]:
+        start, out = 3 * self.nv, {}
+        for name, size in self._sizes():
+            out[name] = start
+            start += size
         return out
 
     @property
     def size(self) -> int:
-        return 3 * self.nv + 3 * self.n_imu * len(self._blocks())
+        """Tangent size: the covariance is size x size."""
+        return 3 * self.nv + sum(size for _, size in self._sizes())
 
     @property
-    def theta(self) -> slice:
+    def mean_size(self) -> int:
+        """Size of the mean (configurations as quaternions)."""
+        return self.size + self.nq - self.nv
+
+    @property
+    def offset(self) -> int:
+        """Mean index minus tangent index, for everything after the configuration."""
+        return self.nq - self.nv
+
+    @property
+    def q(self) -> slice:
+        """The configuration in the mean."""
+        return slice(0, self.nq)
+
+    @property
+    def dq(self) -> slice:
+        """The configuration's tangent in the covariance."""
         return slice(0, self.nv)
 
     @property
-    def dtheta(self) -> slice:
+    def v(self) -> slice:
+        """The velocities in the tangent (add :attr:`offset` for the mean)."""
         return slice(self.nv, 2 * self.nv)
 
     @property
-    def ddtheta(self) -> slice:
+    def a(self) -> slice:
+        """The accelerations in the tangent (add :attr:`offset` for the mean)."""
         return slice(2 * self.nv, 3 * self.nv)
 
     def block(self, name: str) -> slice:
-        """Slice of an optional block (``gyro_bias``, ``accel_bias``, ``mount_rotation``,
-        ``mount_offset``); an empty slice when it is not estimated."""
-        for block, start in self._blocks():
-            if block == name:
-                return slice(start, start + 3 * self.n_imu)
-        return slice(0, 0)
+        """Tangent slice of a block of :data:`BLOCKS` (empty when not estimated)."""
+        if name not in BLOCKS:
+            raise ValueError(f"no state block {name!r}; blocks: {', '.join(BLOCKS)}")
+        starts = dict(self._sizes())
+        if name not in starts:
+            return slice(0, 0)
+        start = self._starts()[name]
+        return slice(start, start + starts[name])
+
+    def mean(self, tangent: slice) -> slice:
+        """The mean slice of a tangent slice after the configuration."""
+        if tangent.stop <= tangent.start:
+            return tangent
+        return slice(tangent.start + self.offset, tangent.stop + self.offset)
 
     @property
     def bias(self) -> slice:
-        """The gyro-bias block."""
+        """The gyro-bias block (tangent)."""
         return self.block("gyro_bias")
 
-    def block_starts(self) -> np.ndarray:
-        """First index of gyro bias, accel bias, mounting rotation, mounting offset (-1: absent)."""
-        starts = dict(self._blocks())
-        return np.array(
-            [
-                starts.get(n, -1)
-                for n in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset")
-            ],
-            dtype=np.int64,
+    @property
+    def n_nonlinear(self) -> int:
+        """Leading tangent coordinates that enter the readings nonlinearly: the
+        configuration and the rates (and, when estimated, everything up to the mounting);
+        the readings are linear in the accelerations, the root's acceleration and the
+        biases that follow."""
+        if self.mounting:
+            return self.block("mount_offset").stop
+        return 2 * self.nv
+
+    def compiled(self) -> Layout:
+        """The :data:`Layout` tuple for compiled code."""
+        starts = self._starts()
+        return Layout(
+            self.nq,
+            self.nv,
+            self.size,
+            self.mean_size,
+            self.offset,
+            self.n_imu,
+            self.n_nonlinear,
+            6 * self.n_imu,
+            *(starts.get(name, -1) for name in BLOCKS),
         )
 
 
@@ -215,33 +316,13 @@ def joint_noise(
     out[2, 2] = q33  # the closed form of the same integral, to rounding
 
 
-def transition(
-    layout: StateLayout, process: ProcessModel, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """State transition matrix F and process noise covariance Q for a step of dt [s].
-
-    Returns:
-        (F, Q), each of shape (n, n) with n = layout.size.
-    """
-    n, nv = layout.size, layout.nv
-    F = np.eye(n)
-    Q = np.zeros((n, n))
-    alpha = process.alpha(dt)
-    idx = np.arange(nv)
-    F[idx, nv + idx] = dt
-    F[idx, 2 * nv + idx] = 0.5 * dt * dt
-    F[nv + idx, 2 * nv + idx] = dt
-    F[2 * nv + idx, 2 * nv + idx] = alpha
-    block = np.empty((3, 3))
-    joint_noise(
-        dt, process.accel_std, process.accel_time_constant, process.within_step_noise, block
-    )
-    for a in range(3):
-        for b in range(3):
-            Q[a * nv + idx, b * nv + idx] = block[a, b]
-    walk = random_walk_variances(layout, process)
-    Q[np.arange(n), np.arange(n)] += walk * dt
-    return F, Q
+#: Process parameters for compiled code: per-coordinate Gauss-Markov acceleration std
+#: [rad/s^2] and time constant [s], within-step noise, the floating root's linear
+#: acceleration std [m/s^2] and time constant [s], random-walk variance rate of every
+#: tangent coordinate [unit^2/s].
+ProcessParams = namedtuple(
+    "ProcessParams", "accel_std tau within_step base_std base_tau walk_var"
+)
 
 
 def random_walk_variances(layout: StateLayout, process: ProcessModel) -> np.ndarray:
@@ -252,3 +333,94 @@ def random_walk_variances(layout: StateLayout, process: ProcessModel) -> np.ndar
     walk[layout.block("mount_rotation")] = process.mount_walk**2
     walk[layout.block("mount_offset")] = process.mount_offset_walk**2
     return walk
+
+
+def process_params(layout: StateLayout, process: ProcessModel) -> ProcessParams:
+    """The :data:`ProcessParams` of a process model for a state layout."""
+    return ProcessParams(
+        float(process.accel_std),
+        float(process.accel_time_constant),
+        bool(process.within_step_noise),
+        float(process.base_accel_std),
+        float(process.base_accel_time_constant),
+        random_walk_variances(layout, process),
+    )
+
+
+@njit(cache=True)
+def predict_mean(kind, iq, iv, lay, pp, x, dt, out):  # pragma: no cover - compiled
+    """out = the mean x (nx,) carried over dt [s] (out may be x)."""
+    nv, off = lay.nv, lay.off
+    alpha = math.exp(-dt / pp.tau)
+    step = np.empty(nv)
+    for i in range(nv):
+        step[i] = dt * x[nv + off + i] + 0.5 * dt * dt * x[2 * nv + off + i]
+    for jj in range(1, kind.shape[0]):
+        a = iq[jj]
+        b = iv[jj]
+        if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
+            out[a] = x[a] + step[b]
+        else:
+            quat_times_exp(x, a, step, b, out, a)
+    for i in range(nv):
+        out[nv + off + i] = x[nv + off + i] + dt * x[2 * nv + off + i]
+        out[2 * nv + off + i] = alpha * x[2 * nv + off + i]
+    for i in range(3 * nv + off, lay.nx):
+        out[i] = x[i]
+    if lay.base >= 0:
+        alpha_b = math.exp(-dt / pp.base_tau)
+        for i in range(3):
+            out[lay.base + off + i] = alpha_b * x[lay.base + off + i]
+
+
+@njit(cache=True)
+def transition(kind, iq, iv, lay, pp, x, dt, F, Q):  # pragma: no cover - compiled
+    """Tangent transition F (n, n) and process noise Q (n, n) of a step dt [s] from mean x.
+
+    1-DoF joints: the paper's F. Rotations: ``F_qq = R(D)^T``, ``F_qv = J_r(D) dt``,
+    ``F_qa = J_r(D) dt^2 / 2`` with D the step's rotation vector. Q per tangent coordinate
+    from :func:`joint_noise`; the floating root's acceleration ``base_std^2 (1 - alpha^2)``;
+    random walks ``walk_var dt``.
+    """
+    n, nv, off = lay.n, lay.nv, lay.off
+    alpha = math.exp(-dt / pp.tau)
+    for r in range(n):
+        for c in range(n):
+            F[r, c] = 0.0
+            Q[r, c] = 0.0
+        F[r, r] = 1.0
+    step = np.empty(3)
+    R = np.empty((3, 3))
+    J = np.empty((3, 3))
+    for jj in range(1, kind.shape[0]):
+        b = iv[jj]
+        if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
+            F[b, nv + b] = dt
+            F[b, 2 * nv + b] = 0.5 * dt * dt
+        else:
+            for i in range(3):
+                step[i] = dt * x[nv + off + b + i] + 0.5 * dt * dt * x[2 * nv + off + b + i]
+            rotvec_to_matrix(step, R)
+            right_jacobian(step, J)
+            for r in range(3):
+                for c in range(3):
+                    F[b + r, b + c] = R[c, r]
+                    F[b + r, nv + b + c] = J[r, c] * dt
+                    F[b + r, 2 * nv + b + c] = J[r, c] * 0.5 * dt * dt
+    for i in range(nv):
+        F[nv + i, 2 * nv + i] = dt
+        F[2 * nv + i, 2 * nv + i] = alpha
+    block = np.empty((3, 3))
+    joint_noise(dt, pp.accel_std, pp.tau, pp.within_step, block)
+    for i in range(nv):
+        for r in range(3):
+            for c in range(3):
+                Q[r * nv + i, c * nv + i] = block[r, c]
+    if lay.base >= 0:
+        alpha_b = math.exp(-dt / pp.base_tau)
+        q_b = pp.base_std * pp.base_std * (-math.expm1(-2.0 * dt / pp.base_tau))
+        for i in range(3):
+            F[lay.base + i, lay.base + i] = alpha_b
+            Q[lay.base + i, lay.base + i] = q_b
+    for i in range(n):
+        Q[i, i] += pp.walk_var[i] * dt

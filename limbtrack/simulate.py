@@ -1,9 +1,12 @@
 """Synthetic joint trajectories and the IMU readings they produce.
 
-Trajectories are smooth and random, within the URDF's joint limits: per joint a sum of
+Trajectories are smooth and random, within the URDF's joint limits: per coordinate a sum of
 sinusoids u(t) (random frequencies up to ``max_frequency``, random phases) is squashed into
 the joint's range, theta = mid + half_range * tanh(u), so angle, velocity and acceleration
-are exact analytic derivatives. The readings are the generated observation model
+are exact analytic derivatives. A ball joint or a moving root turns through three such
+angles as z-y-x rotations, its body rate and acceleration taken exactly from Pinocchio; a
+floating root also accelerates (a smooth random world-frame acceleration, seen in its
+own axes). The readings are the generated observation model
 (:class:`~limbtrack.measurement.MeasurementModel`) plus white Gaussian noise and, if asked,
 constant gyro biases.
 """
@@ -14,6 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from limbtrack.io import Recording
 from limbtrack.limb import Limb
@@ -22,14 +26,34 @@ from limbtrack.measurement import MeasurementModel, SensorNoise
 
 @dataclass
 class Trajectory:
-    """Joint motion sampled at ``time`` [s], shape (N,); angles [rad], rates [rad/s],
-    accelerations [rad/s^2], each shape (N, nv), columns in ``joint_names`` order."""
+    """Joint motion sampled at ``time`` [s], shape (N,).
+
+    Attributes:
+        q: configurations (N, nq) (see :class:`~limbtrack.limb.Limb`).
+        v, a: tangent rates [rad/s] and accelerations [rad/s^2], (N, nv).
+        base_accel: a floating root's linear acceleration in its own axes [m/s^2], (N, 3),
+            or None.
+    """
 
     time: np.ndarray
     joint_names: list[str]
-    theta: np.ndarray
-    dtheta: np.ndarray
-    ddtheta: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    base_accel: np.ndarray | None = None
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The configurations: joint angles [rad] for a chain of 1-DoF joints."""
+        return self.q
+
+    @property
+    def dtheta(self) -> np.ndarray:
+        return self.v
+
+    @property
+    def ddtheta(self) -> np.ndarray:
+        return self.a
 
 
 def random_trajectory(
@@ -44,6 +68,7 @@ def random_trajectory(
     start_blend: float = 2.0,
     max_amplitude: float = 1.3,
     t0: float = 0.0,
+    base_accel_amplitude: float = 2.0,
 ) -> Trajectory:
     """Smooth random motion of every tracked joint within its limits.
 
@@ -61,6 +86,8 @@ def random_trajectory(
             [rad]: robot joints with +-2 pi limits still move like a human limb.
         t0: time of the first sample [s]. The same seed gives the same motion at the same
             times, so a long recording can be generated piece by piece.
+        base_accel_amplitude: amplitude of a floating root's linear acceleration in each
+            world axis [m/s^2].
 
     Returns:
         The sampled :class:`Trajectory`.
@@ -76,6 +103,7 @@ def random_trajectory(
     half = np.minimum(range_fraction * (upper - lower) / 2, max_amplitude)
     nv = limb.nv
     theta, dtheta, ddtheta = (np.empty((n, nv)) for _ in range(3))
+    names = limb.tangent_names
     for j in range(nv):
         freq = rng.uniform(0.05, max_frequency, n_components)
         phase = rng.uniform(0, 2 * np.pi, n_components)
@@ -86,13 +114,13 @@ def random_trajectory(
         u = np.sin(arg) @ amp
         du = np.cos(arg) @ (amp * w)
         ddu = -np.sin(arg) @ (amp * w * w)
-        if start is not None and limb.joint_names[j] in start:
+        if start is not None and names[j] in start:
             # Blend from the start pose into the free motion over start_blend seconds:
             # u += c exp(-t / T), with its exact derivatives.
-            target = (start[limb.joint_names[j]] - mid[j]) / half[j]
+            target = (start[names[j]] - mid[j]) / half[j]
             if not -1 < target < 1:
                 raise ValueError(
-                    f"start angle {start[limb.joint_names[j]]} of {limb.joint_names[j]} is outside "
+                    f"start angle {start[names[j]]} of {names[j]} is outside "
                     f"the motion range [{mid[j] - half[j]:.3f}, {mid[j] + half[j]:.3f}] rad"
                 )
             c, T = np.arctanh(target) - u[0], start_blend
@@ -105,7 +133,48 @@ def random_trajectory(
         theta[:, j] = mid[j] + half[j] * s
         dtheta[:, j] = half[j] * sech2 * du
         ddtheta[:, j] = half[j] * (sech2 * ddu - 2 * s * sech2 * du * du)
-    return Trajectory(t, list(limb.joint_names), theta, dtheta, ddtheta)
+    q = np.repeat(limb.neutral()[None, :], n, axis=0)
+    v, a = dtheta.copy(), ddtheta.copy()
+    for joint in limb.joints:
+        b = slice(joint.idx_v, joint.idx_v + joint.nv)
+        if joint.is_rotation:
+            q[:, joint.idx_q : joint.idx_q + 4], v[:, b], a[:, b] = _euler_motion(
+                theta[:, b], dtheta[:, b], ddtheta[:, b]
+            )
+        else:
+            q[:, joint.idx_q] = theta[:, joint.idx_v]
+    base = None
+    if limb.floating:
+        w = 2 * np.pi * rng.uniform(0.1, max_frequency + 0.5, (3, n_components))
+        phase = rng.uniform(0, 2 * np.pi, (3, n_components))
+        amp = base_accel_amplitude / n_components * 1.5
+        accel_world = amp * np.sin(t[:, None, None] * w[None] + phase[None]).sum(axis=2)
+        R = _rotations(q[:, limb.joints[0].idx_q : limb.joints[0].idx_q + 4])
+        base = np.einsum("nji,nj->ni", R, accel_world)
+    return Trajectory(t, list(limb.joint_names), q, v, a, base)
+
+
+def _rotations(quat_xyzw: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of quaternions (N, 4) in (x, y, z, w) order."""
+    return np.stack([pin.Quaternion(np.asarray(c)).toRotationMatrix() for c in quat_xyzw])
+
+
+def _euler_motion(angles: np.ndarray, rates: np.ndarray, accels: np.ndarray):
+    """Quaternion (x, y, z, w), body rate and body acceleration of z-y-x rotations by three
+    smooth angles, exactly: Pinocchio's LOCAL velocity and acceleration of the last frame of
+    three revolute joints about z, y and x."""
+    model = pin.Model()
+    parent = 0
+    for k, joint in enumerate((pin.JointModelRZ(), pin.JointModelRY(), pin.JointModelRX())):
+        parent = model.addJoint(parent, joint, pin.SE3.Identity(), f"e{k}")
+    data = model.createData()
+    quats, omega, domega = (np.empty((len(angles), n)) for n in (4, 3, 3))
+    for i in range(len(angles)):
+        pin.forwardKinematics(model, data, angles[i], rates[i], accels[i])
+        quats[i] = pin.Quaternion(data.oMi[3].rotation).coeffs()
+        omega[i] = data.v[3].angular
+        domega[i] = data.a[3].angular
+    return quats, omega, domega
 
 
 def imu_readings(
@@ -128,7 +197,13 @@ def imu_readings(
         A :class:`~limbtrack.io.Recording` with one row per trajectory sample.
     """
     h = MeasurementModel(limb)
-    z = h.batch(trajectory.theta, trajectory.dtheta, trajectory.ddtheta)
+    base = trajectory.base_accel
+    z = np.stack(
+        [
+            h(trajectory.q[k], trajectory.v[k], trajectory.a[k], None if base is None else base[k])
+            for k in range(len(trajectory.time))
+        ]
+    )
     n, n_imu = len(trajectory.time), len(limb.imus)
     z = z.reshape(n, n_imu, 6)
     if gyro_bias is not None:

@@ -12,16 +12,17 @@ held at the given values.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from limbtrack.errors import JointNotFound
+from limbtrack.errors import JointNotFound, LimbtrackError
 from limbtrack.measurement import MeasurementModel, SensorNoise
 
 if TYPE_CHECKING:
-    from limbtrack.kernel import CompiledModel
+    from limbtrack.kinematics import CompiledModel
 
 #: Prior std of a joint angle nobody knows, pulling toward the reference pose [rad].
 UNKNOWN_ANGLE_STD = 1.0
@@ -37,15 +38,26 @@ UNKNOWN_RATE_STD = 3.0
 MIN_INITIAL_RATE_STD = 0.2
 
 
-def _finite_limits(h: MeasurementModel | CompiledModel) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = h.limb.lower.copy(), h.limb.upper.copy()
-    lo[~np.isfinite(lo)] = -np.pi
-    hi[~np.isfinite(hi)] = np.pi
-    return lo, hi
+@dataclass(frozen=True)
+class StartState:
+    """The start-up fit: configuration, rates, accelerations and their uncertainty.
+
+    Attributes:
+        q: configuration (nq,); v, a: tangent rates [rad/s] and accelerations [rad/s^2].
+        base_accel: a floating root's linear acceleration [m/s^2] (3,), zeros otherwise.
+        q_std, v_std: 1-sigma of the configuration (tangent, [rad]) and of the rates.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    base_accel: np.ndarray
+    q_std: np.ndarray
+    v_std: np.ndarray
 
 
 def initial_state(
-    h: MeasurementModel | CompiledModel,
+    h: CompiledModel,
     z_first: np.ndarray,
     noise: SensorNoise,
     known: Mapping[str, float] | None = None,
@@ -53,40 +65,47 @@ def initial_state(
     times: np.ndarray | None = None,
     gyro_bias_std: float = 0.0,
     accel_std: float = 15.0,
+    base_accel_std: float = 3.0,
     n_candidates: int = 400,
     seed: int = 0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Joint angles, velocities and accelerations at the first sample from the first readings.
+) -> StartState:
+    """Configuration, rates and accelerations at the first sample from the first readings.
 
     The motion over the first samples is taken as constant-acceleration,
-    ``theta(t_k) = theta + t_k dtheta + t_k^2 / 2 ddtheta``; gravity ranks candidate poses,
-    then bounded least squares fits angles, rates and accelerations to every sample, with
-    weak priors (angles toward the reference pose, rates and accelerations toward zero) so
-    that what the sensors cannot tell stays put.
+    ``q(t_k) = q (+) (t_k v + t_k^2 / 2 a)``; gravity ranks candidate poses (the reference
+    and uniform draws within the limits, uniform rotations for ball joints and roots),
+    then bounded least squares fits the tangent step from the best candidates, the rates
+    and accelerations (and a floating root's linear acceleration) to every sample, with
+    weak priors (configuration toward the reference pose, rates and accelerations toward
+    zero) so that what the sensors cannot tell stays put.
 
     Args:
-        h: the observation model.
+        h: the compiled observation model.
         z_first: the first readings, shape (M, 6 n_imu), NaN allowed.
         noise: sensor noise, weighting gyro against accelerometer.
-        known: joint name -> angle [rad] known at the start.
-        prior: angles [rad] to pull toward instead of the reference pose (a restart uses
-            the filter's last prediction, so joints the sensors cannot see keep it).
+        known: 1-DoF joint name -> angle [rad] known at the start.
+        prior: configuration (nq,) to pull toward instead of the reference pose (a
+            restart uses the filter's last prediction, so joints the sensors cannot see
+            keep it).
         times: time of each row relative to the first [s], shape (M,) (default 0).
         gyro_bias_std: unknown gyro bias [rad/s], added to the gyro noise of the fit.
         accel_std: prior std of the joint accelerations [rad/s^2].
+        base_accel_std: prior std of a floating root's linear acceleration [m/s^2].
         n_candidates: starting points of the multi-start search.
         seed: seed of the candidate draw (the result is deterministic).
-
-    Returns:
-        (theta [rad], dtheta [rad/s], ddtheta [rad/s^2], theta_std [rad], dtheta_std
-        [rad/s]), each (nv,).
     """
     limb = h.limb
     nv = limb.nv
     known = dict(known or {})
+    scalar_joint = {j.name: j for j in limb.joints if not j.is_rotation}
     for name in known:
         if name not in limb.joint_names:
             raise JointNotFound(name, limb.joint_names)
+        if name not in scalar_joint:
+            raise LimbtrackError(
+                f"initial angle given for {name!r}, a {limb.joints[limb.joint_names.index(name)].kind}"
+                " joint: initial angles are for 1-DoF joints"
+            )
     Z = np.atleast_2d(np.asarray(z_first, dtype=float))
     t = np.zeros(len(Z)) if times is None else np.asarray(times, dtype=float) - float(times[0])
     valid = np.isfinite(Z)
@@ -99,41 +118,48 @@ def initial_state(
     count = valid.sum(axis=0)
     z_mean = np.where(count > 0, Z.sum(axis=0) / np.maximum(count, 1), 0.0)
     mean_weight = np.where(count > 0, 1.0 / np.sqrt(variances), 0.0)
-    lo, hi = _finite_limits(h)
-    if prior is None:
-        prior = np.array([limb.reference_pose.get(n, 0.0) for n in limb.joint_names])
-    ref = np.clip(np.asarray(prior, dtype=float), lo, hi)
-    fixed = np.array([n in known for n in limb.joint_names])
-    theta_known = np.array([known.get(n, 0.0) for n in limb.joint_names])
-    ref = np.where(fixed, theta_known, ref)
+    lo, hi = _finite_limits(limb)
+    ref = limb.reference() if prior is None else np.asarray(prior, dtype=float).copy()
+    fixed = np.zeros(nv, dtype=bool)
+    for name, value in known.items():
+        j = scalar_joint[name]
+        ref[j.idx_q] = float(value)
+        fixed[j.idx_v] = True
+    scalar_q = np.array([j.idx_q for j in limb.joints if not j.is_rotation], dtype=int)
+    scalar_v = np.array([j.idx_v for j in limb.joints if not j.is_rotation], dtype=int)
+    ref[scalar_q] = np.clip(ref[scalar_q], lo[scalar_v], hi[scalar_v])
     free = ~fixed
     n_free = int(free.sum())
+    nb = 3 if limb.floating else 0
     zeros = np.zeros(nv)
 
-    def unpack(params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        theta = ref.copy()
-        theta[free] = params[:n_free]
-        return theta, params[n_free : n_free + nv], params[n_free + nv :]
+    def unpack(c: np.ndarray, params: np.ndarray):
+        d = np.zeros(nv)
+        d[free] = params[:n_free]
+        q = limb.integrate(c, d)
+        v = params[n_free : n_free + nv]
+        a = params[n_free + nv : n_free + 2 * nv]
+        base = params[n_free + 2 * nv :] if nb else None
+        return q, v, a, base
 
-    def residual(params: np.ndarray) -> np.ndarray:
-        theta, dtheta, ddtheta = unpack(params)
+    def residual(c: np.ndarray, params: np.ndarray) -> np.ndarray:
+        q, v, a, base = unpack(c, params)
         r = [
-            (
-                h(theta + tk * dtheta + 0.5 * tk * tk * ddtheta, dtheta + tk * ddtheta, ddtheta)
-                - Z[k]
-            )
+            (h(limb.integrate(q, tk * v + 0.5 * tk * tk * a), v + tk * a, a, base) - Z[k])
             * weight[k]
             for k, tk in enumerate(t)
         ]
-        r.append((theta[free] - ref[free]) / UNKNOWN_ANGLE_STD)
-        r.append(dtheta / UNKNOWN_RATE_STD)
-        r.append(ddtheta / accel_std)
+        r.append(limb.difference(ref, q)[free] / UNKNOWN_ANGLE_STD)
+        r.append(v / UNKNOWN_RATE_STD)
+        r.append(a / accel_std)
+        if nb:
+            r.append(base / base_accel_std)
         return np.concatenate(r)
 
-    # Gyro readings are linear in the joint rates: solve them for a candidate pose.
-    def rates(theta: np.ndarray) -> np.ndarray:
-        J = np.column_stack([h(theta, np.eye(nv)[i], zeros)[gyro_idx] for i in range(nv)])
-        J -= h(theta, zeros, zeros)[gyro_idx][:, None]
+    # Gyro readings are linear in the rates: solve them for a candidate pose.
+    def rates(q: np.ndarray) -> np.ndarray:
+        J = np.column_stack([h(q, np.eye(nv)[i], zeros)[gyro_idx] for i in range(nv)])
+        J -= h(q, zeros, zeros)[gyro_idx][:, None]
         w = mean_weight[gyro_idx]
         A = np.vstack([J * w[:, None], np.eye(nv) / UNKNOWN_RATE_STD])
         b = np.concatenate([z_mean[gyro_idx] * w, zeros])
@@ -142,57 +168,86 @@ def initial_state(
 
     if free.any():
         rng = np.random.default_rng(seed)
-        cands = rng.uniform(lo, hi, size=(n_candidates, nv))
-        cands[:, fixed] = theta_known[fixed]
-        cands[0] = ref
+        cands = [ref]
+        for _ in range(n_candidates - 1):
+            c = limb.random_configuration(rng)
+            c[scalar_q[fixed[scalar_v]]] = ref[scalar_q[fixed[scalar_v]]]
+            cands.append(c)
         accel_w = mean_weight.copy()
         accel_w[gyro_idx] = 0.0  # rates unknown yet: rank candidates by gravity alone
         cost = np.empty(len(cands))
         for i, c in enumerate(cands):
             r = (h(c, zeros, zeros) - z_mean) * accel_w
-            p = (c[free] - ref[free]) / UNKNOWN_ANGLE_STD
+            p = limb.difference(ref, c)[free] / UNKNOWN_ANGLE_STD
             cost[i] = r @ r + p @ p
-        best = cands[np.argsort(cost)[:4]]
+        best = [cands[i] for i in np.argsort(cost)[:4]]
     else:
-        best = ref[None, :]
-    lower = np.concatenate([lo[free], np.full(2 * nv, -np.inf)])
-    upper = np.concatenate([hi[free], np.full(2 * nv, np.inf)])
+        best = [ref]
     results = []
     for c in best:
-        x0 = np.clip(np.concatenate([c[free], rates(c), zeros]), lower + 1e-9, upper - 1e-9)
-        results.append(least_squares(residual, x0, bounds=(lower, upper), x_scale="jac"))
-    res = min(results, key=lambda r: r.cost)
-    theta, dtheta, ddtheta = unpack(res.x)
+        # 1-DoF steps keep the angle within its limits; rotations are unbounded
+        lower = np.full(n_free, -np.inf)
+        upper = np.full(n_free, np.inf)
+        free_idx = np.flatnonzero(free)
+        for k, i in enumerate(free_idx):
+            if limb.scalar_mask[i]:
+                qi = c[limb.joints[_joint_of(limb, i)].idx_q]
+                lower[k], upper[k] = lo[i] - qi, hi[i] - qi
+        lower = np.concatenate([lower, np.full(2 * nv + nb, -np.inf)])
+        upper = np.concatenate([upper, np.full(2 * nv + nb, np.inf)])
+        x0 = np.concatenate([np.zeros(n_free), rates(c), zeros, np.zeros(nb)])
+        x0 = np.clip(x0, np.minimum(lower + 1e-9, 0), np.maximum(upper - 1e-9, 0))
+        fit = least_squares(
+            lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac"
+        )
+        results.append((fit, c))
+    res, c = min(results, key=lambda rc: rc[0].cost)
+    q, v, a, base = unpack(c, res.x)
     try:
         cov = np.linalg.inv(res.jac.T @ res.jac)
         var = np.clip(np.diag(cov), 0, None)
     except np.linalg.LinAlgError:
         var = np.concatenate(
-            [np.full(n_free, MAX_INITIAL_STD**2), np.full(nv, UNKNOWN_RATE_STD**2)]
+            [np.full(n_free, MAX_INITIAL_STD**2), np.full(nv + nv + nb, UNKNOWN_RATE_STD**2)]
         )
-    theta_std = np.full(nv, KNOWN_ANGLE_STD)
+    q_std = np.full(nv, KNOWN_ANGLE_STD)
     # The fit is local and approximate: never claim less than MIN_INITIAL_STD.
-    theta_std[free] = np.clip(np.sqrt(var[:n_free]), MIN_INITIAL_STD, MAX_INITIAL_STD)
-    dtheta_std = np.clip(np.sqrt(var[n_free : n_free + nv]), MIN_INITIAL_RATE_STD, UNKNOWN_RATE_STD)
-    return theta, dtheta, ddtheta, theta_std, dtheta_std
+    q_std[free] = np.clip(np.sqrt(var[:n_free]), MIN_INITIAL_STD, MAX_INITIAL_STD)
+    v_std = np.clip(np.sqrt(var[n_free : n_free + nv]), MIN_INITIAL_RATE_STD, UNKNOWN_RATE_STD)
+    return StartState(q, v, a, np.zeros(3) if base is None else base, q_std, v_std)
+
+
+def _joint_of(limb, i: int) -> int:
+    """Index in limb.joints of the joint owning tangent coordinate i."""
+    for k, j in enumerate(limb.joints):
+        if j.idx_v <= i < j.idx_v + j.nv:
+            return k
+    raise IndexError(i)
+
+
+def _finite_limits(limb) -> tuple[np.ndarray, np.ndarray]:
+    """Per tangent coordinate limits, [-pi, pi] where none."""
+    lo, hi = limb.lower.copy(), limb.upper.copy()
+    lo[~np.isfinite(lo)] = -np.pi
+    hi[~np.isfinite(hi)] = np.pi
+    return lo, hi
 
 
 def gravity_rank(h: MeasurementModel, n_poses: int = 8, seed: int = 0) -> int:
-    """How many joint-angle directions the accelerometers fix at rest (the largest rank of
-    d f_imu / d theta over random poses within the limits).
+    """How many configuration directions the accelerometers fix at rest (the largest rank
+    of d f_imu / d q over random poses within the limits).
 
-    Fewer than the number of joints means the starting pose cannot be found from a still
-    start alone: several poses explain the same gravity readings.
+    Fewer than the number of degrees of freedom means the starting pose cannot be found
+    from a still start alone: several poses explain the same gravity readings.
     """
     limb = h.limb
-    lo, hi = _finite_limits(h)
     rng = np.random.default_rng(seed)
     zeros = np.zeros(limb.nv)
     acc = np.concatenate([np.arange(6 * k + 3, 6 * k + 6) for k in range(len(limb.imus))])
     best = 0
     for _ in range(n_poses):
-        theta = rng.uniform(lo, hi)
-        J = h.jacobian(theta, zeros, zeros)[acc][:, : limb.nv]
+        q = limb.random_configuration(rng)
+        J = h.jacobian(q, zeros, zeros)[acc][:, : limb.nv]
         sv = np.linalg.svd(J, compute_uv=False)
         best = max(best, int(np.sum(sv > 1e-6 * max(sv.max(), 1e-12))))
     return best

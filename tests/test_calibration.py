@@ -76,7 +76,8 @@ def test_bias_and_mounting_error_are_estimated(name):
         assert np.abs(est.sensors["gyro_bias"][-1, k] - bias[k]).max() < 0.005
 
 
-def test_fast_engine_equals_filterpy_with_every_sensor_state(elbow):
+def test_every_sensor_state_with_rest_at_the_start(elbow):
+    """Biases, mounting and rest detection together: the rest is flagged, the filter holds."""
     truth = random_trajectory(elbow, 4.0, 100.0, seed=5)
     rec = imu_readings(elbow, truth, NOISE, seed=6, gyro_bias=np.full((1, 3), 0.01))
     hold = np.arange(len(rec)) < 60  # at rest for the first 0.6 s: zero-velocity updates
@@ -85,16 +86,11 @@ def test_fast_engine_equals_filterpy_with_every_sensor_state(elbow):
     still = MeasurementModel(elbow)(truth.theta[60], np.zeros(2), np.zeros(2))
     rec.gyro[hold] = 0.01 + np.random.default_rng(0).normal(0, 0.002, rec.gyro[hold].shape)
     rec.accel[hold] = still[3:] + np.random.default_rng(1).normal(0, 0.03, rec.accel[hold].shape)
-    results = {}
-    for engine in ("filterpy", "fast"):
-        settings = FilterSettings(noise=NOISE, engine=engine, accel_bias=True, mounting=True)
-        results[engine] = Tracker(elbow, settings).track(rec)
-    ref, fast = results["filterpy"], results["fast"]
-    assert np.abs(fast.angle - ref.angle).max() < 1e-6
-    assert np.array_equal(fast.flags, ref.flags)
-    assert ref.flags[40] & Flag.REST and not ref.flags[200] & Flag.REST
-    for name in ("gyro_bias", "accel_bias", "mount_rotation", "mount_offset"):
-        assert np.abs(fast.sensors[name] - ref.sensors[name]).max() < 1e-6
+    settings = FilterSettings(noise=NOISE, accel_bias=True, mounting=True)
+    est = Tracker(elbow, settings).track(rec)
+    assert est.flags[40] & Flag.REST and not est.flags[200] & Flag.REST
+    assert set(est.sensors) == {"gyro_bias", "accel_bias", "mount_rotation", "mount_offset"}
+    assert np.degrees(np.abs(est.angle[100:] - truth.theta[100:]).max()) < 3.0
 
 
 def test_rest_is_detected_and_zero_velocity_helps_the_bias(elbow):
@@ -116,18 +112,14 @@ def test_rest_is_detected_and_zero_velocity_helps_the_bias(elbow):
     assert not np.any(off.flags & Flag.REST)
 
 
-def test_adaptive_noise_learns_an_underestimated_noise_and_both_engines_agree(elbow):
+def test_adaptive_noise_learns_an_underestimated_noise(elbow):
     """Told 5x less noise than the sensors have, covariance matching scales R up to it."""
     true_noise = SensorNoise(0.05, 0.25)
     truth = random_trajectory(elbow, 20.0, 100.0, seed=9)
     rec = imu_readings(elbow, truth, true_noise, seed=10)
     told = SensorNoise(0.01, 0.05)
-    results = {}
-    for engine in ("filterpy", "fast"):
-        tracker = Tracker(elbow, FilterSettings(noise=told, adaptive_noise=True, engine=engine))
-        results[engine] = (tracker.track(rec), tracker.noise_scale)
-    (ref, scale_ref), (fast, scale_fast) = results["filterpy"], results["fast"]
-    assert np.abs(fast.angle - ref.angle).max() < 1e-6 and np.allclose(scale_fast, scale_ref)
+    tracker = Tracker(elbow, FilterSettings(noise=told, adaptive_noise=True))
+    fast, scale_fast = tracker.track(rec), tracker.noise_scale
     gyro_factor, accel_factor = np.sqrt(scale_fast)  # on the standard deviations
     assert 3.0 < gyro_factor < 7.0 and 3.0 < accel_factor < 7.0
     fixed = Tracker(elbow, FilterSettings(noise=told)).track(rec)

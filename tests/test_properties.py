@@ -7,8 +7,9 @@ import pinocchio as pin
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from limbtrack.kernel import CompiledModel, _rotvec_to_matrix
+from limbtrack.kinematics import CompiledModel
 from limbtrack.limb import ImuSite, Limb
+from limbtrack.manifold import quat_log_between, quat_times_exp, right_jacobian, rotvec_to_matrix
 from limbtrack.measurement import MeasurementModel
 
 finite = st.floats(min_value=-3.0, max_value=3.0, allow_nan=False)
@@ -21,9 +22,36 @@ ARM = Limb("arm", imus={"upper": "upper_arm_imu", "wrist": "wrist_imu", "hand": 
 @given(vec3)
 def test_rotation_vector_matches_pinocchio_exp3(v):
     R = np.empty((3, 3))
-    _rotvec_to_matrix(np.array(v), R)
+    rotvec_to_matrix(np.array(v), R)
     assert np.allclose(R, pin.exp3(np.array(v)), atol=1e-12)
     assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
+
+
+unit4 = st.lists(finite, min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1)
+
+
+@given(unit4, vec3)
+def test_quaternion_retraction_round_trips_and_matches_exp3(q, d):
+    """q * exp(d) then log(q^-1 q') gives d back (|d| < pi); its matrix is R(q) exp3(d)."""
+    q = np.array(q) / np.linalg.norm(q)
+    d = np.array(d)
+    if np.linalg.norm(d) >= np.pi - 1e-3:
+        d = d * (np.pi - 0.1) / np.linalg.norm(d)
+    out = np.empty(4)
+    quat_times_exp(q, 0, d, 0, out, 0)
+    R_q = pin.Quaternion(q).toRotationMatrix()
+    assert np.allclose(pin.Quaternion(out).toRotationMatrix(), R_q @ pin.exp3(d), atol=1e-12)
+    back = np.empty(3)
+    quat_log_between(q, 0, out, 0, back, 0)
+    assert np.allclose(back, d, atol=1e-9)
+
+
+@given(vec3, vec3)
+def test_right_jacobian_matches_pinocchio(v, d):
+    """exp(v + eps d) = exp(v) exp(eps J_r(v) d): J_r is Pinocchio's Jexp3."""
+    J = np.empty((3, 3))
+    right_jacobian(np.array(v), J)
+    assert np.allclose(J, pin.Jexp3(np.array(v)), atol=1e-10)
 
 
 @settings(max_examples=50, deadline=None)

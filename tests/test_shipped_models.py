@@ -98,8 +98,7 @@ def test_loads_through_limb_with_documented_joints_and_limits(name: str) -> None
     lower, upper = np.radians(np.array(list(JOINTS[name].values()), dtype=float)).T
     np.testing.assert_allclose(limb.lower, lower, atol=1e-4)  # limits written to 4 decimals
     np.testing.assert_allclose(limb.upper, upper, atol=1e-4)
-    revolute = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
-    assert {j.kind for j in limb.joints} <= revolute
+    assert {j.kind for j in limb.joints} == {"revolute"}
 
 
 @pytest.mark.parametrize("name", ["arm", "leg"])

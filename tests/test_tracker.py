@@ -97,8 +97,8 @@ def test_time_gaps_use_actual_dt(elbow):
 
 
 def test_settings_validate_themselves():
-    with pytest.raises(ValueError, match="engine must be one of fast, filterpy"):
-        FilterSettings(engine="turbo")
+    with pytest.raises(ValueError, match="limit_margin must be >= 0"):
+        FilterSettings(limit_margin=-1.0)
     with pytest.raises(ValueError, match="SensorNoise.gyro must be a positive number"):
         SensorNoise(gyro=0.0)
     with pytest.raises(ValueError, match="accel_time_constant must be a positive"):
@@ -136,7 +136,7 @@ SLIDER_URDF = """<robot name="slider">
 </robot>"""
 
 
-def test_prismatic_chain_falls_back_to_the_reference_engine():
+def test_prismatic_chain_is_tracked():
     from limbtrack.limb import Limb
 
     limb = Limb(SLIDER_URDF, imus={"imu": "imu"})
@@ -147,7 +147,6 @@ def test_prismatic_chain_falls_back_to_the_reference_engine():
         FilterSettings(noise=SensorNoise(0.005, 0.03)),
         initial_pose=dict(zip(limb.joint_names, truth.theta[0])),
     )
-    assert tracker.engine == "filterpy"
     est = tracker.track(rec)
     # The hinge is seen by gravity; the slide's position only through its double-integrated
     # acceleration (no reading depends on where the carriage is), so check its velocity.

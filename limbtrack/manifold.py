@@ -1,0 +1,169 @@
+"""Joint configurations on their manifolds: retraction, difference and their Jacobians.
+
+The filter keeps every joint's configuration in its natural form and its uncertainty in
+the tangent space, as Pinocchio does (``pin.integrate`` / ``pin.difference``) and as UKF-M
+(Brossard, Barrau & Bonnabel) draws its sigma points:
+
+* 1-DoF joints (revolute, continuous, prismatic): one coordinate ``theta`` [rad] or [m];
+  ``theta (+) d = theta + d``. A continuous joint keeps its unwrapped angle (Pinocchio
+  stores ``(cos, sin)``);
+* rotations (a ball joint, the orientation of a ball or floating root): a unit quaternion
+  ``quat_xyzw`` (Pinocchio's order, scalar last) and a rotation vector ``d`` [rad] in the
+  child's own axes: ``q (+) d = q * exp(d)``, exactly ``pin.integrate`` of a spherical joint.
+
+Per joint ``j`` of a chain, ``kind[j]`` is one of the codes below and ``iq[j]``, ``iv[j]``
+are its first index in the configuration and the tangent vector (index 0 is the world and
+unused). Everything here is compiled (numba) and also callable from Python with arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Joint kind codes of the compiled chain.
+REVOLUTE, PRISMATIC, SPHERICAL, FLOATING = 0, 1, 2, 3
+#: Configuration and tangent sizes per kind code (a floating root's tangent here is its
+#: orientation; its linear acceleration is a state block of its own, see process.py).
+NQ = (1, 1, 4, 4)
+NV = (1, 1, 3, 3)
+
+
+@njit(cache=True)
+def quat_to_matrix(q, i, R):  # pragma: no cover - compiled
+    """R (3, 3) of the unit quaternion q[i:i+4] in (x, y, z, w) order."""
+    x, y, z, w = q[i], q[i + 1], q[i + 2], q[i + 3]
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - z * w)
+    R[0, 2] = 2.0 * (x * z + y * w)
+    R[1, 0] = 2.0 * (x * y + z * w)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - x * w)
+    R[2, 0] = 2.0 * (x * z - y * w)
+    R[2, 1] = 2.0 * (y * z + x * w)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@njit(cache=True)
+def rotvec_to_matrix(v, R):  # pragma: no cover - compiled
+    """R = exp([v]x) (3, 3) of a rotation vector v [rad] (Rodrigues)."""
+    angle = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if angle < 1e-8:
+        a_ = 1.0 - angle * angle / 6.0
+        b_ = 0.5 - angle * angle / 24.0
+    else:
+        a_ = math.sin(angle) / angle
+        b_ = (1.0 - math.cos(angle)) / (angle * angle)
+    kx, ky, kz = v[0], v[1], v[2]
+    R[0, 0] = 1.0 - b_ * (ky * ky + kz * kz)
+    R[0, 1] = -a_ * kz + b_ * kx * ky
+    R[0, 2] = a_ * ky + b_ * kx * kz
+    R[1, 0] = a_ * kz + b_ * kx * ky
+    R[1, 1] = 1.0 - b_ * (kx * kx + kz * kz)
+    R[1, 2] = -a_ * kx + b_ * ky * kz
+    R[2, 0] = -a_ * ky + b_ * kx * kz
+    R[2, 1] = a_ * kx + b_ * ky * kz
+    R[2, 2] = 1.0 - b_ * (kx * kx + ky * ky)
+
+
+@njit(cache=True)
+def right_jacobian(v, J):  # pragma: no cover - compiled
+    """Right Jacobian of SO(3) at v: exp(v + d) = exp(v) exp(J d) to first order in d."""
+    angle = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if angle < 1e-6:
+        a_ = 0.5 - angle * angle / 24.0
+        b_ = 1.0 / 6.0 - angle * angle / 120.0
+    else:
+        a_ = (1.0 - math.cos(angle)) / (angle * angle)
+        b_ = (angle - math.sin(angle)) / (angle * angle * angle)
+    kx, ky, kz = v[0], v[1], v[2]
+    # J = I - a [v]x + b [v]x^2
+    J[0, 0] = 1.0 - b_ * (ky * ky + kz * kz)
+    J[0, 1] = a_ * kz + b_ * kx * ky
+    J[0, 2] = -a_ * ky + b_ * kx * kz
+    J[1, 0] = -a_ * kz + b_ * kx * ky
+    J[1, 1] = 1.0 - b_ * (kx * kx + kz * kz)
+    J[1, 2] = a_ * kx + b_ * ky * kz
+    J[2, 0] = a_ * ky + b_ * kx * kz
+    J[2, 1] = -a_ * kx + b_ * ky * kz
+    J[2, 2] = 1.0 - b_ * (kx * kx + ky * ky)
+
+
+@njit(cache=True)
+def quat_times_exp(q, i, d, j, out, k):  # pragma: no cover - compiled
+    """out[k:k+4] = q[i:i+4] * exp(d[j:j+3]) (quaternions x, y, z, w), normalised."""
+    vx, vy, vz = d[j], d[j + 1], d[j + 2]
+    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if angle < 1e-8:
+        s = 0.5 - angle * angle / 48.0
+        c = 1.0 - angle * angle / 8.0
+    else:
+        s = math.sin(0.5 * angle) / angle
+        c = math.cos(0.5 * angle)
+    bx, by, bz, bw = s * vx, s * vy, s * vz, c
+    ax, ay, az, aw = q[i], q[i + 1], q[i + 2], q[i + 3]
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    w = aw * bw - ax * bx - ay * by - az * bz
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    out[k] = x / n
+    out[k + 1] = y / n
+    out[k + 2] = z / n
+    out[k + 3] = w / n
+
+
+@njit(cache=True)
+def quat_log_between(q0, i, q1, k, out, j):  # pragma: no cover - compiled
+    """out[j:j+3] = log(q0^-1 q1): the rotation vector d with q1 = q0 * exp(d) [rad]."""
+    ax, ay, az, aw = -q0[i], -q0[i + 1], -q0[i + 2], q0[i + 3]
+    bx, by, bz, bw = q1[k], q1[k + 1], q1[k + 2], q1[k + 3]
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    w = aw * bw - ax * bx - ay * by - az * bz
+    if w < 0.0:  # the shorter of the two rotations
+        x, y, z, w = -x, -y, -z, -w
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        scale = 2.0 / max(w, 1e-300)
+    else:
+        scale = 2.0 * math.atan2(s, w) / s
+    out[j] = scale * x
+    out[j + 1] = scale * y
+    out[j + 2] = scale * z
+
+
+@njit(cache=True)
+def retract(kind, iq, iv, q, d, out):  # pragma: no cover - compiled
+    """out = q (+) d for every joint: configuration (nq,), tangent step d (nv,)."""
+    for jj in range(1, kind.shape[0]):
+        a = iq[jj]
+        b = iv[jj]
+        if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
+            out[a] = q[a] + d[b]
+        else:
+            quat_times_exp(q, a, d, b, out, a)
+
+
+@njit(cache=True)
+def difference(kind, iq, iv, q0, q1, out):  # pragma: no cover - compiled
+    """out = q1 (-) q0: the tangent step d (nv,) with q1 = q0 (+) d."""
+    for jj in range(1, kind.shape[0]):
+        a = iq[jj]
+        b = iv[jj]
+        if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
+            out[b] = q1[a] - q0[a]
+        else:
+            quat_log_between(q0, a, q1, a, out, b)
+
+
+def neutral(kind: np.ndarray, iq: np.ndarray, nq: int) -> np.ndarray:
+    """The zero configuration: angles 0, identity quaternions."""
+    q = np.zeros(nq)
+    for j in range(1, len(kind)):
+        if kind[j] in (SPHERICAL, FLOATING):
+            q[iq[j] + 3] = 1.0
+    return q

@@ -1,0 +1,491 @@
+"""The unscented Kalman filter on the limb's state manifold, compiled (the only filter loop).
+
+Per sample, over the actual time step dt (:mod:`limbtrack.process`):
+
+1. predict: the mean along the process model (``q <- q (+) (dt v + dt^2/2 a)``, ...) and
+   ``P <- F P F^T + Q`` in the tangent space (F is sparse: a few entries per row);
+2. sigma points in the tangent: ``x_s = x (+) (+-) L_i``, ``L L^T = (n + lambda) P``
+   (Van der Merwe's scaled points, weights from filterpy), 1-DoF angles clamped to the
+   joint limits, passed through the compiled observation model
+   (:func:`limbtrack.kinematics.readings`). The state is ordered so that the biases, which
+   add to the readings, come last: a column of the lower Cholesky factor L past the
+   nonlinear coordinates moves biases only, so its sigma points reuse the mean's readings
+   (no kinematics);
+3. the unscented update ``S = sum w_c dz dz^T + R``, ``P_xz = sum w_c dx dz^T``,
+   ``K = P_xz S^-1``, ``x <- x (+) K (z - z_hat)``, ``P <- P - K S K^T`` (error-state form,
+   as UKF-M); missing channels (NaN) are left out;
+4. the normalised innovation squared (NIS) gates outliers (chi-square quantile, widened by
+   the recent mean NIS per channel), single channels beyond ``robust_c`` predicted stds are
+   down-weighted (Huber), and the noise can adapt (covariance matching);
+5. zero-velocity pseudo-measurements while the limb is at rest, P symmetrised, the mean's
+   1-DoF angles clamped to the joint limits.
+
+A run of rejected samples, a long gap, a diverging NIS or a covariance that is no longer
+positive definite returns to the caller (:class:`limbtrack.tracker.Tracker`), which restarts
+the filter from the readings. The arguments are a few named tuples: the chain
+(:data:`~limbtrack.kinematics.ChainTable`), the layout (:data:`~limbtrack.process.Layout`),
+the process parameters (:data:`~limbtrack.process.ProcessParams`), the update parameters
+(:data:`UpdateParams`) and the outputs (:data:`Outputs`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+from numba import njit
+
+from limbtrack.kinematics import Scratch, orientations, rates
+from limbtrack.manifold import difference, retract, rotvec_to_matrix
+from limbtrack.process import predict_mean, transition
+
+# Flag bits (as limbtrack.tracker.Flag) and return codes (as limbtrack.tracker).
+MISSING, PREDICT_ONLY, OUTLIER, AT_LIMIT, REST = 1, 2, 4, 32, 64
+DONE, RESTART, FAILED = 0, 1, 2
+#: Per-channel NIS above this counts as this much in the running mean (one outlier moves it
+#: little).
+NIS_CAP = 1000.0
+#: Largest factor the adaptive noise may put on R (a std 100 times the nominal).
+SCALE_MAX = 1e4
+
+#: Update parameters: r_diag (m,) noise variances; zupt_var (3,) variances of the
+#: zero-velocity pseudo-measurements (rate, acceleration, root acceleration); limits_on;
+#: lower, upper (nv,) limits per tangent coordinate; clamp_q (nv,) the configuration index
+#: of a 1-DoF coordinate (-1 for rotations); gates (m+1,) chi-square threshold per number of
+#: channels; max_rejects: consecutive samples the gate may reject before it lets the next
+#: one in (Huber-weighted); lam, wm0, wc0, wi sigma-point scaling and weights; max_gap [s];
+#: restart_rejects; divergence_nis; cooldown [s]; adapt_time [s] (0: off); robust_c (0: off).
+UpdateParams = namedtuple(
+    "UpdateParams",
+    "r_diag zupt_var limits_on lower upper clamp_q gates max_rejects lam wm0 wc0 wi max_gap "
+    "restart_rejects divergence_nis cooldown adapt_time robust_c",
+)
+
+#: Per-sample outputs: x (N, nx) posterior mean; var (N, n) its tangent variances; flags
+#: (N,); nis (N,); record (bool) and, when true, P (N, n, n) posterior, xp (N, nx) and Pp
+#: (N, n, n) predicted (for the smoother).
+Outputs = namedtuple("Outputs", "x var flags nis record P xp Pp")
+
+
+@njit(cache=True)
+def cholesky_lower(A, L, n):  # pragma: no cover - compiled
+    """L L^T = A[:n, :n]; False if A is not positive definite."""
+    for i in range(n):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return False
+                L[i, i] = math.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+        for j in range(i + 1, n):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True, inline="always")
+def _cho_solve(L, b, out, n):  # pragma: no cover - compiled
+    """out[:n] = (L L^T)^-1 b[:n] (out may not alias b)."""
+    for a in range(n):
+        acc = b[a]
+        for c in range(a):
+            acc -= L[a, c] * out[c]
+        out[a] = acc / L[a, a]
+    for a in range(n - 1, -1, -1):
+        acc = out[a]
+        for c in range(a + 1, n):
+            acc -= L[c, a] * out[c]
+        out[a] = acc / L[a, a]
+
+
+@njit(cache=True)
+def apply_step(chain, lay, x, d, out):  # pragma: no cover - compiled
+    """out = x (+) d: the configuration retracted, every other state added (out may be x)."""
+    retract(chain.kind, chain.iq, chain.iv, x, d, out)
+    for i in range(lay.nv, lay.n):
+        out[i + lay.off] = x[i + lay.off] + d[i]
+
+
+@njit(cache=True)
+def clamp(par, x):  # pragma: no cover - compiled
+    """Clamp the 1-DoF angles of a mean to the joint limits; True if any was clamped."""
+    hit = False
+    for i in range(par.clamp_q.shape[0]):
+        c = par.clamp_q[i]
+        if c >= 0:
+            if x[c] < par.lower[i]:
+                x[c] = par.lower[i]
+                hit = True
+            elif x[c] > par.upper[i]:
+                x[c] = par.upper[i]
+                hit = True
+    return hit
+
+
+@njit(cache=True)
+def mounting(chain, lay, xs, R_ji, t_ji, dR):  # pragma: no cover - compiled
+    """The IMUs' placements in their joints for mean xs: nominal, or with its mounting."""
+    off = lay.off
+    for k in range(lay.n_imu):
+        for a in range(3):
+            t_ji[k, a] = chain.t_joint_imu[k, a]
+            for b in range(3):
+                R_ji[k, a, b] = chain.R_joint_imu[k, a, b]
+        if lay.mrot >= 0:
+            rotvec_to_matrix(xs[lay.mrot + off + 3 * k : lay.mrot + off + 3 * k + 3], dR)
+            for a in range(3):
+                for b in range(3):
+                    R_ji[k, a, b] = (
+                        chain.R_joint_imu[k, a, 0] * dR[0, b]
+                        + chain.R_joint_imu[k, a, 1] * dR[1, b]
+                        + chain.R_joint_imu[k, a, 2] * dR[2, b]
+                    )
+        if lay.moff >= 0:
+            for a in range(3):
+                t_ji[k, a] += xs[lay.moff + off + 3 * k + a]
+
+
+@njit(cache=True)
+def predict_readings(chain, lay, par, xs, R_ji, t_ji, dR, scr, z):  # pragma: no cover
+    """h(xs) into z (m,): the readings of mean xs, angles clamped, with its mounting and
+    biases. ``xs`` is modified (clamped); the scratch keeps its orientations."""
+    if par.limits_on:
+        clamp(par, xs)
+    mounting(chain, lay, xs, R_ji, t_ji, dR)
+    orientations(chain, xs[: lay.nq], scr)
+    _rates_and_biases(chain, lay, xs, R_ji, t_ji, scr, z)
+
+
+@njit(cache=True, inline="always")
+def _rates_and_biases(chain, lay, xs, R_ji, t_ji, scr, z):  # pragma: no cover - compiled
+    nq, nv, off = lay.nq, lay.nv, lay.off
+    base = xs[lay.base + off : lay.base + off + 3] if lay.base >= 0 else xs[0:3]
+    rates(chain, xs[nq : nq + nv], xs[nq + nv : nq + 2 * nv], base, R_ji, t_ji, scr, True, z)
+    add_biases(lay, xs, z)
+
+
+@njit(cache=True)
+def linear_part(chain, lay, R_ji, t_ji, scr, H):  # pragma: no cover - compiled
+    """H (m, n - n_nl): the readings' derivative in the tangent coordinates from n_nl on,
+    in which they are linear (joint and root accelerations, biases), at the orientations in
+    the scratch."""
+    nv = lay.nv
+    m = lay.m
+    zero_v = np.zeros(nv)
+    unit_a = np.zeros(nv)
+    unit_b = np.zeros(3)
+    col = np.empty(m)
+    for c in range(lay.n - lay.n_nl):
+        i = lay.n_nl + c
+        for r in range(m):
+            H[r, c] = 0.0
+        if 2 * nv <= i < 3 * nv:
+            unit_a[i - 2 * nv] = 1.0
+            rates(chain, zero_v, unit_a, unit_b, R_ji, t_ji, scr, False, col)
+            unit_a[i - 2 * nv] = 0.0
+            for r in range(m):
+                H[r, c] = col[r]
+        elif lay.base >= 0 and lay.base <= i < lay.base + 3:
+            unit_b[i - lay.base] = 1.0
+            rates(chain, zero_v, unit_a, unit_b, R_ji, t_ji, scr, False, col)
+            unit_b[i - lay.base] = 0.0
+            for r in range(m):
+                H[r, c] = col[r]
+        elif lay.gbias >= 0 and lay.gbias <= i < lay.gbias + 3 * lay.n_imu:
+            k = i - lay.gbias
+            H[6 * (k // 3) + k % 3, c] = 1.0
+        elif lay.abias >= 0 and lay.abias <= i < lay.abias + 3 * lay.n_imu:
+            k = i - lay.abias
+            H[6 * (k // 3) + 3 + k % 3, c] = 1.0
+
+
+@njit(cache=True, inline="always")
+def add_biases(lay, xs, z):  # pragma: no cover - compiled
+    off = lay.off
+    for k in range(lay.n_imu):
+        for a in range(3):
+            if lay.gbias >= 0:
+                z[6 * k + a] += xs[lay.gbias + off + 3 * k + a]
+            if lay.abias >= 0:
+                z[6 * k + 3 + a] += xs[lay.abias + off + 3 * k + a]
+
+
+@njit(cache=True)
+def run(
+    x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, chain, lay, pp, par,
+    scr, out,
+):  # pragma: no cover - compiled
+    """Filter samples ``start..`` of a chunk; x (nx,), P (n, n) and monitor (6,) in place.
+
+    monitor: consecutive rejects, mean NIS per channel (about 1 s), seconds since the last
+    (re)start, (unused here), gyro and accelerometer noise scales.
+
+    Returns (DONE, N), (RESTART, k): restart before sample k, or (FAILED, k).
+    """
+    n, nx, m = lay.n, lay.nx, lay.m
+    nv, off, n_nl = lay.nv, lay.off, lay.n_nl
+    n_sig = 2 * n + 1
+    F = np.empty((n, n))
+    Q = np.empty((n, n))
+    FP = np.empty((n, n))
+    nz_col = np.empty((n, n), dtype=np.int64)
+    nz_cnt = np.empty(n, dtype=np.int64)
+    A = np.empty((n, n))
+    L = np.empty((n, n))
+    Ls = np.empty((m, m))
+    S = np.empty((m, m))
+    zs = np.empty((n_sig, m))
+    z0 = np.empty(m)
+    zfull = np.empty(m)
+    zp = np.empty(m)
+    y = np.empty(m)
+    sol = np.empty(m)
+    idx = np.empty(m, dtype=np.int64)
+    xs = np.empty(nx)
+    delta = np.empty(n)
+    dtot = np.empty(n)
+    prow = np.empty(n)
+    gain = np.empty(n)
+    R_ji = np.empty((lay.n_imu, 3, 3))
+    t_ji = np.empty((lay.n_imu, 3))
+    dR = np.empty((3, 3))
+    K = np.empty((n, m))
+    Rm = np.empty((lay.n_imu, 3, 3))
+    tm = np.empty((lay.n_imu, 3))
+    n_lin = n - n_nl
+    Hlin = np.empty((m, max(n_lin, 1)))
+    scr_sig = Scratch(
+        np.empty_like(scr.Rw), np.empty_like(scr.Rrel), np.empty_like(scr.t),
+        np.empty_like(scr.u), np.empty_like(scr.w), np.empty_like(scr.dw),
+        np.empty_like(scr.acc), np.empty_like(scr.m33), np.empty_like(scr.m3),
+    )
+    for k in range(start, time.shape[0]):
+        flags = first_flags if k == start else 0
+        dt = 0.0
+        # ------------------------------------------------------------------ predict
+        if have_prev:
+            dt = time[k] - t_prev
+            if dt > par.max_gap:
+                return RESTART, k
+            monitor[2] += dt
+            transition(chain.kind, chain.iq, chain.iv, lay, pp, x, dt, F, Q)
+            predict_mean(chain.kind, chain.iq, chain.iv, lay, pp, x, dt, x)
+            for r in range(n):  # the nonzeros of each row of F
+                c_ = 0
+                for c in range(n):
+                    if F[r, c] != 0.0:
+                        nz_col[r, c_] = c
+                        c_ += 1
+                nz_cnt[r] = c_
+            for r in range(n):  # FP = F P
+                for c in range(n):
+                    FP[r, c] = 0.0
+                for t in range(nz_cnt[r]):
+                    c = nz_col[r, t]
+                    f = F[r, c]
+                    for cc in range(n):
+                        FP[r, cc] += f * P[c, cc]
+            for r in range(n):  # P = FP F^T + Q
+                for c in range(n):
+                    s = Q[r, c]
+                    for t in range(nz_cnt[c]):
+                        cc = nz_col[c, t]
+                        s += FP[r, cc] * F[c, cc]
+                    P[r, c] = s
+        have_prev = True
+        if out.record:
+            for r in range(nx):
+                out.xp[k, r] = x[r]
+            for r in range(n):
+                for c in range(n):
+                    out.Pp[k, r, c] = P[r, c]
+        t_prev = time[k]
+        # ------------------------------------------------------------------ update
+        mv = 0
+        for i in range(m):
+            if math.isfinite(Z[k, i]):
+                idx[mv] = i
+                mv += 1
+        if mv < m:
+            flags |= MISSING
+        nis = math.nan
+        if mv > 0:
+            for r in range(n):
+                for c in range(n):
+                    A[r, c] = (n + par.lam) * P[r, c]
+            if not cholesky_lower(A, L, n):
+                return FAILED, k
+            # the mean's readings and orientations; the linear tail's derivative there
+            for i in range(nx):
+                xs[i] = x[i]
+            predict_readings(chain, lay, par, xs, Rm, tm, dR, scr, z0)
+            if n_lin > 0:
+                linear_part(chain, lay, Rm, tm, scr, Hlin)
+            for i in range(mv):
+                zs[0, i] = z0[idx[i]]
+            for col in range(n):
+                for sgn in range(2):
+                    s_ = 1 + col + sgn * n
+                    sign = 1.0 if sgn == 0 else -1.0
+                    if col >= n_nl:
+                        # moves only the linear coordinates: z = z_mean + H (+-L_col)
+                        for r in range(mv):
+                            acc_ = z0[idx[r]]
+                            for c in range(col - n_nl, n_lin):
+                                acc_ += Hlin[idx[r], c] * sign * L[n_nl + c, col]
+                            zs[s_, r] = acc_
+                        continue
+                    for i in range(n):
+                        delta[i] = sign * L[i, col]
+                    apply_step(chain, lay, x, delta, xs)
+                    if col < nv:  # the configuration moves: new orientations
+                        predict_readings(chain, lay, par, xs, R_ji, t_ji, dR, scr_sig, zfull)
+                    else:  # the mean's orientations, other rates (and mounting)
+                        mounting(chain, lay, xs, R_ji, t_ji, dR)
+                        _rates_and_biases(chain, lay, xs, R_ji, t_ji, scr, zfull)
+                    for i in range(mv):
+                        zs[s_, i] = zfull[idx[i]]
+            for i in range(mv):
+                acc_ = par.wm0 * zs[0, i]
+                for s_ in range(1, n_sig):
+                    acc_ += par.wi * zs[s_, i]
+                zp[i] = acc_
+            Hd = np.empty((n_sig, mv))
+            HdW = np.empty((n_sig, mv))
+            for s_ in range(n_sig):
+                wc = par.wc0 if s_ == 0 else par.wi
+                for a in range(mv):
+                    da = zs[s_, a] - zp[a]
+                    Hd[s_, a] = da
+                    HdW[s_, a] = wc * da
+            S_mv = np.dot(HdW.T, Hd)
+            # P_xz = sum_s w_c dx_s dz_s^T = w_i L (dz_+ - dz_-)
+            D = np.empty((n, mv))
+            for col in range(n):
+                for a in range(mv):
+                    D[col, a] = Hd[1 + col, a] - Hd[1 + n + col, a]
+            Lc = np.ascontiguousarray(L[:, :])
+            Pxz = np.dot(Lc, D)
+            for r in range(n):
+                for a in range(mv):
+                    Pxz[r, a] *= par.wi
+            lam_g, lam_a = monitor[4], monitor[5]
+            for a in range(mv):
+                for b in range(mv):
+                    S[a, b] = S_mv[a, b]
+                S[a, a] += par.r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
+                y[a] = Z[k, idx[a]] - zp[a]
+            Ssub = S[:mv, :mv]
+            if not cholesky_lower(Ssub, Ls, mv):
+                return FAILED, k
+            _cho_solve(Ls, y, sol, mv)
+            nis = 0.0
+            for a in range(mv):
+                nis += y[a] * sol[a]
+            w_ema = min(1.0, dt / 1.0) if dt > 0.0 else 0.01
+            monitor[1] += w_ema * (min(nis / mv, NIS_CAP) - monitor[1])
+            if par.adapt_time > 0.0:
+                e_g = 0.0
+                e_a = 0.0
+                n_g = 0
+                for a in range(mv):
+                    e = y[a] * y[a] / S[a, a]
+                    if idx[a] % 6 < 3:
+                        e_g += e
+                        n_g += 1
+                    else:
+                        e_a += e
+                w_l = min(1.0, dt / par.adapt_time) if dt > 0.0 else 0.005
+                if n_g > 0:
+                    monitor[4] = min(
+                        SCALE_MAX, max(1.0, monitor[4] * (1.0 + w_l * (min(e_g / n_g, 10.0) - 1.0)))
+                    )
+                if mv > n_g:
+                    monitor[5] = min(
+                        SCALE_MAX,
+                        max(1.0, monitor[5] * (1.0 + w_l * (min(e_a / (mv - n_g), 10.0) - 1.0))),
+                    )
+            if monitor[0] < par.max_rejects and nis > par.gates[mv] * max(1.0, monitor[1]):
+                flags |= OUTLIER | PREDICT_ONLY
+                monitor[0] += 1.0
+            else:
+                monitor[0] = 0.0
+                if par.robust_c > 0.0:
+                    changed = False
+                    for a in range(mv):
+                        nu = abs(y[a]) / math.sqrt(S[a, a])
+                        if nu > par.robust_c:
+                            r_a = par.r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
+                            S[a, a] += r_a * (nu / par.robust_c - 1.0)
+                            changed = True
+                    if changed and not cholesky_lower(Ssub, Ls, mv):
+                        return FAILED, k
+                for r in range(n):
+                    _cho_solve(Ls, Pxz[r], K[r], mv)
+                for r in range(n):
+                    s = 0.0
+                    for a in range(mv):
+                        s += K[r, a] * y[a]
+                    delta[r] = s
+                apply_step(chain, lay, x, delta, x)
+                KP = np.dot(np.ascontiguousarray(K[:, :mv]), Pxz.T)
+                for r in range(n):
+                    for c in range(n):
+                        P[r, c] -= KP[r, c]
+        else:
+            flags |= PREDICT_ONLY
+        if rest[k]:
+            # zero-velocity update: v = 0, a = 0 (and the root's acceleration), one scalar
+            # at a time (exact for this linear H), the step retracted once at the end
+            flags |= REST
+            for i in range(n):
+                dtot[i] = 0.0
+            n_z = 3 * nv if lay.base < 0 else 3 * nv + 3
+            for ii in range(nv, n_z):
+                i = ii if ii < 3 * nv else lay.base + ii - 3 * nv
+                rv = par.zupt_var[0] if ii < 2 * nv else (par.zupt_var[1] if ii < 3 * nv else par.zupt_var[2])
+                sv = P[i, i] + rv
+                xi = x[i + off] + dtot[i]
+                for r in range(n):
+                    gain[r] = P[r, i] / sv
+                    prow[r] = P[i, r]
+                for r in range(n):
+                    dtot[r] -= gain[r] * xi
+                for r in range(n):
+                    for c in range(n):
+                        P[r, c] -= gain[r] * prow[c]
+            apply_step(chain, lay, x, dtot, x)
+        for r in range(n):
+            for c in range(r + 1, n):
+                v = 0.5 * (P[r, c] + P[c, r])
+                P[r, c] = v
+                P[c, r] = v
+        if par.limits_on and clamp(par, x):
+            flags |= AT_LIMIT
+        for i in range(nx):
+            out.x[k, i] = x[i]
+        for i in range(n):
+            out.var[k, i] = P[i, i]
+        if out.record:
+            for r in range(n):
+                for c in range(n):
+                    out.P[k, r, c] = P[r, c]
+        out.flags[k] = flags
+        out.nis[k] = nis
+        if monitor[0] >= par.restart_rejects or (
+            monitor[1] > par.divergence_nis and monitor[2] > par.cooldown
+        ):
+            return RESTART, k + 1
+    return DONE, time.shape[0]
+
+
+@njit(cache=True)
+def mean_difference(chain, lay, x0, x1, out):  # pragma: no cover - compiled
+    """out = x1 (-) x0 (n,): the tangent step with x1 = x0 (+) out."""
+    difference(chain.kind, chain.iq, chain.iv, x0, x1, out)
+    for i in range(lay.nv, lay.n):
+        out[i] = x1[i + lay.off] - x0[i + lay.off]
