@@ -32,6 +32,10 @@
                    0.025 m dorsal of the pronation axis (lateral at the zero pose).
     hand_imu       dorsum of the hand over the metacarpals, 0.065 m distal of the wrist,
                    0.015 m dorsal.
+    trunk_imu      on the upper back over the right scapula, 0.10 m behind, 0.12 m medial
+                   of and 0.10 m below the shoulder centre; x up, z backward (the skin
+                   normal), y to the left. With a moving trunk (Limb(..., base="floating"), or
+                   the command line's base option) the thorax is the floating root and this IMU sees it.
 
   Zero pose: arm hanging along the body, elbow extended, forearm in neutral rotation
   (thumb forward), palm facing the thigh, wrist straight.
@@ -69,6 +73,12 @@
 -->
 <robot name="arm">
   <link name="thorax"/>
+  <joint name="trunk_imu_fixed" type="fixed">
+    <parent link="thorax"/>
+    <child link="trunk_imu"/>
+    <origin xyz="-0.10 0.12 -0.10" rpy="0 -1.5707963267948966 0"/>
+  </joint>
+  <link name="trunk_imu"/>
 
   <!-- shoulder: three intersecting axes at the glenohumeral centre -->
   <joint name="shoulder_flexion" type="revolute">

@@ -33,6 +33,10 @@
                  z anterior (outward normal).
     foot_imu     dorsum of the midfoot, 0.07 m in front of and 0.01 m below the ankle
                  centre. x toward the toes, y to the left, z up (outward normal).
+    pelvis_imu   on the sacrum, 0.12 m behind, 0.09 m medial of and 0.05 m above the hip
+                 centre. x up, z backward (outward normal), y to the left. With a moving
+                 pelvis (Limb(..., base="floating"), or base floating on the command line) the pelvis is the
+                 floating root and this IMU sees it.
   At rest in the zero pose the accelerometers read +9.81 m/s^2 on x (thigh_imu, shank_imu)
   and on z (foot_imu).
 
@@ -68,6 +72,12 @@
 -->
 <robot name="leg">
   <link name="pelvis"/>
+  <joint name="pelvis_imu_fixed" type="fixed">
+    <parent link="pelvis"/>
+    <child link="pelvis_imu"/>
+    <origin xyz="-0.12 0.09 0.05" rpy="0 -1.5707963267948966 0"/>
+  </joint>
+  <link name="pelvis_imu"/>
 
   <!-- hip: three intersecting axes at the hip joint centre -->
   <joint name="hip_flexion" type="revolute">
