@@ -77,16 +77,44 @@ class MissingColumns(RecordingError):
         )
 
 
-class TimeStampError(RecordingError):
-    """Time stamps that go backwards or repeat."""
+class NoTimeColumn(MissingColumns):
+    """A recording without a ``time`` column, read without a sampling rate."""
 
-    def __init__(self, path: str, row: int, previous: float, current: float) -> None:
+    def __init__(self, path: str, available: Sequence[str]) -> None:
+        self.path = path
+        self.missing = ["time"]
+        self.available = list(available)
+        RecordingError.__init__(
+            self,
+            f"{path}: no 'time' column: give --rate HZ (API: rate_hz=HZ), the sampling rate, "
+            f"or name the time stamps [s] 'time'; columns present: {_listing(self.available)}",
+        )
+
+
+class TimeStampError(RecordingError):
+    """Time stamps that go backwards or repeat.
+
+    Attributes:
+        row: the data row (1-based, counting rows of readings).
+        line: the line of the file (1-based, as an editor shows it), if known.
+    """
+
+    def __init__(
+        self, path: str, row: int, previous: float, current: float, line: int | None = None
+    ) -> None:
         self.path = path
         self.row = row
+        self.line = line
+        where = f" (line {line} of the file)" if line is not None else ""
         super().__init__(
             f"{path}: time stamps must increase strictly; data row {row} has time "
-            f"{current!r} s after {previous!r} s"
+            f"{current!r} s after {previous!r} s{where}"
         )
+
+
+class OutputError(LimbtrackError):
+    """An output file or folder cannot be created or written (full disk, a folder that is a
+    file, no permission, the output being an input)."""
 
 
 class FilterDivergence(LimbtrackError):

@@ -14,17 +14,24 @@ partial file.
 
 from __future__ import annotations
 
+import bisect
 import csv
-import io as _io
 import math
+from array import array
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
 import numpy as np
+import pandas as pd
 
-from limbtrack.errors import MissingColumns, RecordingError, TimeStampError
+from limbtrack.errors import (
+    MissingColumns,
+    NoTimeColumn,
+    RecordingError,
+    TimeStampError,
+)
 
 AXES = ("x", "y", "z")
 
@@ -101,105 +108,296 @@ class Recording:
             np.savetxt(f, table, delimiter=",", fmt="%.10g")
 
 
-def _check_time(time: np.ndarray, path: str, first_row: int, previous: float) -> None:
-    if np.any(~np.isfinite(time)):
-        bad = int(np.flatnonzero(~np.isfinite(time))[0])
-        raise RecordingError(
-            f"{path}: data row {first_row + bad + 1} has no valid time stamp; "
-            "every row needs a finite time [s]"
-        )
-    steps = np.diff(np.concatenate([[previous], time]))
-    bad_steps = np.flatnonzero(steps <= 0)
-    if bad_steps.size:
-        i = int(bad_steps[0])
-        prev = previous if i == 0 else float(time[i - 1])
-        raise TimeStampError(path, first_row + i + 1, prev, float(time[i]))
+#: Cells read as a missing sample besides pandas' defaults ("", "nan", "NaN", "NA", "null", ...).
+_NA_CELLS = ["na", "Na", "NAN", "Nan", "Null"]
+#: The first character of a line that may be a comment or an empty row (the fast path skips
+#: every other line without looking further).
+_MAYBE_SPECIAL = frozenset("#, \t\r\n")
+#: Largest sampling rate accepted for a recording without time stamps [Hz].
+MAX_RATE_HZ = 1e6
 
 
-def _parse_rows(lines: list[str], cols: list[int], path: str, first_row: int) -> np.ndarray:
-    """Slow, careful parser used when the fast one meets a missing or malformed cell."""
-    out = np.full((len(lines), len(cols)), np.nan)
-    for r, row in enumerate(csv.reader(lines)):
-        for c, col in enumerate(cols):
-            cell = row[col].strip() if col < len(row) else ""
-            if cell == "" or cell.lower() in ("nan", "na", "null"):
-                continue
-            try:
-                out[r, c] = float(cell)
-            except ValueError:
-                where = f"data row {first_row + r + 1}, column {col + 1}"
-                raise RecordingError(f"{path}: {where}: {cell!r} is not a number") from None
-    return out
+def _encoding(path: str | Path) -> str:
+    """``utf-16`` for a file that starts with a UTF-16 byte-order mark, else ``utf-8-sig``
+    (UTF-8 with or without Excel's BOM)."""
+    with open(path, "rb") as f:
+        head = f.read(2)
+    return "utf-16" if head in (b"\xff\xfe", b"\xfe\xff") else "utf-8-sig"
+
+
+def _open_text(path: str | Path) -> TextIO:
+    """The file as text. A byte that is not UTF-8 becomes U+FFFD instead of failing: in an
+    ignored column (a latin-1 note) it does no harm, in a column that is read it makes that
+    cell non-numeric, which is reported with its row and column."""
+    try:
+        return open(path, encoding=_encoding(path), errors="replace")
+    except FileNotFoundError:
+        raise RecordingError(f"recording {path} does not exist") from None
+    except OSError as e:
+        raise RecordingError(f"cannot read recording {path}: {e.strerror or e}") from None
+
+
+def _kind(line: str) -> str:
+    """``"comment"`` (first non-blank character ``#``), ``"empty"`` (nothing but commas and
+    white space) or ``"data"``."""
+    if line[0] not in _MAYBE_SPECIAL:
+        return "data"
+    if line.lstrip(" \t").startswith("#"):
+        return "comment"
+    return "empty" if not line.strip(" \t\r\n,") else "data"
+
+
+def _header(f: TextIO, path: str) -> tuple[list[str], int]:
+    """The column names and the file line (1-based) of the header: the first line that is
+    neither a comment nor empty."""
+    number = 0
+    for line in f:
+        number += 1
+        if _kind(line) != "data":
+            continue
+        if "\x00" in line:
+            raise RecordingError(
+                f"{path} looks like UTF-16 text without a byte-order mark; "
+                "save it as CSV UTF-8 (or plain CSV)"
+            )
+        return [c.strip() for c in next(csv.reader([line]))], number
+    if number == 0:
+        raise RecordingError(f"{path} is empty; expected a header row with a 'time' column")
+    raise RecordingError(
+        f"{path} is empty (only comments or empty rows); expected a header row with a 'time' column"
+    )
 
 
 def read_header(path: str | Path) -> list[str]:
-    """Column names of a recording CSV."""
+    """Column names of a recording CSV (the first line that is neither a ``#`` comment nor
+    empty; a UTF-8 byte-order mark is dropped)."""
     try:
-        with open(path, newline="") as f:
-            first = f.readline()
-    except FileNotFoundError:
-        raise RecordingError(f"recording {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise RecordingError(f"cannot read recording {path}: {e}") from None
-    if not first.strip():
-        raise RecordingError(f"{path} is empty; expected a header row with a 'time' column")
-    return [c.strip() for c in next(csv.reader([first]))]
+        with _open_text(path) as f:
+            return _header(f, str(path))[0]
+    except UnicodeError as e:  # only a malformed UTF-16 file gets here
+        raise RecordingError(f"cannot decode recording {path}: {e}") from None
+
+
+class _DataLines:
+    """The data lines of a recording as one text stream for pandas, and the file line of each.
+
+    Comment lines (``#`` first) are dropped wherever they are. Empty rows (nothing but commas
+    and white space) are dropped before the first row of readings and after the last; between
+    readings they are dropped too when the file has time stamps, and kept as a missing sample
+    when the time comes from the row index (``keep_gaps``), so that later rows keep their time.
+    The line of each data row is kept as the few places where the numbering jumps, so memory
+    grows with the number of comment and empty lines, not with the rows.
+    """
+
+    def __init__(self, f: TextIO, after_line: int, keep_gaps: bool) -> None:
+        self._lines = iter(f)
+        self._number = after_line  # file line of the last line read
+        self._keep_gaps = keep_gaps
+        self._pending: list[int] = []  # lines of empty rows not yet known to be inside
+        self.rows = 0  # data rows handed to the reader
+        self._jump_rows = array("q")
+        self._jump_lines = array("q")
+
+    def _emit(self, out: list[str], text: str, number: int) -> None:
+        if not self._jump_rows or number - self.rows != self._jump_lines[-1] - self._jump_rows[-1]:
+            self._jump_rows.append(self.rows)
+            self._jump_lines.append(number)
+        out.append(text)
+        self.rows += 1
+
+    def read(self, size: int = -1) -> str:
+        out: list[str] = []
+        length = 0
+        limit = size if size is not None and size > 0 else math.inf
+        while length < limit:
+            line = next(self._lines, None)
+            if line is None:
+                break
+            self._number += 1
+            kind = _kind(line)
+            if kind == "comment":
+                continue
+            if kind == "empty":
+                if self.rows and self._keep_gaps:
+                    self._pending.append(self._number)
+                continue
+            for number in self._pending:  # empty rows between readings: missing samples
+                self._emit(out, ",\n", number)
+            self._pending.clear()
+            if not line.endswith("\n"):
+                line += "\n"
+            self._emit(out, line, self._number)
+            length += len(line)
+        return "".join(out)
+
+    def line_of(self, row: int) -> int:
+        """The file line (1-based) of data row ``row`` (0-based)."""
+        k = bisect.bisect_right(self._jump_rows, row) - 1
+        return int(self._jump_lines[k] + row - self._jump_rows[k])
+
+
+def _numbers(frame: pd.DataFrame) -> tuple[np.ndarray, int | None, int]:
+    """The chunk as floats, and the first row and column (positions) of a cell that is not a
+    number (None if every cell is a number or missing)."""
+    table = np.empty(frame.shape)
+    bad_row, bad_col = None, 0
+    for c in range(frame.shape[1]):
+        column = frame.iloc[:, c]
+        if column.dtype.kind in "fiu":
+            table[:, c] = column.to_numpy(dtype=float)
+            continue
+        values = pd.to_numeric(column, errors="coerce")
+        table[:, c] = values.to_numpy(dtype=float, na_value=np.nan)
+        bad = np.flatnonzero(values.isna().to_numpy() & column.notna().to_numpy())
+        if bad.size and (bad_row is None or bad[0] < bad_row):
+            bad_row, bad_col = int(bad[0]), c
+    return table, bad_row, bad_col
 
 
 def iter_recording_csv(
-    path: str | Path, imu_names: Sequence[str], chunk_rows: int = 20000
+    path: str | Path,
+    imu_names: Sequence[str],
+    chunk_rows: int = 20000,
+    rate_hz: float | None = None,
 ) -> Iterator[Recording]:
     """Read a recording CSV in chunks of ``chunk_rows`` rows (bounded memory).
 
+    The file may start with a UTF-8 byte-order mark (Excel's "CSV UTF-8") or be UTF-16 with
+    one; bytes that are not valid UTF-8 are replaced, so a latin-1 note in an ignored column
+    does no harm. Lines whose first non-blank character is ``#`` are comments, anywhere in
+    the file (a ``#`` inside a line is data). Empty rows (nothing but commas and white space)
+    before the header, before the first reading and after the last are skipped; see
+    :class:`_DataLines` for those between readings. Cells may be empty or ``nan`` (a
+    missing sample); extra cells beyond the header are ignored.
+
     Args:
         path: the CSV file (format in the module docstring).
-        imu_names: the IMUs to read; each needs its six columns.
+        imu_names: the IMUs to read; each needs its six columns, found by name (other
+            columns, e.g. magnetometers, are ignored).
         chunk_rows: rows per chunk.
+        rate_hz: the sampling rate [Hz] of a recording without a ``time`` column: the time
+            of data row k (0-based) is k / rate_hz [s]. A recording with a ``time`` column
+            and a rate is refused (one of them would be ignored).
 
     Yields:
-        :class:`Recording` chunks in file order.
+        :class:`Recording` chunks in file order. When a chunk holds a bad row, the rows
+        before it are yielded first, then the error is raised, so a caller that writes
+        each chunk loses nothing before the bad row.
 
     Raises:
-        RecordingError: missing file or columns, a non-numeric cell, time stamps that do
-            not strictly increase (naming the row).
+        RecordingError: missing file or columns, no ``time`` column and no rate, a
+            non-numeric cell, time stamps that do not strictly increase (naming the data
+            row and the line of the file).
     """
     path_s = str(path)
-    header = read_header(path)
-    if "time" not in header:
-        raise MissingColumns(path_s, ["time"], header)
-    wanted = ["time"] + [c for n in imu_names for c in imu_columns(n)]
-    missing = [c for c in wanted if c not in header]
+    if rate_hz is not None and not (
+        isinstance(rate_hz, (int, float)) and 0 < rate_hz <= MAX_RATE_HZ
+    ):
+        raise ValueError(
+            f"rate_hz must be a sampling rate in (0, {MAX_RATE_HZ:g}] Hz, got {rate_hz!r}"
+        )
+    f = _open_text(path)
+    with f:
+        try:
+            yield from _read_chunks(f, path_s, list(imu_names), chunk_rows, rate_hz)
+        except UnicodeError as e:  # only a malformed UTF-16 file gets here
+            raise RecordingError(f"cannot decode recording {path_s}: {e}") from None
+        except OSError as e:
+            raise RecordingError(f"cannot read recording {path_s}: {e.strerror or e}") from None
+
+
+def _read_chunks(
+    f: TextIO, path: str, imu_names: list[str], chunk_rows: int, rate_hz: float | None
+) -> Iterator[Recording]:
+    header, header_line = _header(f, path)
+    imu_cols = [c for n in imu_names for c in imu_columns(n)]
+    missing = [c for c in imu_cols if c not in header]
     if missing:
-        raise MissingColumns(path_s, missing, header)
+        raise MissingColumns(path, missing, header)
+    has_time = "time" in header
+    if not has_time and rate_hz is None:
+        raise NoTimeColumn(path, header)
+    if has_time and rate_hz is not None:
+        raise RecordingError(
+            f"{path} has a 'time' column and a rate of {rate_hz:g} Hz was given: leave out "
+            "the rate (--rate) to use the time stamps"
+        )
+    wanted = (["time"] if has_time else []) + imu_cols
+    for name in wanted:
+        if header.count(name) > 1:
+            raise RecordingError(f"{path}: column {name!r} appears {header.count(name)} times")
     cols = [header.index(c) for c in wanted]
+    order = np.argsort(cols)  # pandas returns usecols in file order
+    lines = _DataLines(f, header_line, keep_gaps=not has_time)
+    reader = pd.read_csv(
+        lines,  # type: ignore[call-overload]
+        sep=",",
+        header=None,
+        names=list(range(len(header))),
+        usecols=cols,
+        index_col=False,
+        skipinitialspace=True,
+        skip_blank_lines=True,
+        na_values=_NA_CELLS,
+        chunksize=chunk_rows,
+        engine="c",
+    )
     previous = -math.inf
     row0 = 0
-    with open(path, newline="") as f:
-        f.readline()
-        while True:
-            lines = [line for line in (f.readline() for _ in range(chunk_rows)) if line]
-            lines = [line for line in lines if line.strip()]
-            if not lines:
-                break
-            try:
-                table = np.loadtxt(
-                    _io.StringIO("".join(lines)), delimiter=",", usecols=cols, ndmin=2
-                )
-            except ValueError:
-                table = _parse_rows(lines, cols, path_s, row0)
-            time = table[:, 0]
-            _check_time(time, path_s, row0, previous)
-            previous = float(time[-1])
-            data = table[:, 1:].reshape(len(lines), len(imu_names), 6)
-            yield Recording(time, list(imu_names), data[:, :, :3], data[:, :, 3:], path_s, row0)
-            row0 += len(lines)
+    for frame in reader:
+        raw, bad_row, bad_col = _numbers(frame)
+        table = np.empty_like(raw)
+        table[:, order] = raw
+        n = len(table)
+        error: RecordingError | None = None
+        stop = n if bad_row is None else bad_row
+        if bad_row is not None:
+            col = cols[int(order[bad_col])]
+            cell = str(frame.iloc[bad_row, bad_col])
+            error = RecordingError(
+                f"{path}: data row {row0 + bad_row + 1}, column {col + 1}: {cell!r} is not a "
+                f"number (column {header[col]!r}, line {lines.line_of(row0 + bad_row)} "
+                "of the file)"
+            )
+        if has_time:
+            time = table[:stop, 0]
+            finite = np.isfinite(time)
+            steps = np.diff(np.concatenate([[previous], time]))
+            bad_time = np.flatnonzero(~finite | ~(steps > 0))
+            if bad_time.size:
+                i = int(bad_time[0])
+                line = lines.line_of(row0 + i)
+                if not finite[i]:
+                    error = RecordingError(
+                        f"{path}: data row {row0 + i + 1} has no valid time stamp (line {line} "
+                        "of the file); every row needs a finite time [s]"
+                    )
+                else:
+                    prev = previous if i == 0 else float(time[i - 1])
+                    error = TimeStampError(path, row0 + i + 1, prev, float(time[i]), line)
+                stop = i
+            data = table[:stop, 1:]
+        else:
+            time = (row0 + np.arange(n, dtype=float)) / rate_hz
+            data = table[:stop]
+        if stop:
+            data = data.reshape(stop, len(imu_names), 6)
+            yield Recording(
+                time[:stop], list(imu_names), data[:, :, :3], data[:, :, 3:], path, row0
+            )
+            previous = float(time[stop - 1])
+        if error is not None:
+            raise error
+        row0 += n
     if row0 == 0:
-        raise RecordingError(f"{path_s} has a header but no data rows")
+        raise RecordingError(f"{path} has a header but no data rows")
 
 
-def read_recording_csv(path: str | Path, imu_names: Sequence[str]) -> Recording:
+def read_recording_csv(
+    path: str | Path, imu_names: Sequence[str], rate_hz: float | None = None
+) -> Recording:
     """Read a whole recording CSV into memory (see :func:`iter_recording_csv`)."""
-    chunks = list(iter_recording_csv(path, imu_names))
+    chunks = list(iter_recording_csv(path, imu_names, rate_hz=rate_hz))
     return Recording(
         np.concatenate([c.time for c in chunks]),
         list(imu_names),
