@@ -22,6 +22,9 @@ ACCEL_UNITS = {"m/s2": 1.0, "m/s^2": 1.0, "g": G0}
 #: A gyro whose 99th-percentile rate exceeds this is taken to be in deg/s [rad/s] (human
 #: limbs rarely pass 20 rad/s; 35 rad/s is 2000 deg/s, the range of most MEMS gyros).
 MAX_PLAUSIBLE_RATE = 35.0
+#: Below this median gyro rate the limb is taken to be at rest, and the readings do not tell
+#: the unit of the time stamps [rad/s].
+MIN_MOTION_RATE = 0.1
 
 
 def convert_units(
@@ -43,22 +46,87 @@ def convert_units(
     return recording
 
 
+def _gyro_over_gravity(recording: Recording) -> float | None:
+    """How much the gyros say the gravity direction turned, over how much it turned.
+
+    Between samples i and i+1 the accelerometer's direction a_i/|a_i| turns by an angle
+    o_i; the gyro predicts |omega_i x a_i/|a_i|| dt_i (only rotation about an axis other
+    than gravity turns it). Summed over the recording, the ratio is about 1 (or below: linear
+    acceleration and noise turn the accelerometer too) when the time stamps are in seconds,
+    and about 1000 when they are in milliseconds. None when the readings cannot tell: no
+    finite readings, an accelerometer that never turns, or a limb at rest (median rate below
+    :data:`MIN_MOTION_RATE`, where sensor noise alone turns the directions).
+    """
+    dt = np.diff(recording.time)
+    with np.errstate(invalid="ignore"):
+        rates = np.linalg.norm(recording.gyro, axis=2)
+    if not np.isfinite(rates).any() or np.nanmedian(rates) < MIN_MOTION_RATE:
+        return None
+    predicted = observed = 0.0
+    for k in range(len(recording.imu_names)):
+        acc, gyr = recording.accel[:, k], recording.gyro[:, k]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = acc / np.linalg.norm(acc, axis=1, keepdims=True)
+            turn = np.arccos(np.clip(np.sum(unit[:-1] * unit[1:], axis=1), -1.0, 1.0))
+            rate = np.linalg.norm(np.cross(gyr[:-1], unit[:-1]), axis=1)
+        ok = np.isfinite(turn) & np.isfinite(rate)
+        predicted += float(np.sum(rate[ok] * dt[ok]))
+        observed += float(np.sum(turn[ok]))
+    return predicted / observed if observed > 1e-9 else None
+
+
+def time_unit_problem(recording: Recording) -> str | None:
+    """Why the time stamps look like milliseconds or microseconds rather than seconds, or
+    None if they look like seconds.
+
+    The rule, for the median step dt of the time column:
+
+    * dt < 0.5: seconds (a rate above 2 Hz). Never refused.
+    * otherwise the readings decide (:func:`_gyro_over_gravity`): if the gyros turn the
+      gravity direction more than 10 times as far as the accelerometers see it turn, the
+      time stamps are too large, i.e. not seconds; below 3 times they are seconds (a
+      genuine 2 Hz recording of a moving limb passes).
+    * if the readings cannot tell (a limb at rest, or a ratio from 3 to 10): steps of 1 or
+      more that are whole numbers (1, 4, 8, 10 ms; 1000, 8000 us) are counts of ms or us;
+      other steps are taken as seconds.
+
+    A limb at rest recorded at 2 kHz with time stamps in ms (steps of 0.5) cannot be told
+    from a 2 Hz recording in seconds, and passes.
+    """
+    if len(recording) < 3:
+        return None
+    steps = np.diff(recording.time)
+    step = float(np.median(steps))
+    if step < 0.5:
+        return None
+    ratio = _gyro_over_gravity(recording)
+    if ratio is not None and ratio > 10.0:
+        why = f"the gyros turn {ratio:.0f} times as far as the accelerometers"
+    elif ratio is not None and ratio < 3.0:
+        return None
+    elif step >= 1.0 and float(np.median(np.abs(steps - np.round(steps)))) < 1e-6 * step:
+        why = "whole-number steps"
+    else:
+        return None
+    unit = "microseconds" if step >= 500 else "milliseconds"
+    return (
+        f"{recording.source}: the time column steps by {step:g} (median; {why}): it looks "
+        f"like {unit}, not seconds. Convert the 'time' column to seconds [s]"
+    )
+
+
 def check_units(recording: Recording, gravity: float = 9.81) -> None:
     """Raise if the readings look like deg/s or g rather than rad/s and m/s^2, or the time
-    stamps like milliseconds or microseconds rather than seconds (a step of 0.5 or more).
+    stamps like milliseconds or microseconds rather than seconds (see
+    :func:`time_unit_problem` for the rule).
 
     Raises:
         RecordingError: naming the IMU, what was seen and the fix (``--gyro-unit deg/s`` or
             ``--accel-unit g``).
     """
-    if len(recording) > 2:
-        step = float(np.median(np.diff(recording.time)))
-        if step >= 0.5:
-            unit = "microseconds" if step >= 500 else "milliseconds"
-            raise RecordingError(
-                f"{recording.source}: the time column steps by {step:g} (median): it looks like "
-                f"{unit}, not seconds. Convert the 'time' column to seconds [s]"
-            )
+    problem = time_unit_problem(recording)
+    if problem is not None:
+        raise RecordingError(problem)
     for k, name in enumerate(recording.imu_names):
         acc = np.linalg.norm(recording.accel[:, k], axis=1)
         acc = acc[np.isfinite(acc)]

@@ -294,3 +294,28 @@ def test_time_in_milliseconds_is_refused_with_the_fix(tmp_path, truth_and_csv):
         tmp_path / "e.csv",
     )
     assert res.returncode == 1 and "looks like milliseconds, not seconds" in res.stderr
+
+
+def test_a_genuine_2_hz_recording_is_not_taken_for_milliseconds(tmp_path, elbow):
+    """The time unit is judged by the readings: at 2 Hz the gyros and the accelerometer agree
+    on how far gravity turned; the same readings with stamps in ms or us do not."""
+    from limbtrack.checks import check_units, time_unit_problem
+
+    truth = random_trajectory(elbow, 60.0, 2.0, seed=3)
+    rec = imu_readings(elbow, truth, SensorNoise(0.01, 0.05), seed=4)
+    assert np.median(np.diff(rec.time)) == pytest.approx(0.5)
+    check_units(rec)  # does not raise
+    for scale, unit in ((1e3, "microseconds"), (1e6, "microseconds")):
+        scaled = rec.slice(0, len(rec))
+        scaled.time = scaled.time * scale
+        assert f"looks like {unit}, not seconds" in time_unit_problem(scaled)
+    # 1 kHz in ms (steps of exactly 1) with the limb at rest: whole-number steps decide
+    n = 3000
+    rng = np.random.default_rng(0)
+    still = rec.slice(0, 1)
+    still.time = np.arange(n, dtype=float)
+    still.gyro = rng.normal(0, 0.003, (n, 1, 3))
+    still.accel = rec.accel[:1] + rng.normal(0, 0.05, (n, 1, 3))
+    assert "whole-number steps): it looks like milliseconds" in time_unit_problem(still)
+    still.time = 0.5 * np.arange(n)  # 2 Hz in seconds at rest: passes
+    assert time_unit_problem(still) is None
