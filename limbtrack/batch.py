@@ -43,12 +43,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
 
+from tqdm import tqdm
+
 from limbtrack.errors import LimbtrackError
 from limbtrack.limb import STANDARD_GRAVITY, ImuSite
 from limbtrack.pipeline import InputOptions
 from limbtrack.tracker import FilterSettings
 
-__all__ = ["BatchJob", "BatchResult", "run_job", "track_many"]
+__all__ = ["BatchJob", "BatchResult", "check_jobs", "run_job", "track_many"]
 
 ImuSpec = str | ImuSite
 
@@ -197,6 +199,7 @@ def run_job(job: BatchJob) -> BatchResult:
 
     This is what each worker runs; call it directly to run jobs sequentially.
     """
+    from limbtrack.io import prepare_output
     from limbtrack.limb import Limb
     from limbtrack.pipeline import track_file
     from limbtrack.tracker import Tracker
@@ -215,7 +218,7 @@ def run_job(job: BatchJob) -> BatchResult:
             gravity=job.gravity,
         )
         tracker = Tracker(limb, job.settings, dict(job.initial_pose or ()))
-        out.parent.mkdir(parents=True, exist_ok=True)
+        prepare_output(out, [recording])
         report = track_file(
             tracker,
             recording,
@@ -245,44 +248,29 @@ def run_job(job: BatchJob) -> BatchResult:
     return BatchResult(job, True, None, report.rows, seconds, rtf, report.duration)
 
 
-class _Progress:
-    """Finished jobs on stderr: a bar on a terminal, else one line per job."""
+def _job_line(result: BatchResult, done: int, total: int) -> str:
+    name = Path(result.job.recording).name
+    if result.ok:
+        return (
+            f"[{done}/{total}] ok {name}: {result.rows} rows, "
+            f"{result.duration:.1f} s in {result.seconds:.1f} s "
+            f"({result.realtime_factor:.0f}x real time)"
+        )
+    return f"[{done}/{total}] FAILED {name}: {result.error}"
 
-    def __init__(self, total: int, enabled: bool) -> None:
-        self.total, self.done, self.failed = total, 0, 0
-        self.enabled = enabled
-        self.bar = enabled and sys.stderr.isatty()
 
-    def update(self, result: BatchResult) -> None:
-        self.done += 1
-        self.failed += not result.ok
-        if not self.enabled:
-            return
-        name = Path(result.job.recording).name
-        if result.ok:
-            line = (
-                f"[{self.done}/{self.total}] ok {name}: {result.rows} rows, "
-                f"{result.duration:.1f} s in {result.seconds:.1f} s "
-                f"({result.realtime_factor:.0f}x real time)"
-            )
-        else:
-            line = f"[{self.done}/{self.total}] FAILED {name}: {result.error}"
-        if not self.bar:
-            sys.stderr.write(line + "\n")
-        else:
-            if not result.ok:  # failures stay on screen above the bar
-                sys.stderr.write("\r\033[K" + line + "\n")
-            n = int(30 * self.done / max(self.total, 1))
-            sys.stderr.write(
-                f"\r[{'#' * n}{'.' * (30 - n)}] {self.done}/{self.total} recordings"
-                + (f", {self.failed} failed" if self.failed else "")
-            )
-        sys.stderr.flush()
+def check_jobs(jobs: Sequence[BatchJob]) -> None:
+    """Raise if any job's output is any job's recording, or two jobs write one file.
 
-    def close(self) -> None:
-        if self.bar:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+    Files are compared by identity (device and inode): a hard link or a symbolic link to a
+    recording is that recording.
+
+    Raises:
+        OutputError: naming the paths.
+    """
+    from limbtrack.io import check_outputs
+
+    check_outputs([j.out for j in jobs], [j.recording for j in jobs if Path(j.recording).exists()])
 
 
 def _cores() -> int:
@@ -297,6 +285,7 @@ def track_many(
     scheduler: str | None = None,
     n_workers: int | None = None,
     progress: bool | None = None,
+    connect_timeout: float = 10.0,
 ) -> list[BatchResult]:
     """Track many recordings in parallel, one recording per worker at a time.
 
@@ -308,8 +297,9 @@ def track_many(
             import limbtrack and reach the paths.
         n_workers: worker processes of the local cluster (default: one per core, at most
             one per job). Only with ``scheduler=None``.
-        progress: report finished jobs on stderr: a bar on a terminal, otherwise one line
-            per job (default on; False: silent).
+        progress: report finished jobs on stderr: a bar (tqdm) on a terminal, otherwise one
+            line per job (default on; False: silent).
+        connect_timeout: seconds to wait for the scheduler at ``scheduler`` to answer.
 
     Returns:
         One :class:`BatchResult` per job, in the order of ``jobs``. A failed recording is a
@@ -319,6 +309,10 @@ def track_many(
         ImportError: dask[distributed] is not installed (``pip install 'limbtrack[batch]'``).
         TypeError, ValueError: a job is not a BatchJob; n_workers < 1 or given with a
             scheduler address.
+        OutputError: a job's output is a job's recording or another job's output
+            (:func:`check_jobs`), checked before any job starts.
+        LimbtrackError: the scheduler at ``scheduler`` does not answer within
+            ``connect_timeout``.
 
     A script that calls this with ``scheduler=None`` must do so under
     ``if __name__ == "__main__":``: the worker processes are spawned and import the
@@ -340,9 +334,18 @@ def track_many(
     distributed = _require_distributed()
     if not jobs:
         return []
+    check_jobs(jobs)
     results: list[BatchResult | None] = [None] * len(jobs)
-    reporter = _Progress(len(jobs), progress is not False)
+    report = progress is not False
+    bar = tqdm(
+        total=len(jobs),
+        unit=" recordings",
+        file=sys.stderr,
+        disable=not (report and sys.stderr.isatty()),
+        dynamic_ncols=True,
+    )
     with ExitStack() as stack:
+        stack.enter_context(bar)
         if scheduler is None:
             cluster = stack.enter_context(
                 distributed.LocalCluster(
@@ -354,7 +357,15 @@ def track_many(
             )
             client = stack.enter_context(distributed.Client(cluster))
         else:
-            client = stack.enter_context(distributed.Client(scheduler))
+            try:
+                client = stack.enter_context(distributed.Client(scheduler, timeout=connect_timeout))
+            except (OSError, TimeoutError) as e:
+                reason = str(e).splitlines()[0] if str(e) else type(e).__name__
+                raise LimbtrackError(
+                    f"cannot reach the Dask scheduler at {scheduler} within "
+                    f"{connect_timeout:g} s ({reason}); is it running? Leave out the "
+                    "scheduler (--scheduler) to start a local cluster"
+                ) from None
         futures = client.map(run_job, jobs, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         try:
@@ -373,8 +384,13 @@ def track_many(
                         traceback=_traceback.format_exc(),
                     )
                 results[i] = result
-                reporter.update(result)
+                if report:
+                    line = _job_line(result, bar.n + 1, len(jobs))
+                    if bar.disable:  # not a terminal: one line per finished job
+                        sys.stderr.write(line + "\n")
+                    elif not result.ok:  # failures stay on screen above the bar
+                        bar.write(line, file=sys.stderr)
+                bar.update(1)
         finally:
-            reporter.close()
             client.cancel(futures)
     return [r for r in results if r is not None]

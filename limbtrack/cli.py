@@ -85,6 +85,24 @@ def _positive(text: str) -> float:
     return value
 
 
+#: Accepted noise levels, one standard deviation per sample: from a navigation-grade sensor
+#: to readings that are mostly noise. Outside these the filter's numbers are meaningless.
+NOISE_RANGES = {"--gyro-noise": (1e-5, 10.0, "rad/s"), "--accel-noise": (1e-4, 100.0, "m/s^2")}
+
+
+def _noise(value: float | None, option: str, default: float) -> float:
+    """A noise level from the command line, checked against :data:`NOISE_RANGES`."""
+    if value is None:
+        return default
+    lo, hi, unit = NOISE_RANGES[option]
+    if not (lo <= value <= hi):  # also refuses nan
+        raise UsageError(
+            f"{option} must be between {lo:g} and {hi:g} {unit} "
+            f"(one standard deviation per sample), got {value:g}"
+        )
+    return value
+
+
 def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     """Options of the limb, the filter and the input, shared by track and batch."""
     p.add_argument(
@@ -119,15 +137,22 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--gyro-noise",
-        type=_positive,
+        type=float,
         metavar="RAD_S",
-        help="gyro noise std per sample [rad/s] (default: 0.03, for skin-mounted sensors; give the datasheet value for rigs and simulations)",
+        help="gyro noise std per sample [rad/s], 1e-5 to 10 (default: 0.03, for skin-mounted sensors; give the datasheet value for rigs and simulations)",
     )
     p.add_argument(
         "--accel-noise",
-        type=_positive,
+        type=float,
         metavar="M_S2",
-        help="accelerometer noise std per sample [m/s^2] (default: 0.3)",
+        help="accelerometer noise std per sample [m/s^2], 1e-4 to 100 (default: 0.3)",
+    )
+    p.add_argument(
+        "--rate",
+        type=_positive,
+        metavar="HZ",
+        help="sampling rate of a recording without a 'time' column: time = row / HZ [s] "
+        "(refused for a recording that has one)",
     )
     p.add_argument(
         "--initial", metavar="J=RAD,...", help="known joint angles at the first sample [rad]"
@@ -224,7 +249,9 @@ def _build_parser() -> argparse.ArgumentParser:
         help="the paper's synthetic elbow/forearm experiment",
         description="Simulate 5 minutes of elbow/forearm motion at 100 Hz with one wrist IMU, "
         "track it with the UKF, and compare the RMSE per joint with the paper's 2.1/3.1 deg. "
-        "Writes DIR/summary.json, DIR/angles.csv and DIR/figure.png.",
+        "Writes DIR/summary.json, DIR/angles.csv and DIR/figure.png, and the data to try: "
+        "DIR/recording.csv (the readings tracked), DIR/truth.csv (time, true angles [rad]) and "
+        "DIR/elbow_forearm.urdf; prints the 'limbtrack track' command for them.",
     )
     demo.add_argument(
         "--out",
@@ -315,8 +342,15 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from limbtrack.demo import PAPER_RMSE_DEG, run_demo, write_outputs
+    from limbtrack.demo import (
+        PAPER_RMSE_DEG,
+        check_output_folder,
+        next_command,
+        run_demo,
+        write_outputs,
+    )
 
+    check_output_folder(args.out)  # before the computing starts
     print(f"simulating {args.duration:g} s of elbow/forearm motion at 100 Hz, one wrist IMU ...")
     result = run_demo(duration=args.duration, seed=args.seed, engine=args.engine)
     paths = write_outputs(result, args.out)
@@ -326,6 +360,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"{result.us_per_step:.1f} us per filter step, {result.realtime_factor:.0f}x real time")
     for kind, path in paths.items():
         print(f"{kind}: {path}")
+    print("to track the recording it wrote, as you would a real one:")
+    print(f"  {next_command(paths)}")
     return 0
 
 
@@ -353,7 +389,10 @@ def _settings(args: argparse.Namespace) -> FilterSettings:
     from limbtrack.tracker import FilterSettings
 
     defaults = SensorNoise()
-    noise = SensorNoise(args.gyro_noise or defaults.gyro, args.accel_noise or defaults.accel)
+    noise = SensorNoise(
+        _noise(args.gyro_noise, "--gyro-noise", defaults.gyro),
+        _noise(args.accel_noise, "--accel-noise", defaults.accel),
+    )
     return FilterSettings(
         noise=noise,
         engine=args.engine,
@@ -375,10 +414,12 @@ def _input_options(args: argparse.Namespace) -> InputOptions:
         args.gyro_range,
         args.accel_range,
         check_units=not args.no_unit_check,
+        rate_hz=args.rate,
     )
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
+    from limbtrack.io import prepare_output
     from limbtrack.limb import Limb
     from limbtrack.pipeline import track_file
     from limbtrack.tracker import Tracker
@@ -386,32 +427,27 @@ def _cmd_track(args: argparse.Namespace) -> int:
     recording, out = Path(args.recording), Path(args.out)
     if not recording.is_file():
         raise LimbtrackError(f"recording {recording} does not exist")
-    if out.exists() and out.resolve() == recording.resolve():
-        raise LimbtrackError(f"--out {out} is the recording itself; choose another file")
+    prepare_output(out, [recording])  # before any computing: the input stays untouched
+    settings, options = _settings(args), _input_options(args)
     kwargs = _limb_arguments(args)
     limb = Limb(kwargs.pop("urdf"), **kwargs)
     initial = _parse_assignments(args.initial, "--initial") if args.initial else None
-    tracker = Tracker(limb, _settings(args), initial)
+    tracker = Tracker(limb, settings, initial)
     for line in _observability_warnings(tracker, initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
-    out.parent.mkdir(parents=True, exist_ok=True)
     report = track_file(
-        tracker,
-        recording,
-        out,
-        progress=args.progress,
-        options=_input_options(args),
-        smooth=args.smooth,
+        tracker, recording, out, progress=args.progress, options=options, smooth=args.smooth
     )
     print("\n".join(report.lines()))
     return 0
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from limbtrack.batch import BatchJob, track_many
+    from limbtrack.batch import BatchJob, check_jobs, track_many
     from limbtrack.limb import Limb
     from limbtrack.tracker import Tracker
 
+    settings, options = _settings(args), _input_options(args)
     kwargs = _limb_arguments(args)
     limb = Limb(
         kwargs["urdf"],
@@ -421,7 +457,6 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         gravity=kwargs["gravity"],
     )  # validates once
     initial = _parse_assignments(args.initial, "--initial") if args.initial else None
-    settings = _settings(args)
     for line in _observability_warnings(Tracker(limb, settings, initial), initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
     out_dir = Path(args.out_dir)
@@ -441,11 +476,12 @@ def _cmd_batch(args: argparse.Namespace) -> int:
             gravity=tuple(kwargs["gravity"]),
             settings=settings,
             initial_pose=initial,
-            options=_input_options(args),
+            options=options,
             smooth=args.smooth,
         )
         for r in args.recordings
     ]
+    check_jobs(jobs)
     results = track_many(
         jobs, scheduler=args.scheduler, n_workers=args.workers, progress=args.progress
     )
@@ -569,6 +605,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except ValueError as e:  # invalid settings from the frozen dataclasses
         print(f"limbtrack: error: {e}", file=sys.stderr)
+        return 1
+    except OSError as e:  # the environment: a full disk, a folder that cannot be written
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"limbtrack: error: {where}{e.strerror or e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("limbtrack: interrupted; rows written so far are kept", file=sys.stderr)

@@ -12,12 +12,18 @@ noise levels.
 from __future__ import annotations
 
 import json
+import shlex
+import shutil
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from limbtrack.catalog import find_urdf
+from limbtrack.errors import OutputError
+from limbtrack.io import Recording
 from limbtrack.limb import Limb
 from limbtrack.measurement import SensorNoise
 from limbtrack.simulate import Trajectory, imu_readings, random_trajectory
@@ -40,6 +46,7 @@ class DemoResult:
     rmse_deg: dict[str, float]
     seconds: float
     rate_hz: float
+    recording: Recording | None = None
 
     @property
     def us_per_step(self) -> float:
@@ -118,20 +125,77 @@ def run_demo(
         noise: simulated white sensor noise, also given to the filter.
         engine: tracker engine (``"fast"`` or ``"filterpy"``).
     """
-    limb = Limb("elbow_forearm", imus={"wrist": "wrist_imu"})
+    limb = Limb(DEMO_URDF, imus={"wrist": "wrist_imu"})
     truth = random_trajectory(limb, duration, rate_hz, seed=seed, start=START_POSE)
     recording = imu_readings(limb, truth, noise, seed=seed + 1)
     tracker = Tracker(limb, FilterSettings(noise=noise, engine=engine))
     start = time.perf_counter()
     estimates = tracker.track(recording)
     seconds = time.perf_counter() - start
-    return DemoResult(truth, estimates, rmse_deg(estimates, truth), seconds, rate_hz)
+    return DemoResult(truth, estimates, rmse_deg(estimates, truth), seconds, rate_hz, recording)
+
+
+#: The URDF the demo tracks, and the name of its copy in the output folder.
+DEMO_URDF = "elbow_forearm"
+
+
+def check_output_folder(out_dir: str | Path) -> Path:
+    """Create ``out_dir`` if needed and check that files can be written in it, before any
+    computing starts.
+
+    Raises:
+        OutputError: ``out_dir`` is a file, a file is in the way of its folders, or it
+            cannot be written (read-only, full).
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out} is a file; the demo writes a folder of files")
+    ancestor = out
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if ancestor.exists() and not ancestor.is_dir():
+        raise OutputError(f"cannot create the folder {out}: {ancestor} is a file")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out) as probe:
+            probe.write(b"limbtrack")
+            probe.flush()
+    except OSError as e:
+        raise OutputError(f"cannot write into the folder {out}: {e.strerror or e}") from None
+    return out
+
+
+def next_command(paths: dict[str, Path]) -> str:
+    """The ``limbtrack track`` command that tracks the demo's recording from its files."""
+    out = paths["recording"].parent
+    return shlex.join(
+        [
+            "limbtrack",
+            "track",
+            str(paths["recording"]),
+            "--urdf",
+            str(paths["urdf"]),
+            "--imu",
+            "wrist=wrist_imu",
+            "--gyro-noise",
+            f"{DEMO_NOISE.gyro:g}",
+            "--accel-noise",
+            f"{DEMO_NOISE.accel:g}",
+            "--out",
+            str(out / "estimates.csv"),
+        ]
+    )
 
 
 def write_outputs(result: DemoResult, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``summary.json``, ``angles.csv`` and ``figure.png`` into out_dir."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """Write ``summary.json``, ``angles.csv``, ``figure.png`` and the data to try into out_dir.
+
+    The data to try: ``recording.csv`` (the synthetic readings that were tracked, in the
+    recording CSV format), ``truth.csv`` (``time`` [s] and the true joint angles [rad]) and
+    ``elbow_forearm.urdf`` (a copy of the URDF), so that ``limbtrack track`` can be run on
+    them (:func:`next_command`).
+    """
+    out = check_output_folder(out_dir)
     est, truth = result.estimates, result.trajectory
     summary = {
         "rmse_deg": result.rmse_deg,
@@ -152,7 +216,21 @@ def write_outputs(result: DemoResult, out_dir: str | Path) -> dict[str, Path]:
         "summary": out / "summary.json",
         "angles": out / "angles.csv",
         "figure": out / "figure.png",
+        "truth": out / "truth.csv",
+        "urdf": out / f"{DEMO_URDF}.urdf",
     }
+    if result.recording is not None:
+        paths["recording"] = out / "recording.csv"
+        result.recording.to_csv(paths["recording"])
+    shutil.copyfile(find_urdf(DEMO_URDF), paths["urdf"])
+    np.savetxt(
+        paths["truth"],
+        np.column_stack([truth.time, truth.theta]),
+        delimiter=",",
+        header=",".join(["time", *truth.joint_names]),
+        comments="",
+        fmt="%.10g",
+    )
     paths["summary"].write_text(json.dumps(summary, indent=2) + "\n")
     header = ["time"]
     for n in est.joint_names:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import bisect
 import csv
 import math
+import os
 from array import array
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ import pandas as pd
 from limbtrack.errors import (
     MissingColumns,
     NoTimeColumn,
+    OutputError,
     RecordingError,
     TimeStampError,
 )
@@ -407,8 +409,75 @@ def read_recording_csv(
     )
 
 
+def _identity(path: Path) -> tuple[int, int] | str:
+    """What makes two paths the same file: (device, inode) if it exists (a hard link or a
+    symbolic link to it is the same file), else its resolved path."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return os.path.realpath(path)
+    return (st.st_dev, st.st_ino)
+
+
+def check_outputs(outputs: Sequence[str | Path], inputs: Sequence[str | Path]) -> None:
+    """Raise if an output is one of the inputs or two outputs are one file.
+
+    Files are compared by identity (device and inode), not by name: a hard link or a
+    symbolic link to an input is that input.
+
+    Raises:
+        OutputError: naming both paths.
+    """
+    by_identity = {_identity(Path(p)): Path(p) for p in inputs}
+    seen: dict[tuple[int, int] | str, Path] = {}
+    for out in map(Path, outputs):
+        key = _identity(out)
+        if key in by_identity:
+            same = by_identity[key]
+            what = "itself" if os.path.abspath(out) == os.path.abspath(same) else f"{same}"
+            raise OutputError(
+                f"output {out} is the recording {what}; choose another file "
+                "(the recording is never overwritten)"
+            )
+        if key in seen:
+            raise OutputError(f"outputs {seen[key]} and {out} are the same file")
+        seen[key] = out
+
+
+def prepare_output(out: str | Path, inputs: Sequence[str | Path] = ()) -> Path:
+    """Check that ``out`` can be written without touching ``inputs``, and create its folder
+    (and the folders above it) if they do not exist.
+
+    Raises:
+        OutputError: ``out`` is one of the inputs (by identity), is a folder, or its folder
+            cannot be created (a file in the way, no permission); one line naming the path.
+    """
+    out = Path(out)
+    check_outputs([out], inputs)
+    if out.is_dir():
+        raise OutputError(f"output {out} is a folder; give a file name")
+    parent = out.parent
+    ancestor = parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if ancestor.exists() and not ancestor.is_dir():
+        raise OutputError(f"cannot create the folder {parent} for {out}: {ancestor} is a file")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(
+            f"cannot create the folder {parent} for {out}: {e.strerror or e}"
+        ) from None
+    return out
+
+
 class EstimatesWriter:
-    """Writes the estimates CSV as rows are produced; usable as a context manager."""
+    """Writes the estimates CSV as rows are produced; usable as a context manager.
+
+    Every chunk is flushed to the operating system once written. A write that fails (a full
+    disk, a lost network drive) raises :class:`~limbtrack.errors.OutputError` naming the
+    file; the rows written before it stay valid.
+    """
 
     def __init__(
         self, path: str | Path, joint_names: Sequence[str], extra: Sequence[str] = ()
@@ -422,13 +491,31 @@ class EstimatesWriter:
             + list(extra)
             + ["flags"]
         )
+        self.rows = 0
+        self._failed = False
         try:
             self._file: TextIO = open(self.path, "w", newline="")
         except OSError as e:
-            raise RecordingError(f"cannot write estimates to {self.path}: {e}") from None
-        self._file.write(",".join(self.columns) + "\n")
-        self._file.flush()
-        self.rows = 0
+            raise OutputError(f"cannot write estimates to {self.path}: {e.strerror or e}") from None
+        self._append(",".join(self.columns) + "\n")
+
+    def _append(self, text: str) -> None:
+        try:
+            self._file.write(text)
+            self._file.flush()
+        except OSError as e:
+            self._failed = True
+            self._close_quietly()
+            raise OutputError(
+                f"cannot write estimates to {self.path}: {e.strerror or e} "
+                f"({self.rows} rows written before)"
+            ) from None
+
+    def _close_quietly(self) -> None:
+        try:
+            self._file.close()
+        except OSError:
+            pass
 
     def write(
         self,
@@ -445,18 +532,26 @@ class EstimatesWriter:
         table = np.column_stack([*parts, np.asarray(flags, dtype=float)])
         # One C-level format call for the whole chunk: np.savetxt formats row by row in Python.
         row = ",".join(["%.6f"] + ["%.8g"] * (table.shape[1] - 2) + ["%d"]) + "\n"
-        self._file.write((row * len(table)) % tuple(table.ravel().tolist()))
-        self._file.flush()
+        self._append((row * len(table)) % tuple(table.ravel().tolist()))
         self.rows += len(time)
 
     def close(self) -> None:
-        self._file.close()
+        if self._failed or self._file.closed:
+            return
+        try:
+            self._file.close()
+        except OSError as e:
+            self._failed = True
+            raise OutputError(f"cannot write estimates to {self.path}: {e.strerror or e}") from None
 
     def __enter__(self) -> EstimatesWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is not None:  # an error is on its way: do not hide it behind another
+            self._close_quietly()
+        else:
+            self.close()
 
 
 def read_estimates_csv(path: str | Path) -> dict[str, np.ndarray]:

@@ -2,7 +2,9 @@
 
 The recording is read in chunks, each chunk is filtered as soon as it is read, and its rows
 are appended to the estimates CSV and flushed, so memory stays bounded for recordings of
-any length and an interrupted run leaves a valid partial file.
+any length and an interrupted run leaves a valid partial file. A bad row (a non-numeric
+cell, a time stamp going back) ends the run with an error naming it, after every row before
+it has been tracked and written. A progress bar (tqdm) shows on a terminal.
 """
 
 from __future__ import annotations
@@ -14,8 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from limbtrack.io import EstimatesWriter, Recording, iter_recording_csv
+from limbtrack.io import EstimatesWriter, Recording, iter_recording_csv, prepare_output
 from limbtrack.tracker import Flag, Tracker
 
 
@@ -88,25 +91,6 @@ def _estimate_rows(path: Path) -> int:
     return max(1, int(path.stat().st_size / (sum(lengths) / len(lengths))))
 
 
-class _Progress:
-    """A one-line progress bar on stderr, shown only on a terminal."""
-
-    def __init__(self, total_rows: int, enabled: bool | None = None) -> None:
-        self.total = max(total_rows, 1)
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
-
-    def update(self, fraction: float, rows: int) -> None:
-        if not self.enabled:
-            return
-        n = int(30 * min(fraction, 1.0))
-        sys.stderr.write(f"\r[{'#' * n}{'.' * (30 - n)}] {100 * fraction:5.1f}%  {rows} rows")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-
-
 @dataclass(frozen=True)
 class InputOptions:
     """How to read the recording's numbers.
@@ -117,6 +101,8 @@ class InputOptions:
         gyro_range, accel_range: the sensors' full-scale range [rad/s], [m/s^2] (None:
             detect clipped flat tops instead).
         check_units: refuse readings that look like deg/s or g (see :mod:`limbtrack.checks`).
+        rate_hz: the sampling rate [Hz] of a recording without a ``time`` column (see
+            :func:`limbtrack.io.iter_recording_csv`).
     """
 
     gyro_unit: str = "rad/s"
@@ -124,6 +110,7 @@ class InputOptions:
     gyro_range: float | None = None
     accel_range: float | None = None
     check_units: bool = True
+    rate_hz: float | None = None
 
 
 #: Memory budget of the smoother's covariances per chunk [bytes].
@@ -157,11 +144,14 @@ def track_file(
         A :class:`TrackReport`.
 
     Raises:
-        RecordingError: a malformed recording; rows estimated before the bad row are
-            already written.
+        RecordingError: a malformed recording; every row before the bad row is tracked and
+            written first.
+        OutputError: ``out`` is the recording (by file identity: a hard or symbolic link to
+            it counts), its folder cannot be created, or a write fails (a full disk).
     """
     from limbtrack.checks import check_units, convert_units, saturation_mask
 
+    prepare_output(out, [recording])
     opts = options or InputOptions()
     start = _time.perf_counter()
     tracker.reset()
@@ -170,15 +160,21 @@ def track_file(
         chunk_rows = max(1000, min(chunk_rows, int(SMOOTHER_BYTES / (16 * n * n))))
     report = TrackReport(out=Path(out))
     counts: dict[str, int] = dict.fromkeys((str(f.name) for f in Flag if f.value), 0)
-    chunks = iter_recording_csv(recording, tracker.limb.imu_names, chunk_rows)
+    chunks = iter_recording_csv(recording, tracker.limb.imu_names, chunk_rows, opts.rate_hz)
     first = next(chunks)  # validates the file before the output is created
     convert_units(first, opts.gyro_unit, opts.accel_unit)
     if opts.check_units:
         check_units(first, float(np.linalg.norm(tracker.limb.gravity_world)))
-    bar = _Progress(_estimate_rows(Path(recording)), progress)
+    bar = tqdm(
+        total=_estimate_rows(Path(recording)),
+        unit=" rows",
+        file=sys.stderr,
+        disable=not (sys.stderr.isatty() if progress is None else progress),
+        dynamic_ncols=True,
+    )
     t0 = float(first.time[0])
     t_last = t0
-    with EstimatesWriter(out, tracker.limb.joint_names) as writer:
+    with bar, EstimatesWriter(out, tracker.limb.joint_names) as writer:
         chunk: Recording | None = first
         while chunk is not None:
             saturated = saturation_mask(chunk, opts.gyro_range, opts.accel_range)
@@ -196,11 +192,13 @@ def track_file(
             report.rows = writer.rows
             if on_chunk is not None:
                 on_chunk(writer.rows)
-            bar.update(writer.rows / bar.total, writer.rows)
+            bar.total = max(bar.total, writer.rows)  # the total was estimated from the size
+            bar.update(len(est.time))
             chunk = next(chunks, None)
             if chunk is not None:
                 convert_units(chunk, opts.gyro_unit, opts.accel_unit)
-    bar.close()
+        bar.total = writer.rows
+        bar.refresh()
     report.flag_counts = counts
     report.duration = t_last - t0
     report.seconds = _time.perf_counter() - start

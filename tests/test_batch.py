@@ -63,9 +63,10 @@ def test_local_cluster_tracks_good_recordings_and_reports_the_broken_one(recordi
 
     assert [r.job for r in results] == jobs  # the order of the jobs
     bad = results[1]
-    assert not bad.ok and bad.rows == 0 and bad.realtime_factor == 0.0
+    assert not bad.ok and bad.rows == 300 and bad.realtime_factor == 0.0
     assert "time stamps must increase strictly; data row 301" in bad.error
-    assert not (folder / "out" / "broken.csv").exists()  # the file is checked before writing
+    # every row before the bad one is tracked and written
+    assert len(read_estimates_csv(folder / "out" / "broken.csv")["time"]) == 300
     for result, (_, truth) in zip([results[0], results[2]], good, strict=True):
         assert result.ok and result.error is None, result.error
         assert result.rows == len(truth.time)
@@ -223,3 +224,54 @@ def test_cli_batch_tracks_good_recordings_and_reports_the_bad_one(tmp_path, elbo
 
     cols = read_estimates_csv(tmp_path / "out" / "good_angles.csv")
     assert len(cols["time"]) == len(rec)
+
+
+def _cli_batch(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "limbtrack", "batch", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def _one_error_line(res):
+    assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
+    lines = [line for line in res.stderr.splitlines() if line.startswith("limbtrack: error:")]
+    assert len(lines) == 1, res.stderr
+    return lines[0]
+
+
+def test_unreachable_scheduler_is_one_line(recordings, tmp_path):
+    _, good, _ = recordings
+    res = _cli_batch(
+        good[0][0], "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu",
+        "--scheduler", "tcp://127.0.0.1:1", "--out-dir", tmp_path / "out",
+    )  # fmt: skip
+    line = _one_error_line(res)
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:1 within 10 s" in line
+
+
+def test_outputs_colliding_with_inputs_or_each_other_are_refused(recordings, tmp_path):
+    from limbtrack.errors import OutputError
+
+    _, good, _ = recordings
+    a, b = good[0][0], good[1][0]
+    (tmp_path / "link.csv").hardlink_to(a)
+    with pytest.raises(OutputError, match=r"output .*link.csv is the recording .*good_21.csv"):
+        track_many([_job(b, tmp_path / "link.csv"), _job(a, tmp_path / "x.csv")])
+    with pytest.raises(OutputError, match=r"outputs .*same.csv and .*same.csv are the same file"):
+        track_many([_job(a, tmp_path / "same.csv"), _job(b, tmp_path / "d" / ".." / "same.csv")])
+    # the CLI: OUT_DIR/good_21_angles.csv is a symbolic link to the input
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    (out_dir / "good_21_angles.csv").symlink_to(a)
+    before = a.read_bytes()
+    res = _cli_batch(
+        a, b, "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out-dir", out_dir
+    )
+    assert "is the recording" in _one_error_line(res)
+    assert a.read_bytes() == before and not (out_dir / "good_23_angles.csv").exists()

@@ -198,3 +198,99 @@ def test_inspect_and_models():
     assert res.returncode == 0 and "human" in res.stdout and "elbow_forearm" in res.stdout
     res = run("inspect", "no_such_model")
     assert res.returncode == 1 and "no URDF file 'no_such_model'" in res.stderr
+
+
+def _error_line(res):
+    """The one 'limbtrack: error:' line of a failed run (and no traceback)."""
+    assert res.returncode == 1, (res.stdout, res.stderr)
+    assert "Traceback" not in res.stderr
+    lines = [line for line in res.stderr.splitlines() if line.startswith("limbtrack: error:")]
+    assert len(lines) == 1, res.stderr
+    return lines[0]
+
+
+def test_demo_writes_data_to_try_and_the_command_it_prints_tracks_it(tmp_path):
+    res = run("demo", "--out", "demo", "--duration", "8", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    folder = tmp_path / "demo"
+    assert (folder / "elbow_forearm.urdf").read_text() == (
+        ROOT / "urdf" / "elbow_forearm.urdf"
+    ).read_text()
+    truth = np.loadtxt(folder / "truth.csv", delimiter=",", skiprows=1)
+    header = (folder / "truth.csv").read_text().splitlines()[0]
+    assert header == "time,elbow_flexion,forearm_pronation" and len(truth) == 801
+    command = [line.strip() for line in res.stdout.splitlines() if "limbtrack track" in line]
+    assert command == [
+        "limbtrack track demo/recording.csv --urdf demo/elbow_forearm.urdf --imu wrist=wrist_imu "
+        "--gyro-noise 0.01 --accel-noise 0.05 --out demo/estimates.csv"
+    ]
+    tracked = run(*command[0].split()[1:], cwd=tmp_path)
+    assert tracked.returncode == 0, tracked.stderr
+    cols = read_estimates_csv(folder / "estimates.csv")
+    assert np.allclose(cols["time"], truth[:, 0], atol=1e-6)
+    est = np.column_stack([cols["elbow_flexion"], cols["forearm_pronation"]])
+    assert np.all(rmse_deg(est, truth[:, 1:], skip=100) < 1.0)
+
+
+def test_demo_output_is_checked_before_computing(tmp_path):
+    (tmp_path / "file").write_text("keep me")
+    line = _error_line(res := run("demo", "--out", tmp_path / "file"))
+    assert "is a file; the demo writes a folder" in line and "simulating" not in res.stdout
+    assert (tmp_path / "file").read_text() == "keep me"
+    line = _error_line(res := run("demo", "--out", tmp_path / "file" / "demo"))
+    assert f"{tmp_path / 'file'} is a file" in line and "simulating" not in res.stdout
+
+
+def test_demo_into_a_read_only_folder(tmp_path):
+    import os
+
+    if os.geteuid() == 0:
+        pytest.skip("root writes into read-only folders: cannot be produced as root")
+    (tmp_path / "ro").mkdir(mode=0o500)
+    line = _error_line(run("demo", "--out", tmp_path / "ro"))
+    assert "cannot write into the folder" in line
+
+
+def test_out_onto_a_full_disk_is_one_line(recording):
+    import os
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this system")
+    line = _error_line(_track(recording[0], "/dev/full"))
+    assert "cannot write estimates to /dev/full: No space left on device" in line
+
+
+def test_out_folder_that_cannot_be_created(recording, tmp_path):
+    path, _ = recording
+    (tmp_path / "plain").write_text("")
+    line = _error_line(_track(path, tmp_path / "plain" / "sub" / "e.csv"))
+    assert f"cannot create the folder {tmp_path / 'plain' / 'sub'}" in line
+    assert f"{tmp_path / 'plain'} is a file" in line
+    line = _error_line(_track(path, tmp_path))
+    assert "is a folder; give a file name" in line
+    res = _track(path, tmp_path / "new" / "deeper" / "e.csv")  # missing folders are created
+    assert res.returncode == 0, res.stderr
+
+
+@pytest.mark.parametrize("option", ["--gyro-noise", "--accel-noise"])
+@pytest.mark.parametrize("value", ["1e200", "0", "nan", "-0.1"])
+def test_noise_outside_its_range_is_refused_with_the_range(recording, tmp_path, option, value):
+    line = _error_line(_track(recording[0], tmp_path / "e.csv", option, value))
+    expected = "1e-05 and 10 rad/s" if option == "--gyro-noise" else "0.0001 and 100 m/s^2"
+    assert f"{option} must be between {expected}" in line
+    assert not (tmp_path / "e.csv").exists()
+
+
+def test_track_with_rate_for_a_recording_without_time(recording, tmp_path):
+    path, truth = recording
+    lines = path.read_text().splitlines()
+    no_time = tmp_path / "no_time.csv"
+    no_time.write_text("\n".join(line.split(",", 1)[1] for line in lines) + "\n")
+    line = _error_line(_track(no_time, tmp_path / "e.csv"))
+    assert "no 'time' column: give --rate HZ" in line
+    res = _track(no_time, tmp_path / "e.csv", "--rate", "100")
+    assert res.returncode == 0, res.stderr
+    cols = read_estimates_csv(tmp_path / "e.csv")
+    assert np.allclose(cols["time"], np.arange(len(truth.time)) / 100.0, atol=1e-6)
+    line = _error_line(_track(path, tmp_path / "e.csv", "--rate", "100"))
+    assert "has a 'time' column and a rate of 100 Hz was given" in line

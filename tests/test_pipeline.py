@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import rmse_deg
 
-from limbtrack.errors import TimeStampError
+from limbtrack.errors import OutputError, RecordingError
 from limbtrack.io import read_estimates_csv
 from limbtrack.measurement import SensorNoise
 from limbtrack.pipeline import InputOptions, track_file
@@ -156,18 +156,36 @@ def test_saturated_samples_are_flagged_and_left_out(tmp_path, elbow, truth_and_c
     assert err_ranged.max() < 1.0
 
 
-def test_bad_time_stamp_names_the_row_and_keeps_earlier_rows(tmp_path, elbow, truth_and_csv):
+@pytest.mark.parametrize(
+    ("spoil", "message"),
+    [
+        ("time", "time stamps must increase strictly; data row 1501 has time"),
+        ("cell", "data row 1501, column 3: 'oops' is not a number"),
+    ],
+)
+def test_a_bad_row_is_named_after_every_row_before_it_is_written(
+    tmp_path, elbow, truth_and_csv, spoil, message
+):
+    """The bad row sits in the middle of the second chunk: its first 500 rows are kept too."""
     _, rec, _ = truth_and_csv
     bad = rec.slice(0, len(rec))
-    bad.time[1500] = bad.time[1499]
-    bad.to_csv(tmp_path / "dup.csv")
-    with pytest.raises(TimeStampError, match="data row 1501 has time"):
-        track_file(Tracker(elbow), tmp_path / "dup.csv", tmp_path / "e.csv", chunk_rows=1000)
+    if spoil == "time":
+        bad.time[1500] = bad.time[1499]
+    bad.to_csv(tmp_path / "bad.csv")
+    if spoil == "cell":
+        lines = (tmp_path / "bad.csv").read_text().splitlines()
+        cells = lines[1501].split(",")
+        cells[2] = "oops"
+        lines[1501] = ",".join(cells)
+        (tmp_path / "bad.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(RecordingError, match=message):
+        track_file(Tracker(elbow), tmp_path / "bad.csv", tmp_path / "e.csv", chunk_rows=1000)
     cols, _ = _angles(tmp_path / "e.csv")
-    assert len(cols["time"]) == 1000  # the first chunk was written before the bad row was met
+    assert len(cols["time"]) == 1500  # every row before the bad one
+    assert np.allclose(cols["time"], rec.time[:1500], atol=1e-6)
     res = _run(
         "track",
-        tmp_path / "dup.csv",
+        tmp_path / "bad.csv",
         "--urdf",
         "elbow_forearm",
         "--imu",
@@ -175,7 +193,37 @@ def test_bad_time_stamp_names_the_row_and_keeps_earlier_rows(tmp_path, elbow, tr
         "--out",
         tmp_path / "e2.csv",
     )
-    assert res.returncode == 1 and "data row 1501" in res.stderr and "Traceback" not in res.stderr
+    assert res.returncode == 1 and message in res.stderr and "Traceback" not in res.stderr
+    assert "line 1502 of the file" in res.stderr
+    assert len(_angles(tmp_path / "e2.csv")[0]["time"]) == 1500  # one 20000-row chunk
+
+
+def test_progress_bar_on_request(tmp_path, elbow, truth_and_csv, capsys):
+    _, rec, path = truth_and_csv
+    track_file(Tracker(elbow), path, tmp_path / "e.csv", chunk_rows=500, progress=True)
+    err = capsys.readouterr().err
+    assert "100%" in err and f"{len(rec)}/{len(rec)}" in err
+    track_file(Tracker(elbow), path, tmp_path / "e.csv", chunk_rows=500)  # not a terminal
+    assert capsys.readouterr().err == ""
+
+
+def test_output_that_is_the_recording_by_identity_is_refused(tmp_path, elbow, truth_and_csv):
+    """A hard link or a symbolic link to the recording is the recording: never written."""
+    _, _, path = truth_and_csv
+    before = path.read_bytes()
+    (tmp_path / "hard.csv").hardlink_to(path)
+    (tmp_path / "soft.csv").symlink_to(path)
+    for out in (tmp_path / "hard.csv", tmp_path / "soft.csv", path):
+        with pytest.raises(OutputError, match=r"is the recording .*choose another file"):
+            track_file(Tracker(elbow), path, out)
+        res = _run(
+            "track", path, "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", out
+        )
+        assert res.returncode == 1 and "Traceback" not in res.stderr
+        assert (
+            res.stderr.startswith("limbtrack: error: output ") and "is the recording" in res.stderr
+        )
+    assert path.read_bytes() == before
 
 
 def test_outlier_is_rejected_by_the_gate(tmp_path, elbow, truth_and_csv):
