@@ -3,13 +3,17 @@
 A recording CSV has a header row, a ``time`` column [s] and, for each IMU ``NAME``, the
 columns ``NAME_gyr_x, NAME_gyr_y, NAME_gyr_z`` [rad/s] and ``NAME_acc_x, NAME_acc_y,
 NAME_acc_z`` [m/s^2], in the IMU's own axes. Other columns are ignored. Empty cells and
-``nan`` are missing samples: the tracker predicts through them and flags the row.
+``nan`` are missing samples: the tracker predicts through them and flags the row. Without a
+``time`` column, a sampling rate gives the time (``rate_hz``). The reader takes files as
+ordinary tools write them — a UTF-8 byte-order mark, ``#`` comment lines, bytes that are not
+UTF-8 in ignored columns, empty rows before the readings — see :func:`iter_recording_csv`.
 
 The estimates CSV has ``time`` [s], one column per tracked joint named as in the URDF
 [rad] (or [m] for a prismatic joint), one ``JOINT_std`` column per joint (1-sigma) and a
 ``flags`` column (see :class:`limbtrack.tracker.Flag`); one row per input row. It is
 written chunk by chunk as the tracker produces it, so an interrupted run leaves a valid
-partial file.
+partial file. The output is never one of the inputs (:func:`check_outputs` compares files
+by identity), and a failed write is an :class:`~limbtrack.errors.OutputError` naming it.
 """
 
 from __future__ import annotations

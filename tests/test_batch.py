@@ -275,3 +275,16 @@ def test_outputs_colliding_with_inputs_or_each_other_are_refused(recordings, tmp
     )
     assert "is the recording" in _one_error_line(res)
     assert a.read_bytes() == before and not (out_dir / "good_23_angles.csv").exists()
+
+
+def test_run_job_with_a_rate_for_a_recording_without_time(recordings, tmp_path):
+    from limbtrack.pipeline import InputOptions
+
+    _, good, _ = recordings
+    lines = good[0][0].read_text().splitlines()
+    (tmp_path / "nt.csv").write_text("\n".join(line.split(",", 1)[1] for line in lines) + "\n")
+    res = run_job(_job(tmp_path / "nt.csv", tmp_path / "o.csv", options=InputOptions(rate_hz=100)))
+    assert res.ok, res.error
+    assert np.allclose(read_estimates_csv(tmp_path / "o.csv")["time"], good[0][1].time, atol=1e-6)
+    res = run_job(_job(tmp_path / "nt.csv", tmp_path / "o2.csv"))
+    assert not res.ok and "no 'time' column: give --rate HZ" in res.error

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from limbtrack.errors import MissingColumns, RecordingError, TimeStampError
+from limbtrack.errors import MissingColumns, OutputError, RecordingError, TimeStampError
 from limbtrack.io import (
     EstimatesWriter,
     imu_columns,
     iter_recording_csv,
+    prepare_output,
     read_estimates_csv,
     read_recording_csv,
 )
@@ -210,3 +211,37 @@ def test_ring_recording_without_time_column(shared_data):
     assert np.allclose(first.time[:3], [0, 0.025, 0.05])
     with pytest.raises(MissingColumns, match="no 'time' column: give --rate HZ"):
         read_recording_csv(path, ["seg1"])
+
+
+def test_writer_on_a_full_disk_names_the_file(tmp_path):
+    import os
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this system")
+    with pytest.raises(OutputError, match=r"cannot write estimates to /dev/full: No space left"):
+        EstimatesWriter("/dev/full", ["a"])
+
+
+def test_writer_error_mid_run_keeps_the_rows_before(tmp_path, monkeypatch):
+    """A write that fails after some chunks: one OutputError; the rows before stay valid."""
+    w = EstimatesWriter(tmp_path / "e.csv", ["a"])
+    w.write(np.array([0.0]), np.ones((1, 1)), np.ones((1, 1)), np.array([0]))
+
+    def full(*args):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(w._file, "flush", full)
+    with pytest.raises(OutputError, match=r"No space left on device \(1 rows written before\)"):
+        with w:
+            w.write(np.array([0.01]), np.ones((1, 1)), np.ones((1, 1)), np.array([0]))
+    assert list(read_estimates_csv(tmp_path / "e.csv")["time"]) == [0.0]
+
+
+def test_prepare_output_creates_folders_and_refuses_files_in_the_way(tmp_path):
+    out = prepare_output(tmp_path / "a" / "b" / "e.csv")
+    assert out.parent.is_dir()
+    (tmp_path / "f").write_text("")
+    with pytest.raises(OutputError, match=r"cannot create the folder .*f/g for .*: .*f is a file"):
+        prepare_output(tmp_path / "f" / "g" / "e.csv")
+    with pytest.raises(OutputError, match=r"output .* is the recording itself"):
+        prepare_output(tmp_path / "f", [tmp_path / "f"])
