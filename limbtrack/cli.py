@@ -522,8 +522,10 @@ def _observability_warnings(tracker: Tracker, initial: dict[str, float] | None) 
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
+    from limbtrack.io import prepare_output
     from limbtrack.vendors import convert_to_csv
 
+    prepare_output(args.out, args.sources)  # the exports are never overwritten
     names = [n.strip() for n in args.names.split(",")] if args.names else None
     rec = convert_to_csv(args.kind, args.sources, args.out, names=names, rate_hz=args.rate)
     print(

@@ -21,6 +21,7 @@ from __future__ import annotations
 import bisect
 import csv
 import math
+import numbers
 import os
 from array import array
 from collections.abc import Iterator, Sequence
@@ -296,9 +297,10 @@ def iter_recording_csv(
             row and the line of the file).
     """
     path_s = str(path)
-    if rate_hz is not None and not (
-        isinstance(rate_hz, (int, float)) and 0 < rate_hz <= MAX_RATE_HZ
-    ):
+    if rate_hz is not None and (
+        isinstance(rate_hz, bool) or not isinstance(rate_hz, numbers.Real)
+        or not 0 < rate_hz <= MAX_RATE_HZ
+    ):  # fmt: skip
         raise ValueError(
             f"rate_hz must be a sampling rate in (0, {MAX_RATE_HZ:g}] Hz, got {rate_hz!r}"
         )
@@ -334,9 +336,10 @@ def _read_chunks(
             raise RecordingError(f"{path}: column {name!r} appears {header.count(name)} times")
     cols = [header.index(c) for c in wanted]
     order = np.argsort(cols)  # pandas returns usecols in file order
+    rate = float(rate_hz) if rate_hz is not None else math.nan  # [Hz]
     lines = _DataLines(f, header_line, keep_gaps=not has_time)
     reader = pd.read_csv(
-        lines,  # type: ignore[call-overload]
+        lines,
         sep=",",
         header=None,
         names=list(range(len(header))),
@@ -384,7 +387,7 @@ def _read_chunks(
                 stop = i
             data = table[:stop, 1:]
         else:
-            time = (row0 + np.arange(n, dtype=float)) / rate_hz
+            time = (row0 + np.arange(n, dtype=float)) / rate
             data = table[:stop]
         if stop:
             data = data.reshape(stop, len(imu_names), 6)

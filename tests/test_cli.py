@@ -294,3 +294,11 @@ def test_track_with_rate_for_a_recording_without_time(recording, tmp_path):
     assert np.allclose(cols["time"], np.arange(len(truth.time)) / 100.0, atol=1e-6)
     line = _error_line(_track(path, tmp_path / "e.csv", "--rate", "100"))
     assert "has a 'time' column and a rate of 100 Hz was given" in line
+
+
+def test_convert_out_may_not_be_a_link_to_a_source(tmp_path):
+    export = tmp_path / "export.csv"
+    export.write_text("some vendor export\n")
+    (tmp_path / "link.csv").symlink_to(export)
+    line = _error_line(run("convert", "apdm", export, "--out", tmp_path / "link.csv"))
+    assert "link.csv is the recording" in line and export.read_text() == "some vendor export\n"
