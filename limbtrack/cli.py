@@ -278,7 +278,7 @@ def _build_parser() -> argparse.ArgumentParser:
         "track",
         help="joint angles from a recording CSV",
         description="Track joint angles from IMU readings. RECORDING.csv has a header row, a "
-        "'time' column [s] and per IMU NAME the columns NAME_gyr_x,NAME_gyr_y,NAME_gyr_z "
+        "'time' column [s] (or give --rate) and per IMU NAME the columns NAME_gyr_x,NAME_gyr_y,NAME_gyr_z "
         "[rad/s] and NAME_acc_x,NAME_acc_y,NAME_acc_z [m/s^2], in the IMU's axes. "
         "ESTIMATES.csv gets 'time', one column per tracked joint [rad], JOINT_std [rad] "
         "(1-sigma) and 'flags', one row per input row, written as it is computed.",

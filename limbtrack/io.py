@@ -273,9 +273,10 @@ def iter_recording_csv(
     one; bytes that are not valid UTF-8 are replaced, so a latin-1 note in an ignored column
     does no harm. Lines whose first non-blank character is ``#`` are comments, anywhere in
     the file (a ``#`` inside a line is data). Empty rows (nothing but commas and white space)
-    before the header, before the first reading and after the last are skipped; see
-    :class:`_DataLines` for those between readings. Cells may be empty or ``nan`` (a
-    missing sample); extra cells beyond the header are ignored.
+    before the header, before the first reading and after the last are skipped; between
+    readings they are skipped when the file has a ``time`` column and are a missing sample
+    when the time comes from ``rate_hz`` (so that later rows keep their time). Cells may be
+    empty or ``nan`` (a missing sample); extra cells beyond the header are ignored.
 
     Args:
         path: the CSV file (format in the module docstring).
