@@ -273,7 +273,9 @@ def iter_recording_csv(
     one; bytes that are not valid UTF-8 are replaced, so a latin-1 note in an ignored column
     does no harm. Lines whose first non-blank character is ``#`` are comments, anywhere in
     the file (a ``#`` inside a line is data). Empty rows (nothing but commas and white space)
-    before the header, before the first reading and after the last are skipped; between
+    before the header, before the first reading and after the last are skipped, and so are
+    rows at the start that have a time stamp but no reading (the recording starts when the
+    readings begin: ``first_row`` of the first chunk says how many); between
     readings they are skipped when the file has a ``time`` column and are a missing sample
     when the time comes from ``rate_hz`` (so that later rows keep their time). Cells may be
     empty or ``nan`` (a missing sample); extra cells beyond the header are ignored.
@@ -354,6 +356,7 @@ def _read_chunks(
     )
     previous = -math.inf
     row0 = 0
+    started = False
     for frame in reader:
         raw, bad_row, bad_col = _numbers(frame)
         table = np.empty_like(raw)
@@ -390,17 +393,28 @@ def _read_chunks(
         else:
             time = (row0 + np.arange(n, dtype=float)) / rate
             data = table[:stop]
-        if stop:
-            data = data.reshape(stop, len(imu_names), 6)
+        skip = 0
+        if not started:  # the recording starts when the readings begin
+            has_reading = np.isfinite(data[:stop]).any(axis=1)
+            started = bool(has_reading.any())
+            skip = int(np.argmax(has_reading)) if started else stop
+        if stop > skip:
+            data = data[skip:stop].reshape(stop - skip, len(imu_names), 6)
             yield Recording(
-                time[:stop], list(imu_names), data[:, :, :3], data[:, :, 3:], path, row0
+                time[skip:stop], list(imu_names), data[:, :, :3], data[:, :, 3:], path, row0 + skip
             )
+        if stop:
             previous = float(time[stop - 1])
         if error is not None:
             raise error
         row0 += n
     if row0 == 0:
         raise RecordingError(f"{path} has a header but no data rows")
+    if not started:
+        raise RecordingError(
+            f"{path} has no readings: the cells of {', '.join(imu_cols[:1])} ... "
+            f"{imu_cols[-1]} are empty in all {row0} rows"
+        )
 
 
 def read_recording_csv(

@@ -36,6 +36,8 @@ class TrackReport:
         sensors: final estimates of every sensor state block (gyro_bias [rad/s], accel_bias
             [m/s^2], mount_rotation [rad], mount_offset [m]) per IMU.
         restarts: (row, reason) of every filter restart.
+        skipped_rows: rows at the start with no reading, left out (the recording starts
+            when the readings begin).
     """
 
     rows: int = 0
@@ -46,6 +48,7 @@ class TrackReport:
     out: Path | None = None
     sensors: dict[str, dict[str, list[float]]] = field(default_factory=dict)
     restarts: list[tuple[int, str]] = field(default_factory=list)
+    skipped_rows: int = 0
 
     @property
     def realtime_factor(self) -> float:
@@ -58,6 +61,8 @@ class TrackReport:
             f"wrote {self.rows} rows to {self.out} ({self.duration:.1f} s of recording in "
             f"{self.seconds:.2f} s, {self.realtime_factor:.0f}x real time)"
         ]
+        if self.skipped_rows:
+            out.append(f"  {self.skipped_rows} rows before the first reading left out")
         for name, count in self.flag_counts.items():
             if count:
                 out.append(f"  {count} rows flagged {name}")
@@ -202,7 +207,9 @@ def track_file(
     report.flag_counts = counts
     report.duration = t_last - t0
     report.seconds = _time.perf_counter() - start
-    report.restarts = list(tracker.restarts)
+    skipped = first.first_row  # rows before the readings begin (see iter_recording_csv)
+    report.restarts = [(row + skipped, why) for row, why in tracker.restarts]
+    report.skipped_rows = skipped
     if tracker.state is not None:
         L, x = tracker.layout, tracker.state.x
         names = tracker.limb.imu_names

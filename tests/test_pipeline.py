@@ -367,3 +367,27 @@ def test_a_genuine_2_hz_recording_is_not_taken_for_milliseconds(tmp_path, elbow)
     assert "whole-number steps): it looks like milliseconds" in time_unit_problem(still)
     still.time = 0.5 * np.arange(n)  # 2 Hz in seconds at rest: passes
     assert time_unit_problem(still) is None
+
+
+def test_rows_before_the_readings_begin_are_left_out(tmp_path, elbow, truth_and_csv):
+    """A logger that stamps rows before its sensors deliver: the tracking starts at the first
+    reading (it could not start from rows without one), and the summary says so."""
+    truth, rec, _ = truth_and_csv
+    late = rec.slice(0, len(rec))
+    late.gyro[:5] = np.nan
+    late.accel[:5] = np.nan
+    late.to_csv(tmp_path / "late.csv")
+    report = track_file(Tracker(elbow), tmp_path / "late.csv", tmp_path / "e.csv")
+    cols, angle = _angles(tmp_path / "e.csv")
+    assert report.skipped_rows == 5 and "5 rows before the first reading left out" in "\n".join(
+        report.lines()
+    )
+    assert np.allclose(cols["time"], rec.time[5:], atol=1e-6)
+    assert np.all(rmse_deg(angle, truth.theta[5:], skip=100) < 1.0)
+    late.gyro[:] = np.nan
+    late.accel[:] = np.nan
+    late.to_csv(tmp_path / "none.csv")
+    with pytest.raises(
+        RecordingError, match=r"none.csv has no readings: .* empty in all 2001 rows"
+    ):
+        track_file(Tracker(elbow), tmp_path / "none.csv", tmp_path / "e2.csv")
