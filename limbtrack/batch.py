@@ -337,6 +337,7 @@ def track_many(
     check_jobs(jobs)
     results: list[BatchResult | None] = [None] * len(jobs)
     report = progress is not False
+    done = 0
     bar = tqdm(
         total=len(jobs),
         unit=" recordings",
@@ -384,8 +385,9 @@ def track_many(
                         traceback=_traceback.format_exc(),
                     )
                 results[i] = result
+                done += 1  # bar.n stays 0 when the bar is disabled
                 if report:
-                    line = _job_line(result, bar.n + 1, len(jobs))
+                    line = _job_line(result, done, len(jobs))
                     if bar.disable:  # not a terminal: one line per finished job
                         sys.stderr.write(line + "\n")
                     elif not result.ok:  # failures stay on screen above the bar

@@ -427,8 +427,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     recording, out = Path(args.recording), Path(args.out)
     if not recording.is_file():
         raise LimbtrackError(f"recording {recording} does not exist")
-    prepare_output(out, [recording])  # before any computing: the input stays untouched
     settings, options = _settings(args), _input_options(args)
+    prepare_output(out, [recording])  # before any computing: the input stays untouched
     kwargs = _limb_arguments(args)
     limb = Limb(kwargs.pop("urdf"), **kwargs)
     initial = _parse_assignments(args.initial, "--initial") if args.initial else None
@@ -493,7 +493,13 @@ def _cmd_batch(args: argparse.Namespace) -> int:
             )
         else:
             failed += 1
-            print(f"limbtrack: error: {res.job.recording}: {res.error}", file=sys.stderr)
+            error = str(res.error)
+            named = (
+                error
+                if error.startswith(str(res.job.recording))
+                else f"{res.job.recording}: {error}"
+            )
+            print(f"limbtrack: error: {named}", file=sys.stderr)
     print(f"{len(results) - failed} of {len(results)} recordings tracked")
     return 1 if failed else 0
 

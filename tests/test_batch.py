@@ -105,6 +105,7 @@ def test_running_scheduler_address_and_missing_column(recordings, capfd):
     assert not (folder / "addr" / "b.csv").exists()
     err = capfd.readouterr().err  # not a terminal: one line per finished job
     assert "ok good_21.csv: 801 rows" in err
+    assert "[1/2] " in err and "[2/2] " in err  # counted even without a bar
     assert "FAILED good_23.csv: " in err and "missing column(s) fore_gyr_x" in err
 
 
