@@ -27,10 +27,9 @@ from array import array
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
-import pandas as pd
 
 from limbtrack.errors import (
     MissingColumns,
@@ -39,6 +38,9 @@ from limbtrack.errors import (
     RecordingError,
     TimeStampError,
 )
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 AXES = ("x", "y", "z")
 
@@ -246,6 +248,8 @@ class _DataLines:
 def _numbers(frame: pd.DataFrame) -> tuple[np.ndarray, int | None, int]:
     """The chunk as floats, and the first row and column (positions) of a cell that is not a
     number (None if every cell is a number or missing)."""
+    import pandas as pd
+
     table = np.empty(frame.shape)
     bad_row, bad_col = None, 0
     for c in range(frame.shape[1]):
@@ -320,6 +324,8 @@ def iter_recording_csv(
 def _read_chunks(
     f: TextIO, path: str, imu_names: list[str], chunk_rows: int, rate_hz: float | None
 ) -> Iterator[Recording]:
+    import pandas as pd  # here, not at the top: 0.25 s that every other command would pay
+
     header, header_line = _header(f, path)
     imu_cols = [c for n in imu_names for c in imu_columns(n)]
     missing = [c for c in imu_cols if c not in header]
