@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import rmse_deg
 
-from limbtrack.errors import TimeStampError
+from limbtrack.errors import OutputError, RecordingError
 from limbtrack.io import read_estimates_csv
 from limbtrack.measurement import SensorNoise
 from limbtrack.pipeline import InputOptions, track_file
@@ -156,18 +156,36 @@ def test_saturated_samples_are_flagged_and_left_out(tmp_path, elbow, truth_and_c
     assert err_ranged.max() < 1.0
 
 
-def test_bad_time_stamp_names_the_row_and_keeps_earlier_rows(tmp_path, elbow, truth_and_csv):
+@pytest.mark.parametrize(
+    ("spoil", "message"),
+    [
+        ("time", "time stamps must increase strictly; data row 1501 has time"),
+        ("cell", "data row 1501, column 3: 'oops' is not a number"),
+    ],
+)
+def test_a_bad_row_is_named_after_every_row_before_it_is_written(
+    tmp_path, elbow, truth_and_csv, spoil, message
+):
+    """The bad row sits in the middle of the second chunk: its first 500 rows are kept too."""
     _, rec, _ = truth_and_csv
     bad = rec.slice(0, len(rec))
-    bad.time[1500] = bad.time[1499]
-    bad.to_csv(tmp_path / "dup.csv")
-    with pytest.raises(TimeStampError, match="data row 1501 has time"):
-        track_file(Tracker(elbow), tmp_path / "dup.csv", tmp_path / "e.csv", chunk_rows=1000)
+    if spoil == "time":
+        bad.time[1500] = bad.time[1499]
+    bad.to_csv(tmp_path / "bad.csv")
+    if spoil == "cell":
+        lines = (tmp_path / "bad.csv").read_text().splitlines()
+        cells = lines[1501].split(",")
+        cells[2] = "oops"
+        lines[1501] = ",".join(cells)
+        (tmp_path / "bad.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(RecordingError, match=message):
+        track_file(Tracker(elbow), tmp_path / "bad.csv", tmp_path / "e.csv", chunk_rows=1000)
     cols, _ = _angles(tmp_path / "e.csv")
-    assert len(cols["time"]) == 1000  # the first chunk was written before the bad row was met
+    assert len(cols["time"]) == 1500  # every row before the bad one
+    assert np.allclose(cols["time"], rec.time[:1500], atol=1e-6)
     res = _run(
         "track",
-        tmp_path / "dup.csv",
+        tmp_path / "bad.csv",
         "--urdf",
         "elbow_forearm",
         "--imu",
@@ -175,7 +193,37 @@ def test_bad_time_stamp_names_the_row_and_keeps_earlier_rows(tmp_path, elbow, tr
         "--out",
         tmp_path / "e2.csv",
     )
-    assert res.returncode == 1 and "data row 1501" in res.stderr and "Traceback" not in res.stderr
+    assert res.returncode == 1 and message in res.stderr and "Traceback" not in res.stderr
+    assert "line 1502 of the file" in res.stderr
+    assert len(_angles(tmp_path / "e2.csv")[0]["time"]) == 1500  # one 20000-row chunk
+
+
+def test_progress_bar_on_request(tmp_path, elbow, truth_and_csv, capsys):
+    _, rec, path = truth_and_csv
+    track_file(Tracker(elbow), path, tmp_path / "e.csv", chunk_rows=500, progress=True)
+    err = capsys.readouterr().err
+    assert "100%" in err and f"{len(rec)}/{len(rec)}" in err
+    track_file(Tracker(elbow), path, tmp_path / "e.csv", chunk_rows=500)  # not a terminal
+    assert capsys.readouterr().err == ""
+
+
+def test_output_that_is_the_recording_by_identity_is_refused(tmp_path, elbow, truth_and_csv):
+    """A hard link or a symbolic link to the recording is the recording: never written."""
+    _, _, path = truth_and_csv
+    before = path.read_bytes()
+    (tmp_path / "hard.csv").hardlink_to(path)
+    (tmp_path / "soft.csv").symlink_to(path)
+    for out in (tmp_path / "hard.csv", tmp_path / "soft.csv", path):
+        with pytest.raises(OutputError, match=r"is the recording .*choose another file"):
+            track_file(Tracker(elbow), path, out)
+        res = _run(
+            "track", path, "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu", "--out", out
+        )
+        assert res.returncode == 1 and "Traceback" not in res.stderr
+        assert (
+            res.stderr.startswith("limbtrack: error: output ") and "is the recording" in res.stderr
+        )
+    assert path.read_bytes() == before
 
 
 def test_outlier_is_rejected_by_the_gate(tmp_path, elbow, truth_and_csv):
@@ -293,3 +341,52 @@ def test_time_in_milliseconds_is_refused_with_the_fix(tmp_path, truth_and_csv):
         tmp_path / "e.csv",
     )
     assert res.returncode == 1 and "looks like milliseconds, not seconds" in res.stderr
+
+
+def test_a_genuine_2_hz_recording_is_not_taken_for_milliseconds(tmp_path, elbow):
+    """The time unit is judged by the readings: at 2 Hz the gyros and the accelerometer agree
+    on how far gravity turned; the same readings with stamps in ms or us do not."""
+    from limbtrack.checks import check_units, time_unit_problem
+
+    truth = random_trajectory(elbow, 60.0, 2.0, seed=3)
+    rec = imu_readings(elbow, truth, SensorNoise(0.01, 0.05), seed=4)
+    assert np.median(np.diff(rec.time)) == pytest.approx(0.5)
+    check_units(rec)  # does not raise
+    for scale, unit in ((1e3, "microseconds"), (1e6, "microseconds")):
+        scaled = rec.slice(0, len(rec))
+        scaled.time = scaled.time * scale
+        assert f"looks like {unit}, not seconds" in time_unit_problem(scaled)
+    # 1 kHz in ms (steps of exactly 1) with the limb at rest: whole-number steps decide
+    n = 3000
+    rng = np.random.default_rng(0)
+    still = rec.slice(0, 1)
+    still.time = np.arange(n, dtype=float)
+    still.gyro = rng.normal(0, 0.003, (n, 1, 3))
+    still.accel = rec.accel[:1] + rng.normal(0, 0.05, (n, 1, 3))
+    assert "whole-number steps): it looks like milliseconds" in time_unit_problem(still)
+    still.time = 0.5 * np.arange(n)  # 2 Hz in seconds at rest: passes
+    assert time_unit_problem(still) is None
+
+
+def test_rows_before_the_readings_begin_are_left_out(tmp_path, elbow, truth_and_csv):
+    """A logger that stamps rows before its sensors deliver: the tracking starts at the first
+    reading (it could not start from rows without one), and the summary says so."""
+    truth, rec, _ = truth_and_csv
+    late = rec.slice(0, len(rec))
+    late.gyro[:5] = np.nan
+    late.accel[:5] = np.nan
+    late.to_csv(tmp_path / "late.csv")
+    report = track_file(Tracker(elbow), tmp_path / "late.csv", tmp_path / "e.csv")
+    cols, angle = _angles(tmp_path / "e.csv")
+    assert report.skipped_rows == 5 and "5 rows before the first reading left out" in "\n".join(
+        report.lines()
+    )
+    assert np.allclose(cols["time"], rec.time[5:], atol=1e-6)
+    assert np.all(rmse_deg(angle, truth.theta[5:], skip=100) < 1.0)
+    late.gyro[:] = np.nan
+    late.accel[:] = np.nan
+    late.to_csv(tmp_path / "none.csv")
+    with pytest.raises(
+        RecordingError, match=r"none.csv has no readings: .* empty in all 2001 rows"
+    ):
+        track_file(Tracker(elbow), tmp_path / "none.csv", tmp_path / "e2.csv")

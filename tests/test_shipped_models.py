@@ -272,8 +272,11 @@ def test_measured_segment_length_is_met_exactly() -> None:
     # the wrist IMU stays at the same fraction of the forearm
     ratio = distance(p, "elbow_flexion", "wrist_imu") / distance(p0, "elbow_flexion", "wrist_imu")
     assert ratio == pytest.approx(0.27 / L_FA, rel=1e-12)
+    # the thorax's length is the trunk IMU's offset from the shoulder centre
     assert segment_lengths(text) == pytest.approx(
-        {"upper_arm": L_UA, "forearm": 0.27, "hand": L_HAND}, abs=1e-15
+        {"thorax": float(np.linalg.norm([0.10, 0.12, 0.10])), "upper_arm": L_UA,
+         "forearm": 0.27, "hand": L_HAND},
+        abs=1e-15,
     )
 
 
@@ -314,7 +317,7 @@ def test_no_scaling_leaves_the_model_unchanged() -> None:
 
 
 # ------------------------------------------------------------------ scaling errors
-ARM_SEGMENTS = r"segments with a length to scale: forearm, hand, upper_arm"
+ARM_SEGMENTS = r"segments with a length to scale: forearm, hand, thorax, upper_arm"
 
 
 @pytest.mark.parametrize(
@@ -355,7 +358,7 @@ def test_segment_not_found_carries_the_choices() -> None:
     with pytest.raises(SegmentNotFound) as info:
         scale_urdf("leg", segments={"knee": 0.4})
     assert info.value.name == "knee"
-    assert info.value.available == ["foot", "shank", "thigh"]
+    assert info.value.available == ["foot", "pelvis", "shank", "thigh"]
 
 
 @pytest.mark.parametrize(
