@@ -506,13 +506,28 @@ def _observability_warnings(tracker: Tracker, initial: dict[str, float] | None) 
     out = []
     limb = tracker.limb
     heading_dims = sum(1 for d in report.absolute_unobservable if d.about_gravity)
-    missing = [j for j in limb.joint_names if j not in known]
-    if missing and tracker.gravity_rank + heading_dims < limb.nv:
+    missing = [j.name for j in limb.joints if j.name not in known and not j.is_rotation]
+    rotations = [j.name for j in limb.joints if j.is_rotation]
+    if (missing or rotations) and tracker.gravity_rank + heading_dims < limb.nv:
+        remedy = []
+        if missing:
+            remedy.append(
+                "give the starting angle of every 1-DoF joint (--initial "
+                + ",".join(f"{j}=RAD" for j in missing)
+                + ")"
+            )
+        if rotations:
+            remedy.append(
+                f"let the chain move: the turns of {', '.join(rotations)} about gravity, which "
+                "no still reading shows, follow from the gyros once it does (they start with "
+                "a wide uncertainty)"
+            )
         out.append(
             f"the starting pose is ambiguous: at rest the accelerometers fix only "
-            f"{tracker.gravity_rank} of the {limb.nv} joint angles, so several poses explain the "
-            "first readings and start-up may pick a wrong one. Give the starting pose of every "
-            "joint (--initial " + ",".join(f"{j}=RAD" for j in missing) + ")."
+            f"{tracker.gravity_rank} of the {limb.nv} degrees of freedom, so several poses "
+            "explain the first readings and start-up may pick a wrong one. Remedy: "
+            + "; or ".join(remedy)
+            + "."
         )
     for message in report.messages():
         heading = message.startswith("heading not observable")

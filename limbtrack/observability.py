@@ -176,8 +176,10 @@ class ObservabilityReport:
         for d in self.absolute_unobservable:
             names = d.joints or list(d.weights)
             listed = ", ".join(repr(n) for n in names)
-            initial_cli = ",".join(f"{n}=RAD" for n in names)
-            initial_api = "{" + ", ".join(f"{n!r}: RAD" for n in names) + "}"
+            # starting angles can be given for 1-DoF joints (their coordinate is the joint)
+            angles = [n for n in names if n in d.weights] or names
+            initial_cli = ",".join(f"{n}=RAD" for n in angles)
+            initial_api = "{" + ", ".join(f"{n!r}: RAD" for n in angles) + "}"
             give_pose = (
                 f"give a known starting pose (--initial {initial_cli} on the command line, "
                 f"initial_pose={initial_api} in the API) or start from a static calibration "
@@ -304,7 +306,11 @@ class _ImuKinematics:
         pin.updateFramePlacements(model, data)
         jac = np.stack(
             [
-                pin.getFrameJacobian(model, data, imu.frame_id, pin.LOCAL_WORLD_ALIGNED)
+                # (Pinocchio returns a flat (6,) array for a one-column Jacobian)
+                np.reshape(
+                    pin.getFrameJacobian(model, data, imu.frame_id, pin.LOCAL_WORLD_ALIGNED),
+                    (6, model.nv),
+                )
                 for imu in self.limb.imus
             ]
         )
@@ -400,6 +406,15 @@ def _heading_directions(
         delta[:nv][seen] = d0
         delta[nv : 2 * nv][seen] = (dv_p - dv_m) / (2 * eps)
         delta[2 * nv :][seen] = (da_p - da_m) / (2 * eps) + (dv_p - 2 * d0 + dv_m) / eps**2
+        # A rotation's rates are in its own axes: q exp(e d) has body rate v + e (d' + v x d)
+        # (and, differentiated once more, acceleration a + e (d'' + a x d + v x d')).
+        for joint in kin.limb.joints:
+            if joint.is_rotation:
+                r = slice(joint.idx_v, joint.idx_v + 3)
+                d_r, dv_r = delta[:nv][r].copy(), delta[nv : 2 * nv][r].copy()
+                vel, acc = dtheta[s][r], ddtheta[s][r]
+                delta[nv : 2 * nv][r] += np.cross(vel, d_r)
+                delta[2 * nv :][r] += np.cross(acc, d_r) + np.cross(vel, dv_r)
         change = np.linalg.norm(jac_h[s] @ delta)
         if change > tol * np.linalg.norm(jac_h[s], 2) * np.linalg.norm(delta):
             return None
@@ -511,6 +526,7 @@ def _directions(
         c, *_ = np.linalg.lstsq(a, target, rcond=None)
         if np.linalg.norm(a @ c - target) <= loose * np.linalg.norm(target):
             constant_heading = (common @ c / np.linalg.norm(common @ c))[:, None]
+    heading = None
     if constant_heading.shape[1]:
         out.append(UnobservableDirection(dict(zip(names, constant_heading[:, 0])), "heading"))
     else:
@@ -531,7 +547,13 @@ def _directions(
 
     # (c) a null space every H_s has beyond the fixed one, turning with the pose. Rank lost
     # at some states only (gimbal lock, an axis that happens to be vertical) is not reported.
-    extra = [_remove(_null_space(h_theta[s], tol), common) for s in range(len(theta))]
+    def known(s: int) -> np.ndarray:
+        """What is already reported at state s: the fixed null space and the heading."""
+        if heading is None:
+            return common
+        return _orth(np.column_stack([common, heading[s]]), tol=1e-3)
+
+    extra = [_remove(_null_space(h_theta[s], tol), known(s)) for s in range(len(theta))]
     persistent = min(basis.shape[1] for basis in extra)
     if persistent > 0:
         involvement = np.sqrt(np.mean([np.sum(b**2, axis=1) for b in extra], axis=0))

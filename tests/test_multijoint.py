@@ -125,7 +125,7 @@ def test_cli_warns_naming_the_joint_and_the_remedy(tmp_path):
     assert len(heading) == 1 and "shoulder_pan_joint" in heading[0] and "--initial" in heading[0]
     # two IMUs at rest fix 3 of the 6 angles: the start itself is ambiguous
     ambiguous = [w for w in warning if "starting pose is ambiguous" in w]
-    assert len(ambiguous) == 1 and "fix only 3 of the 6 joint angles" in ambiguous[0]
+    assert len(ambiguous) == 1 and "fix only 3 of the 6 degrees of freedom" in ambiguous[0]
     # With the starting pose given, the heading is known: no warning.
     initial = ",".join(f"{n}={v}" for n, v in zip(limb.joint_names, truth.theta[0]))
     res = _cli(
