@@ -15,18 +15,26 @@ with h the generated observation model (:class:`~limbtrack.measurement.Measureme
 plus the gyro biases) and E over motions (Monte-Carlo: the mean over simulated trajectories
 of the same motion statistics, or one given trajectory).
 
-**Which form.** limbtrack propagates the covariance-form bound ``P_k = J_k^{-1}``:
+**Which form.** limbtrack propagates the covariance-form bound ``P_k = J_k^{-1}``, with
+the information of a sample written ``Jbar_k = L_k^T L_k`` (L_k = R^{-1/2} H_k, the
+whitened Jacobian):
 
-    P-_{k+1} = F P_k F^T + Q,      P_{k+1} = (I + P-_{k+1} Jbar_{k+1})^{-1} P-_{k+1},
+    P- = F P F^T + Q,    S = I + L P- L^T,    P = P- - P- L^T S^{-1} L P-,
 
-the Riccati recursion of a Kalman filter with the information Jbar. The update never
+the Riccati recursion of a Kalman filter, equal to ``(P-^{-1} + Jbar)^{-1}``. It never
 inverts P- or Jbar, and both may be singular or nearly so: Jbar is singular along every
-direction the sensors cannot see (a joint no IMU moves, a heading about gravity, a gyro
-bias about the vertical), and P- is nearly singular along well-known directions (a known
-start). ``I + P- Jbar`` is the identity plus a product of two positive semi-definite
-matrices, whose eigenvalues are real and >= 0, so it is never singular and the bound along
-an unobservable direction simply keeps growing with Q, which is what it must show. (The
-information form needs ``J^{-1}`` of a singular J; a tiny prior would hide the growth.)
+direction the sensors cannot see (a joint no IMU moves, a heading about gravity, the gyro
+bias about the vertical), P- nearly so along well-known ones (a known start). S is
+symmetric with eigenvalues >= 1, so the update is well conditioned whatever Jbar is, and
+the bound along an unobservable direction keeps the growth Q gives it, which is what it
+must show. (The information form needs ``J_k^{-1}`` of a singular J; a tiny prior to
+make it invertible would hide the growth.)
+
+**Several motions.** Tichavský's expectation averages the information over motions. Where
+the unobservable direction depends on the pose (the heading of a hip or shoulder triple),
+that average fills in every pose's null space with the others' information and claims an
+accuracy no filter reaches; :func:`joint_angle_bound` therefore averages the bounds of the
+motions by default (``average="bound"``; ``"information"`` gives the textbook form).
 
 **What it bounds.** The expectation is taken over the given motions, with the start prior
 and the process model the tracker assumes. The bound is exact for the tracker's model; a
@@ -113,7 +121,9 @@ def imu_jacobians(
     out = np.zeros((len(limb.imus), 6, 3 * nv))
     for k, imu in enumerate(limb.imus):
         fid = imu.frame_id
-        dv_dq, da_dq, da_dv, da_da = pin.getFrameAccelerationDerivatives(model, data, fid, pin.LOCAL)
+        dv_dq, da_dq, da_dv, da_da = pin.getFrameAccelerationDerivatives(
+            model, data, fid, pin.LOCAL
+        )
         J = da_da  # d a / d ddtheta is the frame Jacobian (LOCAL)
         vel = pin.getFrameVelocity(model, data, fid, pin.LOCAL)
         w_x, v_x = _skew(vel.angular), _skew(vel.linear)
@@ -291,7 +301,9 @@ def transitions(
     (n, n) each."""
     dt = _steps(time)
     if len(dt) == 0 or np.ptp(dt) <= 1e-9 * dt.mean():
-        return _process_matrices(nv, n_imu, process, float(dt.mean() if len(dt) else 0.01), gyro_bias)
+        return _process_matrices(
+            nv, n_imu, process, float(dt.mean() if len(dt) else 0.01), gyro_bias
+        )
     cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
     Fs, Qs = [], []
     for step in dt:

@@ -2,7 +2,8 @@
 
 Commands: ``demo`` (the paper's experiment), ``track`` (a recording CSV -> joint angles),
 ``batch`` (many recordings on a Dask cluster),
-``convert`` (vendor exports -> a recording CSV), ``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
+``convert`` (vendor exports -> a recording CSV), ``plan`` (where to put the IMUs: the
+bound per joint for candidate sets), ``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
 (the URDFs limbtrack can find by name). A user's mistake ends in one line on stderr,
 ``limbtrack: error: ...``, and exit status 1 (2 for malformed arguments); no traceback.
 """
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
     from limbtrack.tracker import FilterSettings, Tracker
 
 # Options whose values may start with "-" (negative numbers): "--gravity -9.81,0,0" works.
-_VALUE_OPTIONS = ("--gravity", "--initial", "--reference")
+_VALUE_OPTIONS = ("--gravity", "--initial", "--reference", "--ranges")
 
 
 class UsageError(LimbtrackError):
@@ -306,6 +307,17 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     inspect.add_argument("urdf", metavar="URDF", help="URDF file or model name")
 
+    plan = sub.add_parser(
+        "plan",
+        help="where to put the IMUs: the bound on every joint for candidate sets",
+        description="Rank sets of candidate IMU sites by the posterior Cramer-Rao bound on each "
+        "joint angle (limbtrack.bound: the best any estimator can do with the tracker's process "
+        "model and sensor noise), steady-state RMS over a motion; name the joints each set "
+        "leaves weak. Without --budget every subset is evaluated (up to 64); --budget N picks N "
+        "sites (exhaustive up to 64 subsets, else greedy).",
+    )
+    _add_plan_options(plan)
+
     sub.add_parser(
         "models",
         help="URDF model names limbtrack finds by itself",
@@ -534,6 +546,185 @@ def _cmd_models(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_plan_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--urdf", required=True, metavar="LIMB.urdf", help="URDF file or model name")
+    p.add_argument(
+        "--candidate",
+        action="append",
+        default=[],
+        metavar="NAME=FRAME",
+        help="a candidate IMU site: NAME=FRAME or NAME=PARENT_LINK@x,y,z[,roll,pitch,yaw]; repeat",
+    )
+    p.add_argument(
+        "--joints", metavar="J1,J2,...", help="joints (default: all between root and candidates)"
+    )
+    p.add_argument(
+        "--reference", metavar="J=RAD,...", help="angles of untracked joints (default 0)"
+    )
+    p.add_argument(
+        "--gravity", default="0,0,-9.81", metavar="GX,GY,GZ", help="[m/s^2] in the root frame"
+    )
+    p.add_argument(
+        "--gyro-noise", type=_positive, metavar="RAD_S", help="gyro noise std (default 0.03)"
+    )
+    p.add_argument(
+        "--accel-noise",
+        type=_positive,
+        metavar="M_S2",
+        help="accelerometer noise std (default 0.3)",
+    )
+    p.add_argument(
+        "--motion",
+        metavar="ESTIMATES.csv",
+        help="evaluate along recorded estimates (time + joint columns [rad])",
+    )
+    p.add_argument(
+        "--truth",
+        metavar="TRUTH.csv",
+        help="true angles (same form): the bound along them, the filter's error in the figure",
+    )
+    p.add_argument(
+        "--duration",
+        type=_positive,
+        default=20.0,
+        metavar="S",
+        help="synthetic motion length (default 20)",
+    )
+    p.add_argument(
+        "--rate", type=_positive, default=100.0, metavar="HZ", help="sample rate (default 100)"
+    )
+    p.add_argument(
+        "--ranges",
+        metavar="J=LO:HI,...",
+        help="synthetic motion range per joint [rad] (default: the joint limits)",
+    )
+    p.add_argument(
+        "--bandwidth",
+        type=_positive,
+        metavar="HZ",
+        help="highest frequency of the synthetic motion (default 0.8)",
+    )
+    p.add_argument(
+        "--motions", type=int, default=4, metavar="M", help="synthetic motions averaged (default 4)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic motions (default 0)")
+    p.add_argument("--budget", type=int, metavar="N", help="choose N sites among the candidates")
+    p.add_argument(
+        "--weak-deg",
+        type=_positive,
+        default=2.0,
+        metavar="DEG",
+        help="a joint is weak above this bound (default 2)",
+    )
+    p.add_argument(
+        "--known-start",
+        action="store_true",
+        help="the starting pose will be given (track --initial); default: start-up from the readings",
+    )
+    p.add_argument(
+        "--no-gyro-bias", action="store_true", help="the tracker will not estimate gyro biases"
+    )
+    p.add_argument(
+        "--figure",
+        metavar="FILE.png",
+        help="the bound per joint over time (and the filter's error with --truth)",
+    )
+
+
+def _parse_ranges(text: str) -> dict[str, tuple[float, float]]:
+    """``J1=-0.5:1.2,J2=0:2`` -> {"J1": (-0.5, 1.2), "J2": (0.0, 2.0)} [rad]."""
+    out: dict[str, tuple[float, float]] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, _, span = item.partition("=")
+        lo, sep, hi = span.partition(":")
+        try:
+            values = (float(lo), float(hi))
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise UsageError(f"--ranges must look like JOINT=LO:HI,... [rad]; got {item!r}")
+        out[name.strip()] = values
+    return out
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    import time
+
+    from limbtrack.limb import ImuSite, Limb
+    from limbtrack.measurement import SensorNoise
+    from limbtrack.plan import MotionSpec, filter_error, plan_placement, plot_plan
+    from limbtrack.process import ProcessModel
+
+    t0 = time.perf_counter()
+    if not args.candidate:
+        raise UsageError("no candidate IMU sites: give --candidate NAME=FRAME (repeatable)")
+    candidates: dict = {}
+    for spec in args.candidate:
+        name, sep, where = spec.partition("=")
+        if not sep or not name.strip() or not where.strip():
+            raise UsageError(
+                f"--candidate must be NAME=FRAME or NAME=PARENT@x,y,z[,r,p,y], got {spec!r}"
+            )
+        if name.strip() in candidates:
+            raise UsageError(f"--candidate {name.strip()!r} given twice")
+        candidates[name.strip()] = ImuSite.parse(where)
+    if args.budget is not None and not 1 <= args.budget <= len(candidates):
+        raise UsageError(
+            f"--budget {args.budget} must be between 1 and the {len(candidates)} candidates"
+        )
+    if args.motions < 1:
+        raise UsageError(f"--motions must be at least 1, got {args.motions}")
+    limb_args: dict = {
+        "urdf": args.urdf,
+        "joints": [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None,
+        "reference_pose": _parse_assignments(args.reference, "--reference")
+        if args.reference
+        else None,
+        "gravity": _parse_floats(args.gravity, 3, "--gravity"),
+    }
+    limb = Limb(imus=candidates, **limb_args)
+    limb_args["joints"] = limb.joint_names
+    defaults = SensorNoise()
+    noise = SensorNoise(args.gyro_noise or defaults.gyro, args.accel_noise or defaults.accel)
+    spec = MotionSpec(
+        motion=Path(args.motion) if args.motion else None,
+        truth=Path(args.truth) if args.truth else None,
+        duration=args.duration,
+        rate_hz=args.rate,
+        n_motions=args.motions,
+        seed=args.seed,
+        ranges=_parse_ranges(args.ranges) if args.ranges else None,
+        bandwidth=args.bandwidth,
+    )
+    motions = spec.motions(limb)
+    result = plan_placement(
+        limb,
+        motions,
+        noise,
+        ProcessModel(),
+        budget=args.budget,
+        weak_deg=args.weak_deg,
+        known_start=args.known_start,
+        gyro_bias=not args.no_gyro_bias,
+    )
+    print(
+        f"{limb.robot_name}: {limb.nv} joints, {len(candidates)} candidate sites; "
+        f"gyro {noise.gyro:g} rad/s, accel {noise.accel:g} m/s^2; "
+        f"{'known' if args.known_start else 'unknown'} start; "
+        + (
+            f"motion {args.truth or args.motion}"
+            if (args.truth or args.motion)
+            else f"{len(motions)} synthetic motions x {args.duration:g} s"
+        )
+    )
+    print("\n".join(result.lines()))
+    if args.figure:
+        error = filter_error(result, limb_args, candidates, spec, noise, args.known_start)
+        print(f"figure: {plot_plan(result, args.figure, error)}")
+    print(f"wall time {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 COMMANDS = {
     "demo": _cmd_demo,
     "track": _cmd_track,
@@ -541,6 +732,7 @@ COMMANDS = {
     "convert": _cmd_convert,
     "inspect": _cmd_inspect,
     "models": _cmd_models,
+    "plan": _cmd_plan,
 }
 
 

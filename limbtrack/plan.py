@@ -1,0 +1,613 @@
+"""Where to put the sensors: the bound (:mod:`limbtrack.bound`) for candidate IMU sets.
+
+Every candidate IMU site is put on one limb, so that all sets share the same tracked
+joints; each site's whitened measurement Jacobians are computed once along the motion, and
+a set's bound is the covariance recursion over the rows of its sites (and their gyro
+biases). A set is ranked by how many joints it leaves weak (bound above ``weak_deg``),
+then by the RMS over joints of the per-joint bound (each capped at 180 deg), then by its
+size. Without a budget every subset is evaluated when there are at most 64; with a budget
+of N sites the subsets of N are searched exhaustively when there are at most 64 of them,
+else greedily (one site at a time, the one that lowers the score most).
+
+Also here: the motions to evaluate on (synthetic with per-joint ranges and a bandwidth, a
+recorded estimates or truth CSV, or drawn from the tracker's own process model), and the
+tracker run against the bound (:func:`filter_against_bound`).
+"""
+
+from __future__ import annotations
+
+import inspect
+import itertools
+import math
+import time
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import cast
+
+import numpy as np
+
+from limbtrack.bound import (
+    Bound,
+    assemble_factors,
+    covariance_bound,
+    joint_angle_bound,
+    known_mask,
+    start_covariance,
+    transitions,
+    whitened_jacobians,
+)
+from limbtrack.errors import LimbtrackError
+from limbtrack.limb import ImuSite, Limb
+from limbtrack.measurement import SensorNoise
+from limbtrack.process import ProcessModel
+from limbtrack.simulate import Trajectory, imu_readings, random_trajectory
+
+#: Largest number of subsets searched exhaustively.
+MAX_EXHAUSTIVE = 64
+#: Per-joint bound above which the score stops counting [deg] (the joint is lost anyway).
+SCORE_CAP_DEG = 180.0
+
+
+# ---------------------------------------------------------------------- motions
+@dataclass(frozen=True)
+class _UnitRange:
+    """Stand-in for a Limb in :func:`random_trajectory`: every joint within (-1, 1), so the
+    generated angle is the normalised motion s(t) itself (half-range 1 about 0)."""
+
+    joint_names: list[str]
+
+    @property
+    def nv(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def lower(self) -> np.ndarray:
+        return -np.ones(self.nv)
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.ones(self.nv)
+
+
+def synthetic_motions(
+    limb: Limb,
+    duration: float,
+    rate_hz: float = 100.0,
+    n_motions: int = 4,
+    seed: int = 0,
+    ranges: Mapping[str, tuple[float, float]] | None = None,
+    bandwidth: float | None = None,
+) -> list[Trajectory]:
+    """Smooth random motions (:func:`~limbtrack.simulate.random_trajectory`) of every joint.
+
+    Args:
+        limb: the limb.
+        duration: length of each motion [s].
+        rate_hz: sampling rate [Hz].
+        n_motions: how many (seeds ``seed``, ``seed + 1``, ...).
+        seed: first seed.
+        ranges: joint -> (low, high) [rad] the joint moves within (default: its limits, as
+            the simulator's default).
+        bandwidth: highest frequency of the motion [Hz] (default: the simulator's 0.8 Hz).
+
+    Returns:
+        ``n_motions`` trajectories with the same time stamps.
+    """
+    ranges = dict(ranges or {})
+    for name, (lo, hi) in ranges.items():
+        if name not in limb.joint_names:
+            from limbtrack.errors import JointNotFound
+
+            raise JointNotFound(name, limb.joint_names)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise LimbtrackError(
+                f"range of {name!r} must be LO:HI with LO < HI [rad], got {lo}:{hi}"
+            )
+    if not (duration > 0 and rate_hz > 0 and n_motions >= 1):
+        raise LimbtrackError("duration, rate and the number of motions must be positive")
+    # the simulator's own default bandwidth unless one is given
+    default = inspect.signature(random_trajectory).parameters["max_frequency"].default
+    max_frequency = float(default if bandwidth is None else bandwidth)
+    if not max_frequency > 0:
+        raise LimbtrackError(f"the bandwidth must be positive [Hz], got {bandwidth}")
+    unit = cast(Limb, _UnitRange(list(limb.joint_names)))
+    out = []
+    for i in range(n_motions):
+        tr = random_trajectory(limb, duration, rate_hz, seed=seed + i, max_frequency=max_frequency)
+        if ranges:
+            # Same seed, same draws per joint: the normalised motion s(t) in (-1, 1).
+            s = random_trajectory(
+                unit,
+                duration,
+                rate_hz,
+                seed=seed + i,
+                max_frequency=max_frequency,
+                range_fraction=1.0,
+                max_amplitude=1.0,
+            )
+            for j, name in enumerate(limb.joint_names):
+                if name in ranges:
+                    lo, hi = ranges[name]
+                    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+                    tr.theta[:, j] = mid + half * s.theta[:, j]
+                    tr.dtheta[:, j] = half * s.dtheta[:, j]
+                    tr.ddtheta[:, j] = half * s.ddtheta[:, j]
+        out.append(tr)
+    return out
+
+
+def model_motions(
+    limb: Limb,
+    duration: float,
+    rate_hz: float,
+    process: ProcessModel,
+    n_motions: int = 4,
+    seed: int = 0,
+    start_rate_std: float = 0.5,
+) -> list[Trajectory]:
+    """Motions drawn from the tracker's own process model: ``x' = F x + w, w ~ N(0, Q)``.
+
+    The joint acceleration is the Gauss-Markov process of :mod:`limbtrack.process`, started
+    at its stationary std; angles start at the reference pose (0), rates from
+    N(0, start_rate_std^2). Along these motions the bound is a lower bound of the tracker's
+    mean square error without any model mismatch. The angles leave the joint limits (a
+    random walk of the rate); track them with ``joint_limits=False``.
+    """
+    from limbtrack.bound import _process_matrices
+
+    nv, dt = limb.nv, 1.0 / rate_hz
+    n = int(round(duration * rate_hz)) + 1
+    F, Q = _process_matrices(nv, 0, process, dt, False)
+    C = np.linalg.cholesky(Q + 1e-300 * np.eye(3 * nv))
+    t = np.arange(n) * dt
+    out = []
+    for i in range(n_motions):
+        rng = np.random.default_rng(seed + i)
+        x = np.zeros((n, 3 * nv))
+        x[0, nv : 2 * nv] = rng.normal(0.0, start_rate_std, nv)
+        x[0, 2 * nv :] = rng.normal(0.0, process.accel_std, nv)
+        w = rng.standard_normal((n, 3 * nv)) @ C.T
+        for k in range(1, n):
+            x[k] = F @ x[k - 1] + w[k]
+        out.append(
+            Trajectory(
+                t.copy(), list(limb.joint_names), x[:, :nv], x[:, nv : 2 * nv], x[:, 2 * nv :]
+            )
+        )
+    return out
+
+
+def motion_from_csv(path: str | Path, limb: Limb) -> Trajectory:
+    """A motion from an estimates or truth CSV: ``time`` [s] and one column per joint [rad].
+
+    Rates and accelerations are the numerical derivatives (``numpy.gradient`` over the
+    actual time stamps) of the angles.
+    """
+    from limbtrack.io import read_estimates_csv
+
+    path = Path(path)
+    if not path.is_file():
+        raise LimbtrackError(f"motion file {path} does not exist")
+    try:
+        cols = read_estimates_csv(path)
+    except ValueError as e:
+        raise LimbtrackError(f"{path}: not a table of numbers ({e})") from None
+    missing = [n for n in ["time", *limb.joint_names] if n not in cols]
+    if missing:
+        from limbtrack.errors import MissingColumns
+
+        raise MissingColumns(str(path), missing, list(cols))
+    t = cols["time"]
+    if len(t) < 3 or not np.all(np.diff(t) > 0):
+        raise LimbtrackError(f"{path}: needs at least 3 rows with strictly increasing time")
+    theta = np.column_stack([cols[n] for n in limb.joint_names])
+    dtheta = np.gradient(theta, t, axis=0)
+    ddtheta = np.gradient(dtheta, t, axis=0)
+    return Trajectory(t, list(limb.joint_names), theta, dtheta, ddtheta)
+
+
+# ---------------------------------------------------------------------- the search
+@dataclass(frozen=True)
+class SetBound:
+    """The bound of one IMU set.
+
+    Attributes:
+        imus: the set's IMU names.
+        rms_deg: steady-state bound per joint (RMS after the start) [deg], shape (nv,).
+        weak: joints whose bound is above the weak threshold.
+        score: RMS over joints of ``rms_deg`` (each capped at 180 deg) [deg].
+        angle_std_deg: the bound per sample [deg], shape (N, nv).
+    """
+
+    imus: tuple[str, ...]
+    rms_deg: np.ndarray
+    weak: tuple[str, ...]
+    score: float
+    angle_std_deg: np.ndarray = field(repr=False)
+
+    @property
+    def key(self) -> tuple[int, float, int]:
+        return (len(self.weak), self.score, len(self.imus))
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Candidate IMU sets ranked best first, and how they were searched."""
+
+    joint_names: list[str]
+    time: np.ndarray
+    sets: list[SetBound]
+    method: str
+    weak_deg: float
+    seconds: float
+
+    def lines(self, columns: int = 8) -> list[str]:
+        """The table ``limbtrack plan`` prints: the ranked sets, then the bound per joint
+        [deg] of the best ``columns`` sets."""
+        out = [
+            f"search: {self.method}",
+            f"IMU sets, best first (weak: bound above {self.weak_deg:g} deg):",
+        ]
+        for rank, s in enumerate(self.sets, 1):
+            weak = ", ".join(s.weak) if s.weak else "none"
+            out.append(
+                f"  #{rank:<3} {' + '.join(s.imus):<40} score {_fmt(s.score):>7}   weak: {weak}"
+            )
+        shown = self.sets[:columns]
+        width = max(len(n) for n in [*self.joint_names, "score (RMS)"])
+        out.append("bound per joint [deg] (steady-state RMS over the motion):")
+        out.append(
+            f"  {'joint':<{width}}"
+            + "".join(f"{'#' + str(r):>8}" for r in range(1, len(shown) + 1))
+        )
+        for j, name in enumerate(self.joint_names):
+            out.append(f"  {name:<{width}}" + "".join(f"{_fmt(s.rms_deg[j]):>8}" for s in shown))
+        out.append(f"  {'score (RMS)':<{width}}" + "".join(f"{_fmt(s.score):>8}" for s in shown))
+        return out
+
+
+def _fmt(value: float) -> str:
+    return f">{SCORE_CAP_DEG:.0f}" if value > SCORE_CAP_DEG else f"{value:.3f}"
+
+
+class _Evaluator:
+    """The bound of any subset of a limb's IMUs along fixed motions (Jacobians computed once)."""
+
+    def __init__(
+        self,
+        limb: Limb,
+        motions: Sequence[Trajectory],
+        noise: SensorNoise,
+        process: ProcessModel,
+        gyro_bias: bool,
+        known_start: bool | Collection[str] | None,
+        weak_deg: float,
+        skip_s: float,
+    ) -> None:
+        self.limb, self.process, self.gyro_bias = limb, process, gyro_bias
+        self.white = np.stack([whitened_jacobians(limb, m, noise, gyro_bias) for m in motions])
+        self.time = motions[0].time
+        self.known = known_mask(limb, known_start)
+        self.weak_deg, self.skip_s = weak_deg, skip_s
+        self._cache: dict[tuple[int, ...], SetBound] = {}
+
+    def __call__(self, imus: tuple[int, ...]) -> SetBound:
+        imus = tuple(sorted(imus))
+        if imus not in self._cache:
+            limb, nv = self.limb, self.limb.nv
+            factors = assemble_factors(self.white, imus, nv)
+            F, Q = transitions(self.time, nv, len(imus), self.process, self.gyro_bias)
+            P0 = start_covariance(nv, len(imus), self.process, self.gyro_bias, self.known)
+            variances, _ = covariance_bound(P0, factors, F, Q)
+            bound = Bound(
+                self.time,
+                list(limb.joint_names),
+                [limb.imu_names[i] for i in imus],
+                variances.mean(axis=0),
+            )
+            rms = bound.rms_deg(self.skip_s)
+            weak = tuple(n for n, v in zip(limb.joint_names, rms) if v > self.weak_deg)
+            score = float(np.sqrt(np.mean(np.minimum(rms, SCORE_CAP_DEG) ** 2)))
+            self._cache[imus] = SetBound(
+                tuple(bound.imu_names), rms, weak, score, bound.angle_std_deg
+            )
+        return self._cache[imus]
+
+
+def plan_placement(
+    limb: Limb,
+    motions: Trajectory | Sequence[Trajectory],
+    noise: SensorNoise | None = None,
+    process: ProcessModel | None = None,
+    budget: int | None = None,
+    weak_deg: float = 2.0,
+    known_start: bool | Collection[str] | None = None,
+    gyro_bias: bool = True,
+    skip_s: float = 1.0,
+) -> PlanResult:
+    """Rank sets of the limb's IMUs (the candidates) by the bound they give.
+
+    Args:
+        limb: the limb with every candidate IMU.
+        motions: the motion(s) to evaluate on (several: the bounds are averaged).
+        noise, process: sensor noise and process model (defaults: the tracker's).
+        budget: number of sites to choose (None: sets of every size).
+        weak_deg: a joint whose bound is above this is weak [deg].
+        known_start: starting angles given to the tracker (see
+            :func:`~limbtrack.bound.joint_angle_bound`).
+        gyro_bias: the tracker estimates gyro biases (its default).
+        skip_s: the start left out of the steady-state RMS [s].
+
+    Returns:
+        A :class:`PlanResult`, best set first.
+    """
+    t0 = time.perf_counter()
+    motions = [motions] if isinstance(motions, Trajectory) else list(motions)
+    n = len(limb.imus)
+    if budget is not None and not 1 <= budget <= n:
+        raise LimbtrackError(
+            f"--budget {budget} must be between 1 and the number of candidates ({n}: "
+            f"{', '.join(limb.imu_names)})"
+        )
+    if not weak_deg > 0:
+        raise LimbtrackError(f"the weak threshold must be positive [deg], got {weak_deg}")
+    evaluate = _Evaluator(
+        limb,
+        motions,
+        noise or SensorNoise(),
+        process or ProcessModel(),
+        gyro_bias,
+        known_start,
+        weak_deg,
+        skip_s,
+    )
+    everything = tuple(range(n))
+    if budget is None:
+        if 2**n - 1 <= MAX_EXHAUSTIVE:
+            subsets = [c for k in range(1, n + 1) for c in itertools.combinations(everything, k)]
+            method = f"exhaustive: all {len(subsets)} subsets of the {n} candidates"
+        else:
+            subsets = [everything] + [tuple(i for i in everything if i != j) for j in everything]
+            method = (
+                f"the full set and each set without one site ({2**n - 1} subsets are more than "
+                f"{MAX_EXHAUSTIVE}; give --budget for a search)"
+            )
+        sets = [evaluate(s) for s in subsets]
+    elif math.comb(n, budget) <= MAX_EXHAUSTIVE:
+        sets = [evaluate(c) for c in itertools.combinations(everything, budget)]
+        method = f"exhaustive: all {len(sets)} sets of {budget} of the {n} candidates"
+    else:
+        chosen: tuple[int, ...] = ()
+        sets = []
+        for _ in range(budget):
+            best = min(
+                (evaluate(chosen + (i,)) for i in everything if i not in chosen),
+                key=lambda s: s.key,
+            )
+            chosen = tuple(limb.imu_names.index(name) for name in best.imus)
+            sets.append(best)
+        method = (
+            f"greedy: {math.comb(n, budget)} sets of {budget} are more than {MAX_EXHAUSTIVE}; "
+            "one site added at a time (the best set of each size is listed)"
+        )
+    sets.sort(key=lambda s: s.key)
+    return PlanResult(
+        list(limb.joint_names), motions[0].time, sets, method, weak_deg, time.perf_counter() - t0
+    )
+
+
+# ---------------------------------------------------------------------- filter vs bound
+@dataclass(frozen=True)
+class FilterComparison:
+    """The tracker's error against the bound, per joint, over Monte-Carlo motions.
+
+    Attributes:
+        joint_names: joints.
+        rmse_deg: the tracker's RMSE over the motions after the start [deg], shape (nv,).
+        rmse_se_deg: its Monte-Carlo standard error (spread across motions) [deg], (nv,).
+        bound_deg: the bound over the same samples [deg], shape (nv,).
+        restarts: filter restarts summed over the motions.
+        restarted: per motion, did the filter restart (diverge) on it, shape (M,).
+        error_rad: the tracker's error per motion [rad], shape (M, N, nv).
+        bound: the :class:`~limbtrack.bound.Bound`.
+    """
+
+    joint_names: list[str]
+    rmse_deg: np.ndarray
+    rmse_se_deg: np.ndarray
+    bound_deg: np.ndarray
+    restarts: int
+    error_rad: np.ndarray = field(repr=False)
+    bound: Bound = field(repr=False)
+    restarted: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, bool))
+
+    @property
+    def ratio(self) -> np.ndarray:
+        """RMSE / bound per joint."""
+        return self.rmse_deg / self.bound_deg
+
+
+def filter_against_bound(
+    limb: Limb,
+    motions: Sequence[Trajectory],
+    noise: SensorNoise,
+    process: ProcessModel | None = None,
+    known_start: bool = False,
+    seed: int = 0,
+    skip_s: float = 1.0,
+    joint_limits: bool = True,
+    exclude_restarted: bool = False,
+) -> FilterComparison:
+    """Track simulated readings of each motion and compare the RMSE with the bound.
+
+    The readings are drawn as the bound assumes: white noise ``noise``, a constant gyro
+    bias per IMU axis from the tracker's prior N(0, gyro_bias_std^2), and, with a known
+    start, a starting pose given with the tracker's assumed error N(0, KNOWN_ANGLE_STD^2).
+    ``exclude_restarted`` leaves the motions on which the filter restarted (diverged) out
+    of the RMSE and the bound (unless it restarted on all).
+    """
+    from limbtrack.startup import KNOWN_ANGLE_STD
+    from limbtrack.tracker import FilterSettings, Tracker
+
+    process = process or ProcessModel()
+    settings = FilterSettings(noise=noise, process=process, joint_limits=joint_limits)
+    errors, restarted = [], []
+    for i, motion in enumerate(motions):
+        rng = np.random.default_rng(seed + 1000 * i + 17)
+        bias = rng.normal(0.0, process.gyro_bias_std, (len(limb.imus), 3))
+        rec = imu_readings(limb, motion, noise, seed=seed + 1000 * i + 18, gyro_bias=bias)
+        initial = None
+        if known_start:
+            given = motion.theta[0] + rng.normal(0.0, KNOWN_ANGLE_STD, limb.nv)
+            initial = dict(zip(limb.joint_names, given))
+        tracker = Tracker(limb, settings, initial_pose=initial)
+        est = tracker.track(rec)
+        restarted.append(len(tracker.restarts))
+        errors.append(est.angle - motion.theta)
+    error, restarted_mask = np.array(errors), np.array(restarted) > 0
+    ok = (
+        ~restarted_mask
+        if (exclude_restarted and not restarted_mask.all())
+        else np.ones(len(motions), bool)
+    )
+    kept = [m for m, use in zip(motions, ok) if use]
+    bound = joint_angle_bound(limb, kept, noise, process, known_start=known_start)
+    keep = motions[0].time >= motions[0].time[0] + skip_s
+    mse = (error[ok][:, keep] ** 2).mean(axis=1)  # (M, nv)
+    rmse = np.sqrt(mse.mean(axis=0))
+    se_mse = mse.std(axis=0, ddof=1) / math.sqrt(len(mse)) if len(mse) > 1 else 0 * rmse
+    return FilterComparison(
+        list(limb.joint_names),
+        np.degrees(rmse),
+        np.degrees(se_mse / (2 * rmse)),
+        bound.rms_deg(skip_s),
+        int(sum(restarted)),
+        error,
+        bound,
+        restarted_mask,
+    )
+
+
+# ---------------------------------------------------------------------- figure
+def plot_plan(
+    result: PlanResult,
+    path: str | Path,
+    error_rad: np.ndarray | None = None,
+    n_sets: int = 3,
+    title: str = "",
+) -> Path:
+    """The bound per joint over time for the best sets, the filter's |error| beside it.
+
+    Args:
+        result: from :func:`plan_placement`.
+        path: the PNG to write.
+        error_rad: the filter's error [rad], shape (N, nv), or None.
+        n_sets: how many of the best sets to draw.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    nv = len(result.joint_names)
+    fig, axes = plt.subplots(nv, 1, figsize=(10, 2.0 * nv + 0.8), sharex=True, squeeze=False)
+    for j, ax in enumerate(axes[:, 0]):
+        if error_rad is not None:
+            ax.plot(
+                result.time,
+                np.degrees(np.abs(error_rad[:, j])),
+                color="0.6",
+                lw=0.6,
+                label="|filter error|",
+            )
+        for s in result.sets[:n_sets]:
+            ax.plot(
+                result.time, s.angle_std_deg[:, j], lw=1.2, label="bound: " + " + ".join(s.imus)
+            )
+        ax.axhline(result.weak_deg, color="tab:red", ls=":", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_ylabel(f"{result.joint_names[j]}\n[deg]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=7)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(title or "posterior Cramér–Rao bound per joint (1-sigma)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------- command line
+@dataclass(frozen=True)
+class MotionSpec:
+    """The motion ``limbtrack plan`` evaluates on.
+
+    Attributes:
+        motion: an estimates CSV (``time``, one column per joint [rad]), or None.
+        truth: a truth CSV of the same form, or None; the bound is taken along it, and the
+            figure shows the filter's error (estimates minus truth with ``motion``, else a
+            simulated recording of the best set tracked).
+        duration, rate_hz, n_motions, seed, ranges, bandwidth: the synthetic motions (see
+            :func:`synthetic_motions`) when neither file is given.
+    """
+
+    motion: Path | None = None
+    truth: Path | None = None
+    duration: float = 20.0
+    rate_hz: float = 100.0
+    n_motions: int = 4
+    seed: int = 0
+    ranges: Mapping[str, tuple[float, float]] | None = None
+    bandwidth: float | None = None
+
+    def motions(self, limb: Limb) -> list[Trajectory]:
+        if self.truth is not None:
+            return [motion_from_csv(self.truth, limb)]
+        if self.motion is not None:
+            return [motion_from_csv(self.motion, limb)]
+        return synthetic_motions(
+            limb,
+            self.duration,
+            self.rate_hz,
+            self.n_motions,
+            self.seed,
+            self.ranges,
+            self.bandwidth,
+        )
+
+
+def filter_error(
+    result: PlanResult,
+    limb_args: Mapping[str, object],
+    candidates: Mapping[str, str | ImuSite],
+    spec: MotionSpec,
+    noise: SensorNoise,
+    known_start: bool,
+) -> np.ndarray | None:
+    """The filter's error along the truth for the figure [rad], shape (N, nv), or None.
+
+    Args:
+        result: the ranked sets.
+        limb_args: the keyword arguments the candidates' :class:`Limb` was built with,
+            without ``imus`` (``urdf``, ``joints``, ``reference_pose``, ``gravity``).
+        candidates: IMU name -> frame or :class:`~limbtrack.limb.ImuSite`, every candidate.
+        spec: the motion; without ``spec.truth`` there is no error to show.
+        noise: sensor noise of the simulated recording.
+        known_start: the tracker is given the starting pose.
+    """
+    if spec.truth is None:
+        return None
+    best = result.sets[0].imus
+    limb = Limb(imus={n: candidates[n] for n in best}, **limb_args)  # type: ignore[arg-type]
+    truth = motion_from_csv(spec.truth, limb)
+    if spec.motion is not None:
+        est = motion_from_csv(spec.motion, limb)
+        if est.time.shape != truth.time.shape or not np.allclose(est.time, truth.time, atol=1e-6):
+            raise LimbtrackError(
+                f"{spec.motion} and {spec.truth} must have the same time stamps to compare them"
+            )
+        return est.theta - truth.theta
+    comparison = filter_against_bound(limb, [truth], noise, known_start=known_start)
+    return comparison.error_rad[0]

@@ -1,0 +1,426 @@
+"""The posterior Cramér–Rao bound (limbtrack.bound) and the placement search (limbtrack.plan).
+
+References: the discrete Riccati equation (SciPy) for a linear system; the paper's closed
+form for the elbow; finite differences of the generated observation model for the
+Jacobians; the tracker itself, run on simulated readings drawn as the bound assumes.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from scipy.linalg import solve_discrete_are
+
+from limbtrack import cli
+from limbtrack.analytic import elbow_forearm_imu
+from limbtrack.bound import (
+    assemble_factors,
+    covariance_bound,
+    imu_jacobians,
+    joint_angle_bound,
+    measurement_jacobian,
+    start_covariance,
+    transitions,
+    whitened_jacobians,
+)
+from limbtrack.catalog import find_urdf
+from limbtrack.io import EstimatesWriter
+from limbtrack.limb import ImuSite, Limb
+from limbtrack.measurement import MeasurementModel, SensorNoise
+from limbtrack.plan import (
+    filter_against_bound,
+    model_motions,
+    motion_from_csv,
+    plan_placement,
+    synthetic_motions,
+)
+from limbtrack.process import ProcessModel
+from limbtrack.simulate import random_trajectory
+
+HUMAN_ARM = [
+    "left_shoulder_Z",
+    "left_shoulder_X",
+    "left_shoulder_Y",
+    "left_elbow_Z",
+    "left_elbow_Y",
+]
+ARM_JOINTS = [
+    "shoulder_flexion",
+    "shoulder_abduction",
+    "shoulder_rotation",
+    "elbow_flexion",
+    "forearm_pronation",
+    "wrist_flexion",
+    "wrist_deviation",
+]
+#: Tolerance of "RMSE >= bound" on smooth random motions: the Monte-Carlo error (2-5 % of
+#: the RMSE here) plus the model mismatch: these motions are smoother than the process
+#: model's random acceleration, which the tracker then tracks better than its model (and the
+#: bound) predict (measured, bench_bound.py: ratios 0.83-1.04).
+MISMATCH_TOLERANCE = 0.8
+
+
+def _limbs() -> dict[str, Limb]:
+    return {
+        "elbow": Limb("elbow_forearm", imus={"wrist": "wrist_imu"}),
+        "arm": Limb("arm", imus={"u": "upper_arm_imu", "w": "wrist_imu", "h": "hand_imu"}),
+        "leg": Limb("leg", imus={"t": "thigh_imu", "s": "shank_imu", "f": "foot_imu"}),
+        "human": Limb(
+            find_urdf("human"),
+            imus={
+                "upper": ImuSite("left_upperarm", (0.0, -0.15, 0.05)),
+                "fore": ImuSite("left_lowerarm", (0.0, -0.2, 0.03), (0.4, -0.3, 1.1)),
+            },
+            joints=HUMAN_ARM,
+            gravity=(0, -9.81, 0),
+        ),
+    }
+
+
+LIMBS = _limbs()
+
+
+# ---------------------------------------------------------------------- recursion
+def test_bound_equals_the_steady_state_kalman_covariance_of_a_linear_system():
+    rng = np.random.default_rng(0)
+    n, r = 5, 2
+    F = np.eye(n) + 0.05 * rng.normal(size=(n, n))
+    A = rng.normal(size=(n, n))
+    Q = 1e-3 * A @ A.T + 1e-6 * np.eye(n)
+    H = rng.normal(size=(r, n))
+    R = np.diag([0.04, 0.25])
+    L = np.diag(1 / np.sqrt(np.diag(R))) @ H  # whitened: L^T L = H^T R^-1 H
+    _, P = covariance_bound(10 * np.eye(n), np.broadcast_to(L, (4000, r, n)), F, Q)
+    P_prior = solve_discrete_are(F.T, H.T, Q, R)
+    P_post = P_prior - P_prior @ H.T @ np.linalg.solve(H @ P_prior @ H.T + R, H @ P_prior)
+    assert np.abs(P - P_post).max() <= 1e-6 * np.abs(P_post).max()
+
+
+def test_covariance_form_equals_the_information_form_where_both_exist():
+    """J_{k+1} = (Q + F J_k^-1 F^T)^-1 + H^T R^-1 H, Tichavský's linear-Gaussian recursion."""
+    rng = np.random.default_rng(1)
+    n, r, steps = 4, 3, 30
+    F = np.eye(n) + 0.1 * rng.normal(size=(n, n))
+    Q = 0.01 * np.eye(n)
+    Ls = rng.normal(size=(steps, r, n)) * 0.3
+    J = np.linalg.inv(np.eye(n)) + Ls[0].T @ Ls[0]
+    for k in range(1, steps):
+        J = np.linalg.inv(Q + F @ np.linalg.inv(J) @ F.T) + Ls[k].T @ Ls[k]
+    _, P = covariance_bound(np.eye(n), Ls, F, Q)
+    assert np.allclose(P, np.linalg.inv(J), rtol=1e-10, atol=1e-14)
+
+
+# ---------------------------------------------------------------------- Jacobians
+@pytest.mark.parametrize("name", list(LIMBS))
+def test_analytic_jacobians_equal_finite_differences_of_the_measurement_model(name):
+    limb = LIMBS[name]
+    h = MeasurementModel(limb)
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        theta = rng.uniform(-1.2, 1.2, limb.nv)
+        dtheta, ddtheta = rng.normal(0, 2, limb.nv), rng.normal(0, 10, limb.nv)
+        analytic = measurement_jacobian(limb, theta, dtheta, ddtheta)
+        numeric = h.jacobian(theta, dtheta, ddtheta, eps=1e-6)
+        assert np.abs(analytic - numeric).max() <= 1e-6 * np.abs(numeric).max(), name
+
+
+def test_paper_elbow_bound_from_the_closed_form_equals_the_pinocchio_bound():
+    limb = LIMBS["elbow"]
+    noise, process = SensorNoise(0.01, 0.05), ProcessModel()
+    motion = random_trajectory(limb, 3.0, 100.0, seed=4)
+    pin_bound = joint_angle_bound(limb, motion, noise, process)
+    # The same recursion, with Jacobians of the paper's closed form (central differences).
+    eps, nv = 1e-6, 2
+    rows = []
+    for th, d, a in zip(motion.theta, motion.dtheta, motion.ddtheta):
+        x = np.concatenate([th, d, a])
+        cols = []
+        for i in range(3 * nv):
+            step = np.zeros(3 * nv)
+            step[i] = eps
+            hi, lo = x + step, x - step
+            cols.append(
+                (
+                    elbow_forearm_imu(hi[:2], hi[2:4], hi[4:])
+                    - elbow_forearm_imu(lo[:2], lo[2:4], lo[4:])
+                )
+                / (2 * eps)
+            )
+        H = np.column_stack(cols + [np.vstack([np.eye(3), np.zeros((3, 3))])])
+        rows.append(H / np.sqrt(noise.variances(1))[:, None])
+    F, Q = transitions(motion.time, nv, 1, process, True)
+    variances, _ = covariance_bound(start_covariance(nv, 1, process), np.array(rows), F, Q)
+    assert np.allclose(variances, pin_bound.variances, rtol=1e-6, atol=0)
+
+
+# ---------------------------------------------------------------------- properties
+def test_adding_an_imu_never_raises_the_bound_on_any_joint_at_any_time():
+    limb = Limb(
+        "arm", imus={"u": "upper_arm_imu", "w": "wrist_imu", "h": "hand_imu"}, joints=ARM_JOINTS
+    )
+    motion = synthetic_motions(limb, 6.0, 100.0, n_motions=1, seed=5)[0]
+    white = whitened_jacobians(limb, motion, SensorNoise())
+    process = ProcessModel()
+
+    def angle_var(imus):
+        F, Q = transitions(motion.time, limb.nv, len(imus), process, True)
+        P0 = start_covariance(limb.nv, len(imus), process)
+        var, _ = covariance_bound(P0, assemble_factors(white, imus, limb.nv), F, Q)
+        return var[:, : limb.nv]
+
+    three = angle_var((0, 1, 2))
+    for two in [(0, 1), (0, 2), (1, 2)]:
+        assert np.all(three <= angle_var(two) * (1 + 1e-9)), two
+    assert np.all(angle_var((0, 1)) <= angle_var((0,)) * (1 + 1e-9))
+
+
+def test_unobservable_directions_show_as_a_bound_that_grows():
+    # A joint no IMU sees: the wrist without the hand IMU.
+    limb = Limb("arm", imus={"u": "upper_arm_imu", "w": "wrist_imu"}, joints=ARM_JOINTS)
+    motion = random_trajectory(limb, 8.0, 100.0, seed=6)
+    std = joint_angle_bound(limb, motion, known_start=True).angle_std
+    wrist = ARM_JOINTS.index("wrist_flexion")
+    assert np.all(np.diff(std[:, wrist]) > 0)
+    assert std[-1, wrist] > 100 * std[0, wrist]
+    # A heading with an unknown start (the UR5's vertical base joint): never below its prior.
+    ur5 = Limb(
+        "ur5",
+        imus={
+            "f": ImuSite("forearm_link", (0, 0, 0.2)),
+            "w": ImuSite("wrist_3_link", (0, 0.06, 0)),
+        },
+    )
+    motion = random_trajectory(ur5, 4.0, 100.0, seed=7)
+    pan = joint_angle_bound(ur5, motion).angle_std[:, 0]
+    assert np.all(pan >= 0.99) and pan[-1] > pan[0]  # start-up prior: 1 rad
+    # With a known start (0.01 rad) the heading never gets better than that and drifts away
+    # from it with the integrated gyro noise (0.03 rad/s x sqrt(0.01 s x 4 s) = 0.006 rad).
+    pan = joint_angle_bound(ur5, motion, known_start=True).angle_std[:, 0]
+    assert np.all(pan >= 0.01 * (1 - 1e-9)) and pan[-1] > 1.1 * 0.01
+
+
+def test_averaged_information_is_never_above_the_averaged_bound():
+    """Jensen: E[P] >= (E[J])^-1; on the leg's hip (a pose-dependent heading) by far."""
+    limb = LIMBS["leg"]
+    motions = synthetic_motions(limb, 3.0, 100.0, n_motions=2, seed=8)
+    noise = SensorNoise(0.005, 0.03)
+    per_motion = joint_angle_bound(limb, motions, noise, known_start=True)
+    textbook = joint_angle_bound(limb, motions, noise, known_start=True, average="information")
+    assert np.all(
+        textbook.variances[:, : limb.nv] <= per_motion.variances[:, : limb.nv] * (1 + 1e-9)
+    )
+    hip = limb.joint_names.index("hip_rotation")
+    assert per_motion.rms_deg()[hip] > 5 * textbook.rms_deg()[hip]
+
+
+# ---------------------------------------------------------------------- filter vs bound
+def test_bound_is_below_the_filter_rmse_when_the_motion_follows_the_process_model():
+    """The bound's own assumptions: motions drawn from the process model. RMSE >= bound
+    within 3 Monte-Carlo standard errors."""
+    limb = LIMBS["elbow"]
+    process = ProcessModel(accel_std=3.0, accel_time_constant=0.3)
+    motions = model_motions(limb, 10.0, 100.0, process, n_motions=8, seed=3)
+    c = filter_against_bound(limb, motions, SensorNoise(0.01, 0.05), process, joint_limits=False)
+    print(
+        "model-drawn elbow: RMSE",
+        c.rmse_deg.round(4),
+        "+-",
+        c.rmse_se_deg.round(4),
+        "bound",
+        c.bound_deg.round(4),
+        "ratio",
+        c.ratio.round(2),
+    )
+    assert c.restarts == 0
+    assert np.all(c.rmse_deg + 3 * c.rmse_se_deg >= c.bound_deg)
+
+
+@pytest.mark.parametrize(
+    "name, noise, known, n_motions, duration",
+    [
+        ("elbow", SensorNoise(0.01, 0.05), False, 8, 20.0),
+        ("leg", SensorNoise(0.005, 0.03), True, 6, 30.0),
+    ],
+)
+def test_filter_rmse_against_the_bound_on_simulated_motion(name, noise, known, n_motions, duration):
+    limb = LIMBS[name]
+    motions = synthetic_motions(limb, duration, 100.0, n_motions=n_motions, seed=0)
+    c = filter_against_bound(limb, motions, noise, known_start=known)
+    print(f"{name}: RMSE/bound", dict(zip(c.joint_names, c.ratio.round(2))))
+    assert c.restarts == 0
+    assert np.all(c.ratio >= MISMATCH_TOLERANCE)
+    if name == "elbow":  # well excited: the UKF reaches the bound
+        assert np.all(c.ratio <= 1.5)
+
+
+# ---------------------------------------------------------------------- motions
+def test_synthetic_motion_keeps_the_given_ranges_with_exact_derivatives():
+    limb = LIMBS["elbow"]
+    (m,) = synthetic_motions(
+        limb, 10.0, 200.0, 1, seed=2, ranges={"elbow_flexion": (0.2, 0.6)}, bandwidth=0.4
+    )
+    assert 0.2 < m.theta[:, 0].min() and m.theta[:, 0].max() < 0.6
+    assert np.ptp(m.theta[:, 0]) > 0.2  # uses the range
+    assert np.allclose(np.gradient(m.theta[:, 0], m.time)[1:-1], m.dtheta[1:-1, 0], atol=2e-3)
+    assert np.allclose(np.gradient(m.dtheta[:, 0], m.time)[1:-1], m.ddtheta[1:-1, 0], atol=2e-2)
+    with pytest.raises(Exception, match="no joint 'knee'|knee"):
+        synthetic_motions(limb, 1.0, ranges={"knee": (0, 1)})
+
+
+def test_motion_from_an_estimates_csv_gives_the_same_bound(tmp_path):
+    limb = LIMBS["elbow"]
+    truth = random_trajectory(limb, 4.0, 100.0, seed=9)
+    path = tmp_path / "est.csv"
+    with EstimatesWriter(path, limb.joint_names) as w:
+        w.write(truth.time, truth.theta, np.zeros_like(truth.theta), np.zeros(len(truth.time)))
+    motion = motion_from_csv(path, limb)
+    a = joint_angle_bound(limb, truth).rms_deg()
+    b = joint_angle_bound(limb, motion).rms_deg()
+    assert np.allclose(a, b, rtol=0.02)
+    other = Limb("arm", imus={"w": "wrist_imu"})
+    with pytest.raises(Exception, match="missing column"):
+        motion_from_csv(path, other)
+
+
+# ---------------------------------------------------------------------- the plan
+def test_plan_ranks_three_imus_at_least_as_good_as_any_two_of_them():
+    limb = Limb("arm", imus={"upper": "upper_arm_imu", "fore": "wrist_imu", "hand": "hand_imu"})
+    result = plan_placement(limb, synthetic_motions(limb, 5.0, 100.0, 2, seed=0), known_start=True)
+    assert "exhaustive" in result.method and len(result.sets) == 7
+    by_name = {s.imus: (rank, s) for rank, s in enumerate(result.sets)}
+    rank3, three = by_name[("upper", "fore", "hand")]
+    for pair in [("upper", "fore"), ("upper", "hand"), ("fore", "hand")]:
+        rank2, two = by_name[pair]
+        assert rank3 < rank2 and three.key <= two.key
+        assert np.all(three.rms_deg <= two.rms_deg * (1 + 1e-9))
+
+
+def test_plan_with_a_budget_searches_greedily_when_the_subsets_are_many():
+    sites = {
+        f"s{i}": ImuSite(link, (0.0, 0.0, z))
+        for i, (link, z) in enumerate(
+            [
+                ("upper_arm", -0.1),
+                ("upper_arm", -0.2),
+                ("upper_arm", -0.3),
+                ("forearm", -0.1),
+                ("forearm", -0.2),
+                ("hand", -0.05),
+                ("hand", -0.1),
+                ("hand", -0.15),
+                ("forearm", -0.25),
+            ]
+        )
+    }
+    limb = Limb("arm", imus=sites)
+    motion = random_trajectory(limb, 2.0, 50.0, seed=1)
+    result = plan_placement(limb, motion, budget=4, known_start=True)
+    assert result.method.startswith("greedy") and [len(s.imus) for s in result.sets] == [4, 3, 2, 1]
+    exhaustive = plan_placement(limb, motion, budget=1, known_start=True)
+    assert exhaustive.method.startswith("exhaustive") and len(exhaustive.sets) == 9
+
+
+def _plan(*args: str) -> list[str]:
+    return ["plan", "--urdf", "arm", *args]
+
+
+def test_cli_plan_answers_two_or_three_imus(tmp_path):
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "limbtrack",
+            *_plan(
+                "--candidate",
+                "upper=upper_arm_imu",
+                "--candidate",
+                "fore=wrist_imu",
+                "--candidate",
+                "hand=hand_imu",
+                "--duration",
+                "5",
+                "--motions",
+                "2",
+                "--known-start",
+                "--figure",
+                str(tmp_path / "plan.png"),
+            ),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert res.returncode == 0, res.stderr
+    out = res.stdout
+    print(out)
+    ranked = [
+        line.split(None, 1)[1].split("  score")[0].strip()
+        for line in out.splitlines()
+        if line.startswith("  #")
+    ]
+    assert ranked[0] == "upper + fore + hand"
+    assert ranked.index("upper + fore + hand") < min(
+        ranked.index(p) for p in ("upper + fore", "upper + hand", "fore + hand")
+    )
+    assert "exhaustive" in out and "wall time" in out and (tmp_path / "plan.png").stat().st_size > 0
+
+
+def test_cli_plan_figure_shows_the_filter_error_along_a_truth_file(tmp_path, capsys):
+    limb = Limb("elbow_forearm", imus={"w": "wrist_imu"})
+    truth = random_trajectory(limb, 3.0, 100.0, seed=2)
+    path = tmp_path / "truth.csv"
+    with EstimatesWriter(path, limb.joint_names) as w:
+        w.write(truth.time, truth.theta, np.zeros_like(truth.theta), np.zeros(len(truth.time)))
+    code = cli.main(
+        [
+            "plan",
+            "--urdf",
+            "elbow_forearm",
+            "--candidate",
+            "w=wrist_imu",
+            "--candidate",
+            "mid=forearm@0,0,-0.1",
+            "--truth",
+            str(path),
+            "--gyro-noise",
+            "0.01",
+            "--accel-noise",
+            "0.05",
+            "--figure",
+            str(tmp_path / "f.png"),
+        ]
+    )
+    out = capsys.readouterr().out
+    assert code == 0 and "motion " + str(path) in out and (tmp_path / "f.png").is_file()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--candidate", "x=no_such_link"], "no frame 'no_such_link'"),
+        (["--candidate", "u=upper_arm_imu", "--budget", "2"], "--budget 2"),
+        ([], "no candidate IMU sites"),
+        (["--candidate", "u=upper_arm_imu", "--ranges", "elbow_flexion=1"], "--ranges"),
+        (["--candidate", "u=upper_arm_imu", "--motion", "missing.csv"], "does not exist"),
+    ],
+)
+def test_cli_plan_bad_input_is_one_error_line_and_exit_1(args, message, capsys):
+    assert cli.main(_plan(*args)) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("limbtrack: error:") and message in err[0], err
+
+
+def test_at_rest_the_gyro_sees_only_rates_and_the_accelerometer_no_rates():
+    limb = LIMBS["arm"]
+    zero = np.zeros(limb.nv)
+    jac = imu_jacobians(limb, np.full(limb.nv, 0.3), zero, zero)
+    nv = limb.nv
+    assert jac.shape == (3, 6, 3 * nv)
+    assert np.allclose(jac[:, :3, :nv], 0) and np.allclose(jac[:, :3, 2 * nv :], 0)
+    assert np.allclose(jac[:, 3:, nv : 2 * nv], 0)  # centripetal and Coriolis terms vanish
+    assert np.abs(jac[:, 3:, :nv]).max() > 1  # gravity tilts
