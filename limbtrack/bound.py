@@ -205,6 +205,93 @@ def information_factors(information: np.ndarray) -> np.ndarray:
     return np.swapaxes(V * np.sqrt(np.clip(lam, 0.0, None))[..., None, :], -1, -2)
 
 
+# ---------------------------------------------------------------------- heading
+#: Relative residual below which the chain can turn rigidly about gravity at a pose.
+HEADING_RESIDUAL = 1e-6
+
+
+def heading_directions(limb: Limb, theta: np.ndarray, n_fit: int = 24) -> np.ndarray | None:
+    """Joint-angle change per radian of heading (the whole chain turned about gravity).
+
+    The joint rates d that turn every IMU rigidly about one vertical line at 1 rad/s:
+    ``J_w,k d = up`` and ``J_v,k d = up x p_k + v0`` for every IMU k (world-aligned frame
+    Jacobians, p_k the IMU origin, v0 = -up x c for a line through c, fitted once to
+    ``n_fit`` poses of the motion), minimum norm. No reading changes along d.
+
+    Args:
+        limb: the limb and its IMUs.
+        theta: joint angles [rad], shape (N, nv).
+
+    Returns:
+        d [rad per rad], shape (N, nv), or None when the chain has no heading (some pose
+        cannot turn about gravity, e.g. a horizontal first axis).
+    """
+    model, data = limb.model, limb.model.createData()
+    up = -limb.gravity_world / np.linalg.norm(limb.gravity_world)
+    n_imu = len(limb.imus)
+    offset = np.tile(np.vstack([np.eye(3), np.zeros((3, 3))]), (n_imu, 1))  # v0 enters v
+
+    def system(th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pin.computeJointJacobians(model, data, limb.configuration(th))
+        pin.updateFramePlacements(model, data)
+        J = np.vstack(
+            [
+                pin.getFrameJacobian(model, data, i.frame_id, pin.LOCAL_WORLD_ALIGNED)
+                for i in limb.imus
+            ]
+        )
+        b = np.concatenate(
+            [
+                np.concatenate([np.cross(up, data.oMf[i.frame_id].translation), up])
+                for i in limb.imus
+            ]
+        )
+        return J, b
+
+    theta = np.atleast_2d(theta)
+    rows, rhs = [], []
+    for th in theta[np.linspace(0, len(theta) - 1, min(n_fit, len(theta))).astype(int)]:
+        J, b = system(th)
+        residual_map = np.eye(len(b)) - J @ np.linalg.pinv(J, rcond=1e-10)
+        rows.append(residual_map @ offset)
+        rhs.append(residual_map @ b)
+    v0, *_ = np.linalg.lstsq(np.vstack(rows), -np.concatenate(rhs), rcond=None)
+    out = np.empty(theta.shape)
+    for k, th in enumerate(theta):
+        J, b = system(th)
+        target = b + offset @ v0
+        d = np.linalg.pinv(J, rcond=1e-10) @ target
+        if np.linalg.norm(J @ d - target) > HEADING_RESIDUAL * np.linalg.norm(b):
+            return None
+        out[k] = d
+    return out
+
+
+def heading_variance(
+    limb: Limb, motion: Trajectory, known: np.ndarray, prior_std: float | None = None
+) -> np.ndarray | None:
+    """What an unknown heading adds to the angle variances along a motion [rad^2], (N, nv).
+
+    The joint-space process model is not invariant to turning the chain about gravity, so
+    the recursion alone credits the prior with heading information that no reading gives
+    (measured: shipped arm, three IMUs, unknown start: shoulder bound 0.8 deg, the tracker's
+    RMSE 30 deg). The heading offset psi is therefore kept apart: theta = theta~ + d psi with
+    psi at its start-up prior for ever (no reading and no dynamics involve it), which adds
+    ``prior_std^2 d d^T`` to the bound (conservative: theta~ keeps the prior too). None when
+    the chain has no heading or every joint it involves starts known.
+    """
+    from limbtrack import startup
+
+    d = heading_directions(limb, motion.theta)
+    if d is None:
+        return None
+    involved = np.abs(d).max(axis=0) > 1e-6 * np.abs(d).max()
+    if np.all(known[involved]):
+        return None
+    std = startup.UNKNOWN_ANGLE_STD if prior_std is None else prior_std
+    return std**2 * d**2
+
+
 # ---------------------------------------------------------------------- recursion
 def covariance_bound(
     P0: np.ndarray,
@@ -423,8 +510,16 @@ def joint_angle_bound(
     F, Q = transitions(motions[0].time, limb.nv, n_imu, process, gyro_bias)
     P0 = start_covariance(limb.nv, n_imu, process, gyro_bias, known_mask(limb, known_start))
     variances, _ = covariance_bound(P0, factors, F, Q)
-    if variances.ndim == 3:
-        variances = variances.mean(axis=0)
+    if variances.ndim == 2:
+        variances = variances[None]
+    if average == "information":
+        variances = np.broadcast_to(variances, (len(motions), *variances.shape[1:])).copy()
+    known = known_mask(limb, known_start)
+    for i, motion in enumerate(motions):
+        extra = heading_variance(limb, motion, known)
+        if extra is not None:
+            variances[i, :, : limb.nv] += extra
+    variances = variances.mean(axis=0)
     return Bound(motions[0].time.copy(), list(limb.joint_names), list(limb.imu_names), variances)
 
 

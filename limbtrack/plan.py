@@ -31,6 +31,7 @@ from limbtrack.bound import (
     Bound,
     assemble_factors,
     covariance_bound,
+    heading_variance,
     joint_angle_bound,
     known_mask,
     start_covariance,
@@ -241,6 +242,7 @@ class PlanResult:
     method: str
     weak_deg: float
     seconds: float
+    heading_joints: tuple[str, ...] = ()
 
     def lines(self, columns: int = 8) -> list[str]:
         """The table ``limbtrack plan`` prints: the ranked sets, then the bound per joint
@@ -253,6 +255,13 @@ class PlanResult:
             weak = ", ".join(s.weak) if s.weak else "none"
             out.append(
                 f"  #{rank:<3} {' + '.join(s.imus):<40} score {_fmt(s.score):>7}   weak: {weak}"
+            )
+        if self.heading_joints:
+            out.append(
+                "  heading: turning the chain about gravity changes no reading, so "
+                + ", ".join(self.heading_joints)
+                + " keep the start's uncertainty; give the starting pose (--known-start here,"
+                " --initial to track)"
             )
         shown = self.sets[:columns]
         width = max(len(n) for n in [*self.joint_names, "score (RMS)"])
@@ -289,6 +298,9 @@ class _Evaluator:
         self.white = np.stack([whitened_jacobians(limb, m, noise, gyro_bias) for m in motions])
         self.time = motions[0].time
         self.known = known_mask(limb, known_start)
+        # An unknown heading (turning the chain about gravity changes no reading of any set).
+        extra = [heading_variance(limb, m, self.known) for m in motions]
+        self.heading = None if extra[0] is None else np.mean(extra, axis=0)  # (N, nv)
         self.weak_deg, self.skip_s = weak_deg, skip_s
         self._cache: dict[tuple[int, ...], SetBound] = {}
 
@@ -300,11 +312,11 @@ class _Evaluator:
             F, Q = transitions(self.time, nv, len(imus), self.process, self.gyro_bias)
             P0 = start_covariance(nv, len(imus), self.process, self.gyro_bias, self.known)
             variances, _ = covariance_bound(P0, factors, F, Q)
+            variances = variances.mean(axis=0)
+            if self.heading is not None:
+                variances[:, :nv] += self.heading
             bound = Bound(
-                self.time,
-                list(limb.joint_names),
-                [limb.imu_names[i] for i in imus],
-                variances.mean(axis=0),
+                self.time, list(limb.joint_names), [limb.imu_names[i] for i in imus], variances
             )
             rms = bound.rms_deg(self.skip_s)
             weak = tuple(n for n, v in zip(limb.joint_names, rms) if v > self.weak_deg)
@@ -392,8 +404,18 @@ def plan_placement(
             "one site added at a time (the best set of each size is listed)"
         )
     sets.sort(key=lambda s: s.key)
+    heading: tuple[str, ...] = ()
+    if evaluate.heading is not None:
+        involved = evaluate.heading.max(axis=0) > 1e-12
+        heading = tuple(n for n, inv in zip(limb.joint_names, involved) if inv)
     return PlanResult(
-        list(limb.joint_names), motions[0].time, sets, method, weak_deg, time.perf_counter() - t0
+        list(limb.joint_names),
+        motions[0].time,
+        sets,
+        method,
+        weak_deg,
+        time.perf_counter() - t0,
+        heading,
     )
 
 

@@ -203,6 +203,23 @@ def test_unobservable_directions_show_as_a_bound_that_grows():
     assert np.all(pan >= 0.01 * (1 - 1e-9)) and pan[-1] > 1.1 * 0.01
 
 
+def test_an_unknown_heading_that_depends_on_the_pose_stays_weak():
+    """The shoulder triple's heading: the joint-space process model alone would credit it
+    (0.8 deg, while the tracker's RMSE from an unknown start is 30 deg); kept at the start
+    prior it stays weak, and a known start makes it strong."""
+    limb = Limb("arm", imus={"u": "upper_arm_imu", "w": "wrist_imu", "h": "hand_imu"})
+    motion = synthetic_motions(limb, 4.0, 100.0, 1, seed=0)[0]
+    unknown = joint_angle_bound(limb, motion).rms_deg()
+    known = joint_angle_bound(limb, motion, known_start=True).rms_deg()
+    shoulder = [limb.joint_names.index(n) for n in ("shoulder_flexion", "shoulder_rotation")]
+    elbow = limb.joint_names.index("elbow_flexion")
+    assert np.all(unknown[shoulder] > 20) and np.all(known[shoulder] < 2)
+    assert unknown[elbow] < 2  # gravity fixes the elbow: no heading there
+    result = plan_placement(limb, motion)
+    assert set(result.heading_joints) >= {"shoulder_flexion", "shoulder_rotation"}
+    assert "heading" in "\n".join(result.lines())
+
+
 def test_averaged_information_is_never_above_the_averaged_bound():
     """Jensen: E[P] >= (E[J])^-1; on the leg's hip (a pose-dependent heading) by far."""
     limb = LIMBS["leg"]
