@@ -36,11 +36,18 @@ that average fills in every pose's null space with the others' information and c
 accuracy no filter reaches; :func:`joint_angle_bound` therefore averages the bounds of the
 motions by default (``average="bound"``; ``"information"`` gives the textbook form).
 
-**What it bounds.** The expectation is taken over the given motions, with the start prior
-and the process model the tracker assumes. The bound is exact for the tracker's model; a
-motion much smoother than the model's random acceleration could in principle be tracked
-better by an estimator that knew so (the benchmark ``benchmarks/bench_bound.py`` measures
-how close the tracker comes).
+**Unknown heading.** The joint-space process model is not invariant to turning the whole
+chain about gravity, which changes no reading; where that heading depends on the pose (a
+shoulder or hip triple) the recursion alone would credit the process prior with heading
+information. Without a known start, :func:`heading_variance` keeps the heading offset at
+its start-up prior instead (see there).
+
+**What it bounds.** The mean square error of any estimator when the motion follows the
+tracker's process model (tested: motions drawn from it, RMSE >= bound within Monte-Carlo
+error). Smooth human-like motion is gentler than the model's random acceleration, and the
+tracker then does a little better than its model and the bound predict (measured,
+``benchmarks/bench_bound.py``: RMSE/bound 0.81-1.08 per joint on the elbow, human arm, leg
+and UR5); as a prediction of the tracker's accuracy it is within 20 %.
 
 Units: angles [rad] inside, ``_deg`` at the edges; shapes in each docstring.
 """

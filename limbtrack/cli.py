@@ -720,7 +720,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     print("\n".join(result.lines()))
     if args.figure:
         error = filter_error(result, limb_args, candidates, spec, noise, args.known_start)
-        print(f"figure: {plot_plan(result, args.figure, error)}")
+        label = "|filter error|" + (
+            "" if args.motion else f" ({' + '.join(result.sets[0].imus)}, simulated readings)"
+        )
+        print(f"figure: {plot_plan(result, args.figure, error, error_label=label)}")
     print(f"wall time {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -518,6 +518,7 @@ def plot_plan(
     error_rad: np.ndarray | None = None,
     n_sets: int = 3,
     title: str = "",
+    error_label: str = "|filter error|",
 ) -> Path:
     """The bound per joint over time for the best sets, the filter's |error| beside it.
 
@@ -526,6 +527,8 @@ def plot_plan(
         path: the PNG to write.
         error_rad: the filter's error [rad], shape (N, nv), or None.
         n_sets: how many of the best sets to draw.
+        title: figure title (default: says what is drawn).
+        error_label: legend of the error curve.
     """
     import matplotlib
 
@@ -541,7 +544,7 @@ def plot_plan(
                 np.degrees(np.abs(error_rad[:, j])),
                 color="0.6",
                 lw=0.6,
-                label="|filter error|",
+                label=error_label,
             )
         for s in result.sets[:n_sets]:
             ax.plot(
