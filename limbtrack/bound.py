@@ -469,6 +469,7 @@ def joint_angle_bound(
     gyro_bias: bool = True,
     known_start: bool | Collection[str] | None = None,
     average: str = "bound",
+    initial_covariance: np.ndarray | None = None,
 ) -> Bound:
     """The posterior Cramér–Rao bound of the tracker's state along a motion.
 
@@ -492,6 +493,9 @@ def joint_angle_bound(
             per-motion bound, 0.5 deg the UKF's RMSE). ``E[P_k] >= (E[J_k])^{-1}``
             (Jensen), so the default is never the lower of the two. With one motion both
             are the same.
+        initial_covariance: the prior before the first sample, shape (n, n), instead of
+            the tracker's start (:func:`start_covariance`); ``known_start`` then only
+            decides whether the heading keeps its start-up prior.
 
     Returns:
         A :class:`Bound`.
@@ -516,6 +520,12 @@ def joint_angle_bound(
         factors = information_factors(info)
     F, Q = transitions(motions[0].time, limb.nv, n_imu, process, gyro_bias)
     P0 = start_covariance(limb.nv, n_imu, process, gyro_bias, known_mask(limb, known_start))
+    if initial_covariance is not None:
+        if np.shape(initial_covariance) != P0.shape:
+            raise LimbtrackError(
+                f"initial_covariance has shape {np.shape(initial_covariance)}, expected {P0.shape}"
+            )
+        P0 = np.array(initial_covariance, dtype=float)
     variances, _ = covariance_bound(P0, factors, F, Q)
     if variances.ndim == 2:
         variances = variances[None]

@@ -670,7 +670,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         candidates[name.strip()] = ImuSite.parse(where)
     if args.budget is not None and not 1 <= args.budget <= len(candidates):
         raise UsageError(
-            f"--budget {args.budget} must be between 1 and the {len(candidates)} candidates"
+            f"--budget {args.budget} must be between 1 and the number of candidates "
+            f"({len(candidates)}: {', '.join(candidates)})"
         )
     if args.motions < 1:
         raise UsageError(f"--motions must be at least 1, got {args.motions}")

@@ -441,3 +441,15 @@ def test_at_rest_the_gyro_sees_only_rates_and_the_accelerometer_no_rates():
     assert np.allclose(jac[:, :3, :nv], 0) and np.allclose(jac[:, :3, 2 * nv :], 0)
     assert np.allclose(jac[:, 3:, nv : 2 * nv], 0)  # centripetal and Coriolis terms vanish
     assert np.abs(jac[:, 3:, :nv]).max() > 1  # gravity tilts
+
+
+def test_a_tighter_start_prior_never_raises_the_bound_and_plan_has_help():
+    limb = LIMBS["elbow"]
+    motion = random_trajectory(limb, 2.0, 100.0, seed=1)
+    default = joint_angle_bound(limb, motion)
+    P0 = start_covariance(2, 1, ProcessModel()) * 0.01
+    tight = joint_angle_bound(limb, motion, initial_covariance=P0)
+    assert np.all(tight.variances <= default.variances * (1 + 1e-9))
+    with pytest.raises(SystemExit) as done:
+        cli.main(["plan", "--help"])
+    assert done.value.code == 0
