@@ -489,8 +489,8 @@ def joint_angle_bound(
             bound, but where the unobservable direction depends on the pose (the heading
             of a hip or shoulder triple) the average over poses fills in each pose's null
             space, and the bound claims what no filter can do (measured, leg with three
-            IMUs, known start: hip adduction 0.02 deg averaged information, 0.5 deg the
-            per-motion bound, 0.5 deg the UKF's RMSE). ``E[P_k] >= (E[J_k])^{-1}``
+            IMUs, known start: hip adduction 0.02 deg averaged information, 0.44 deg the
+            per-motion bound, 0.40 deg the UKF's RMSE). ``E[P_k] >= (E[J_k])^{-1}``
             (Jensen), so the default is never the lower of the two. With one motion both
             are the same.
         initial_covariance: the prior before the first sample, shape (n, n), instead of
