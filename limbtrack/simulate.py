@@ -69,6 +69,7 @@ def random_trajectory(
     max_amplitude: float = 1.3,
     t0: float = 0.0,
     base_accel_amplitude: float = 2.0,
+    ranges: Mapping[str, tuple[float, float]] | None = None,
 ) -> Trajectory:
     """Smooth random motion of every tracked joint within its limits.
 
@@ -88,6 +89,8 @@ def random_trajectory(
             times, so a long recording can be generated piece by piece.
         base_accel_amplitude: amplitude of a floating root's linear acceleration in each
             world axis [m/s^2].
+        ranges: coordinate name -> (low, high) [rad] to move within instead of the
+            limits (range_fraction and max_amplitude do not apply there).
 
     Returns:
         The sampled :class:`Trajectory`.
@@ -104,6 +107,11 @@ def random_trajectory(
     nv = limb.nv
     theta, dtheta, ddtheta = (np.empty((n, nv)) for _ in range(3))
     names = limb.tangent_names
+    for name, (lo, hi) in (ranges or {}).items():
+        if name not in names:
+            raise ValueError(f"no coordinate {name!r} to give a range; coordinates: {names}")
+        j = names.index(name)
+        mid[j], half[j] = 0.5 * (lo + hi), 0.5 * (hi - lo)
     for j in range(nv):
         freq = rng.uniform(0.05, max_frequency, n_components)
         phase = rng.uniform(0, 2 * np.pi, n_components)
