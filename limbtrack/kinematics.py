@@ -155,7 +155,11 @@ def orientations(chain, q, scr):  # pragma: no cover - compiled
                     Rrel[a, b] = Rpj[j, a, b]
             d = q[chain.iq[j]]
             for i in range(3):
-                u_all[j, i] = Rpj[j, i, 0] * axis[j, 0] + Rpj[j, i, 1] * axis[j, 1] + Rpj[j, i, 2] * axis[j, 2]
+                u_all[j, i] = (
+                    Rpj[j, i, 0] * axis[j, 0]
+                    + Rpj[j, i, 1] * axis[j, 1]
+                    + Rpj[j, i, 2] * axis[j, 2]
+                )
                 t_all[j, i] += u_all[j, i] * d
         else:
             if kind == REVOLUTE:
@@ -165,10 +169,16 @@ def orientations(chain, q, scr):  # pragma: no cover - compiled
                 quat_to_matrix(q, chain.iq[j], Rot)
             for a in range(3):
                 for b in range(3):
-                    Rrel[a, b] = Rpj[j, a, 0] * Rot[0, b] + Rpj[j, a, 1] * Rot[1, b] + Rpj[j, a, 2] * Rot[2, b]
+                    Rrel[a, b] = (
+                        Rpj[j, a, 0] * Rot[0, b]
+                        + Rpj[j, a, 1] * Rot[1, b]
+                        + Rpj[j, a, 2] * Rot[2, b]
+                    )
         for i in range(3):
             for k in range(3):
-                Rw[j, i, k] = Rw[p, i, 0] * Rrel[0, k] + Rw[p, i, 1] * Rrel[1, k] + Rw[p, i, 2] * Rrel[2, k]
+                Rw[j, i, k] = (
+                    Rw[p, i, 0] * Rrel[0, k] + Rw[p, i, 1] * Rrel[1, k] + Rw[p, i, 2] * Rrel[2, k]
+                )
 
 
 @njit(cache=True)
@@ -252,7 +262,11 @@ def rates(chain, v, a, base_accel, R_ji, t_ji, scr, gravity, out):  # pragma: no
                 ak += R_ji[m, i, k] * tmp[i]
             if gravity:
                 for i in range(3):
-                    R_w_imu = Rw[j, i, 0] * R_ji[m, 0, k] + Rw[j, i, 1] * R_ji[m, 1, k] + Rw[j, i, 2] * R_ji[m, 2, k]
+                    R_w_imu = (
+                        Rw[j, i, 0] * R_ji[m, 0, k]
+                        + Rw[j, i, 1] * R_ji[m, 1, k]
+                        + Rw[j, i, 2] * R_ji[m, 2, k]
+                    )
                     gw += R_w_imu * g[i]
             out[6 * m + k] = wk
             out[6 * m + 3 + k] = ak - gw

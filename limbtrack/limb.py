@@ -153,7 +153,9 @@ def _prepare(text: str, base: str, source: str) -> tuple[str, set[str], str | No
     roots = [link.get("name") for link in robot.findall("link") if link.get("name") not in children]
     root_joint: ET.Element | None = None
     if len(roots) == 1:
-        leaving = [j for j in joints if (p := j.find("parent")) is not None and p.get("link") == roots[0]]
+        leaving = [
+            j for j in joints if (p := j.find("parent")) is not None and p.get("link") == roots[0]
+        ]
         link = next(lk for lk in robot.findall("link") if lk.get("name") == roots[0])
         empty = not list(link)
         if len(leaving) == 1 and (empty or leaving[0].get("type") == "floating"):
@@ -241,7 +243,9 @@ def _kind(model: pin.Model, j: int) -> str:
     if jm.nv == 1 and jm.nq == 2:
         return "continuous"
     if jm.nv == 1 and jm.nq == 1:
-        return "prismatic" if "Prismatic" in short or short.startswith("JointModelP") else "revolute"
+        return (
+            "prismatic" if "Prismatic" in short or short.startswith("JointModelP") else "revolute"
+        )
     raise UnsupportedJoint(model.names[j], short)
 
 
@@ -443,9 +447,7 @@ class Limb:
                     f"IMU {imu.name!r} is on frame {imu.frame!r}, which no tracked joint moves;"
                     f" tracked joints: {', '.join(self.joint_names)}"
                 )
-        self.kind_codes = np.array(
-            [-1] + [_KIND_CODE[j.kind] for j in self.joints], dtype=np.int64
-        )
+        self.kind_codes = np.array([-1] + [_KIND_CODE[j.kind] for j in self.joints], dtype=np.int64)
         self.iq = np.array([0] + [j.idx_q for j in self.joints], dtype=np.int64)
         self.iv = np.array([0] + [j.idx_v for j in self.joints], dtype=np.int64)
 

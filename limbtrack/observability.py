@@ -470,9 +470,7 @@ def analyze_states(
     magnitude = np.abs(jac_h).reshape(n, h.size, 3, nv).max(axis=(0, 1, 2))
     seen = magnitude > tol * max(float(magnitude.max()), 1e-300)
     owner = limb.tangent_joint
-    unseen = tuple(
-        j.name for j in limb.joints if not seen[j.idx_v : j.idx_v + j.nv].any()
-    )
+    unseen = tuple(j.name for j in limb.joints if not seen[j.idx_v : j.idx_v + j.nv].any())
     names = [name for name, ok in zip(limb.tangent_names, seen) if ok]
     joint_of = {t: owner[i] for i, t in enumerate(limb.tangent_names)}
     directions: list[UnobservableDirection] = []

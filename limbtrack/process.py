@@ -145,9 +145,7 @@ BLOCKS = ("base_accel", "mount_rotation", "mount_offset", "gyro_bias", "accel_bi
 #: off (= nq - nv: mean index = tangent index + off after the configuration), n_imu,
 #: n_nl (tangent coordinates that enter the readings nonlinearly), m (measurement size),
 #: and the tangent start of each of BLOCKS (-1: absent).
-Layout = namedtuple(
-    "Layout", "nq nv n nx off n_imu n_nl m base mrot moff gbias abias"
-)
+Layout = namedtuple("Layout", "nq nv n nx off n_imu n_nl m base mrot moff gbias abias")
 
 
 @dataclass(frozen=True)
@@ -320,9 +318,7 @@ def joint_noise(
 #: [rad/s^2] and time constant [s], within-step noise, the floating root's linear
 #: acceleration std [m/s^2] and time constant [s], random-walk variance rate of every
 #: tangent coordinate [unit^2/s].
-ProcessParams = namedtuple(
-    "ProcessParams", "accel_std tau within_step base_std base_tau walk_var"
-)
+ProcessParams = namedtuple("ProcessParams", "accel_std tau within_step base_std base_tau walk_var")
 
 
 def random_walk_variances(layout: StateLayout, process: ProcessModel) -> np.ndarray:

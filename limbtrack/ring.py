@@ -115,12 +115,8 @@ def load_ring(root: Path | str, trial: str = "trial1", mounting: str = "rigid") 
     col = {name: i for i, name in enumerate(header)}
     n = len(table)
     time = np.arange(n) / IMU_RATE_HZ
-    gyro = np.stack(
-        [table[:, [col[f"{s}_gyr_{a}"] for a in "xyz"]] for s in SEGMENTS], axis=1
-    )
-    accel = np.stack(
-        [table[:, [col[f"{s}_acc_{a}"] for a in "xyz"]] for s in SEGMENTS], axis=1
-    )
+    gyro = np.stack([table[:, [col[f"{s}_gyr_{a}"] for a in "xyz"]] for s in SEGMENTS], axis=1)
+    accel = np.stack([table[:, [col[f"{s}_acc_{a}"] for a in "xyz"]] for s in SEGMENTS], axis=1)
     recording = Recording(time, list(SEGMENTS), gyro, accel, str(folder / f"imu_{mounting}.csv"))
     o_header, omc = _read_table(folder / "omc.csv")
     o_col = {name: i for i, name in enumerate(o_header)}

@@ -52,7 +52,9 @@ def rts_smooth(tracker: Tracker, time: np.ndarray, out: dict) -> tuple[np.ndarra
     for k in range(len(time) - 2, -1, -1):
         if flags[k + 1] & REINITIALIZED:
             continue  # the next sample was not predicted from this one
-        transition(chain.kind, chain.iq, chain.iv, lay, pp, x[k], float(time[k + 1] - time[k]), F, Q)
+        transition(
+            chain.kind, chain.iq, chain.iv, lay, pp, x[k], float(time[k + 1] - time[k]), F, Q
+        )
         try:
             factor = cho_factor(P_pred[k + 1], lower=True, check_finite=False)
         except np.linalg.LinAlgError:

@@ -102,9 +102,10 @@ def initial_state(
         if name not in limb.joint_names:
             raise JointNotFound(name, limb.joint_names)
         if name not in scalar_joint:
+            kind = limb.joints[limb.joint_names.index(name)].kind
             raise LimbtrackError(
-                f"initial angle given for {name!r}, a {limb.joints[limb.joint_names.index(name)].kind}"
-                " joint: initial angles are for 1-DoF joints"
+                f"initial angle given for {name!r}, a {kind} joint: initial angles are for "
+                "1-DoF joints"
             )
     Z = np.atleast_2d(np.asarray(z_first, dtype=float))
     t = np.zeros(len(Z)) if times is None else np.asarray(times, dtype=float) - float(times[0])
@@ -197,9 +198,7 @@ def initial_state(
         upper = np.concatenate([upper, np.full(2 * nv + nb, np.inf)])
         x0 = np.concatenate([np.zeros(n_free), rates(c), zeros, np.zeros(nb)])
         x0 = np.clip(x0, np.minimum(lower + 1e-9, 0), np.maximum(upper - 1e-9, 0))
-        fit = least_squares(
-            lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac"
-        )
+        fit = least_squares(lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac")
         results.append((fit, c))
     res, c = min(results, key=lambda rc: rc[0].cost)
     q, v, a, base = unpack(c, res.x)

@@ -362,7 +362,9 @@ class Tracker:
         self.state: TrackerState | None = None
         self.samples_done = 0
         n = L.size
-        points = MerweScaledSigmaPoints(n, alpha=s.sigma_alpha, beta=s.sigma_beta, kappa=s.sigma_kappa)
+        points = MerweScaledSigmaPoints(
+            n, alpha=s.sigma_alpha, beta=s.sigma_beta, kappa=s.sigma_kappa
+        )
         lam = s.sigma_alpha**2 * (n + s.sigma_kappa) - n
         clamp_q = np.full(limb.nv, -1, dtype=np.int64)
         for j in limb.joints:

@@ -216,8 +216,22 @@ def add_biases(lay, xs, z):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def run(
-    x, P, monitor, have_prev, t_prev, time, Z, rest, start, first_flags, chain, lay, pp, par,
-    scr, out,
+    x,
+    P,
+    monitor,
+    have_prev,
+    t_prev,
+    time,
+    Z,
+    rest,
+    start,
+    first_flags,
+    chain,
+    lay,
+    pp,
+    par,
+    scr,
+    out,
 ):  # pragma: no cover - compiled
     """Filter samples ``start..`` of a chunk; x (nx,), P (n, n) and monitor (6,) in place.
 
@@ -259,9 +273,15 @@ def run(
     n_lin = n - n_nl
     Hlin = np.empty((m, max(n_lin, 1)))
     scr_sig = Scratch(
-        np.empty_like(scr.Rw), np.empty_like(scr.Rrel), np.empty_like(scr.t),
-        np.empty_like(scr.u), np.empty_like(scr.w), np.empty_like(scr.dw),
-        np.empty_like(scr.acc), np.empty_like(scr.m33), np.empty_like(scr.m3),
+        np.empty_like(scr.Rw),
+        np.empty_like(scr.Rrel),
+        np.empty_like(scr.t),
+        np.empty_like(scr.u),
+        np.empty_like(scr.w),
+        np.empty_like(scr.dw),
+        np.empty_like(scr.acc),
+        np.empty_like(scr.m33),
+        np.empty_like(scr.m3),
     )
     for k in range(start, time.shape[0]):
         flags = first_flags if k == start else 0
@@ -447,7 +467,11 @@ def run(
             n_z = 3 * nv if lay.base < 0 else 3 * nv + 3
             for ii in range(nv, n_z):
                 i = ii if ii < 3 * nv else lay.base + ii - 3 * nv
-                rv = par.zupt_var[0] if ii < 2 * nv else (par.zupt_var[1] if ii < 3 * nv else par.zupt_var[2])
+                rv = (
+                    par.zupt_var[0]
+                    if ii < 2 * nv
+                    else (par.zupt_var[1] if ii < 3 * nv else par.zupt_var[2])
+                )
                 sv = P[i, i] + rv
                 xi = x[i + off] + dtot[i]
                 for r in range(n):

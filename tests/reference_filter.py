@@ -90,7 +90,10 @@ class ReferenceFilter:
         for i in range(n):
             d = np.zeros(n)
             d[i] = eps
-            F[:, i] = (self.minus(f(self.retract(x, d)), x_pred) - self.minus(f(self.retract(x, -d)), x_pred)) / (2 * eps)
+            F[:, i] = (
+                self.minus(f(self.retract(x, d)), x_pred)
+                - self.minus(f(self.retract(x, -d)), x_pred)
+            ) / (2 * eps)
         F_unused, Q = np.empty((n, n)), np.empty((n, n))
         transition(chain.kind, chain.iq, chain.iv, lay, pp, x, dt, F_unused, Q)
         return x_pred, F @ P @ F.T + Q
@@ -99,8 +102,12 @@ class ReferenceFilter:
         n = self.L.size
         r = self.t.r_diag
         ukf = UnscentedKalmanFilter(
-            dim_x=n, dim_z=len(z), dt=1.0, hx=lambda d: self.readings(self.retract(x, d)),
-            fx=lambda d, dt: d, points=self.points,
+            dim_x=n,
+            dim_z=len(z),
+            dt=1.0,
+            hx=lambda d: self.readings(self.retract(x, d)),
+            fx=lambda d, dt: d,
+            points=self.points,
         )
         ukf.x = np.zeros(n)
         ukf.P = P.copy()

@@ -103,7 +103,11 @@ def test_missing_empty_and_headless_files(tmp_path):
 
 def test_estimates_writer_round_trip(tmp_path):
     with EstimatesWriter(tmp_path / "e.csv", ["a", "b", "a_std", "b_std"]) as w:
-        w.write(np.array([0.0, 0.01]), np.hstack([np.ones((2, 2)), np.full((2, 2), 0.1)]), np.array([0, 3]))
+        w.write(
+            np.array([0.0, 0.01]),
+            np.hstack([np.ones((2, 2)), np.full((2, 2), 0.1)]),
+            np.array([0, 3]),
+        )
     cols = read_estimates_csv(tmp_path / "e.csv")
     assert list(cols) == ["time", "a", "b", "a_std", "b_std", "flags"]
     assert np.allclose(cols["a_std"], 0.1) and list(cols["flags"]) == [0, 3]

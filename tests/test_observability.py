@@ -306,5 +306,7 @@ def test_bad_parameters_raise(kwargs: dict, match: str) -> None:
 
 def test_states_of_the_wrong_shape_raise() -> None:
     limb = Limb("elbow_forearm", imus={"wrist": "wrist_imu"})
-    with pytest.raises(ValueError, match=r"must have shape \(N, 2\), rates and accelerations \(N, 2\)"):
+    with pytest.raises(
+        ValueError, match=r"must have shape \(N, 2\), rates and accelerations \(N, 2\)"
+    ):
         analyze_states(limb, np.zeros((3, 2)), np.zeros((3, 3)), np.zeros((3, 2)))

@@ -274,8 +274,12 @@ def test_measured_segment_length_is_met_exactly() -> None:
     assert ratio == pytest.approx(0.27 / L_FA, rel=1e-12)
     # the thorax's length is the trunk IMU's offset from the shoulder centre
     assert segment_lengths(text) == pytest.approx(
-        {"thorax": float(np.linalg.norm([0.10, 0.12, 0.10])), "upper_arm": L_UA,
-         "forearm": 0.27, "hand": L_HAND},
+        {
+            "thorax": float(np.linalg.norm([0.10, 0.12, 0.10])),
+            "upper_arm": L_UA,
+            "forearm": 0.27,
+            "hand": L_HAND,
+        },
         abs=1e-15,
     )
 

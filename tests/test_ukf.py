@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference_filter import ReferenceFilter
+from test_kinematics import EVERY_KIND, IMUS
 
 from limbtrack.limb import Limb
 from limbtrack.measurement import SensorNoise
 from limbtrack.ring import IMUS as RING_IMUS
 from limbtrack.simulate import imu_readings, random_trajectory
 from limbtrack.tracker import FilterSettings, Tracker
-from reference_filter import ReferenceFilter
-from test_kinematics import EVERY_KIND, IMUS
 
 NOISE = SensorNoise(0.02, 0.2)
 PLAIN = dict(noise=NOISE, gate=None, robust_threshold=None, zupt=False, divergence_nis=None)
@@ -53,7 +53,10 @@ def test_compiled_filter_equals_reference(name):
     P0 = out["Pp"][0]
     xs, Ps = ref.run(x0, P0, rec.time, rec.measurements(limb.imu_names))
     dx = np.array([ref.minus(a, b) for a, b in zip(out["x"], xs)])
-    print(f"{name}: mean {np.abs(dx).max():.1e}, step size {np.abs(np.diff(xs, axis=0)).max():.2f}", end=" ")
+    print(
+        f"{name}: mean {np.abs(dx).max():.1e}, step size {np.abs(np.diff(xs, axis=0)).max():.2f}",
+        end=" ",
+    )
     assert np.abs(dx).max() < 1e-6, f"{name}: mean differs by {np.abs(dx).max():.2e}"
     rel = np.abs(out["P"] - Ps).max() / np.abs(Ps).max()
     print(f"covariance {rel:.1e}")
