@@ -49,7 +49,8 @@ def vqf_hinges(trial) -> dict[str, np.ndarray]:
         )
         quat[segment] = out["quat6D"]
     return {
-        name: twist_angle(_relative(quat[a], quat[b]), axis) for name, (a, b, axis) in HINGES.items()
+        name: twist_angle(_relative(quat[a], quat[b]), axis)
+        for name, (a, b, axis) in HINGES.items()
     }
 
 

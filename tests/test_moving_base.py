@@ -1,0 +1,137 @@
+"""Moving roots and ball joints: an arm on a moving, turning trunk; a hip as one ball joint;
+the --base choices; the quaternion output."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from limbtrack.errors import LimbtrackError, UnsupportedJoint
+from limbtrack.io import read_estimates_csv
+from limbtrack.limb import Limb
+from limbtrack.measurement import SensorNoise
+from limbtrack.observability import analyze_observability
+from limbtrack.simulate import imu_readings, random_trajectory
+from limbtrack.tracker import FilterSettings, Tracker
+
+NOISE = SensorNoise(0.005, 0.03)
+ARM_ON_TRUNK = {"trunk": "trunk_imu", "upper": "upper_arm_imu", "wrist": "wrist_imu"}
+
+
+def rmse_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.sqrt(np.mean((a - b) ** 2))))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_arm_on_a_moving_turning_trunk(seed):
+    """120 s, the trunk turning and tilting by up to 75 deg and accelerating, gyro biases in
+    the data and the filter: the shoulder relative to the trunk and the elbow within 1 deg
+    from a known start (the trunk's own orientation is found by start-up)."""
+    limb = Limb("arm", ARM_ON_TRUNK, base="floating")
+    assert limb.floating and limb.joints[0].kind == "floating"
+    truth = random_trajectory(limb, 120.0, 100.0, seed=seed)
+    bias = np.random.default_rng(seed).uniform(-0.02, 0.02, (3, 3))
+    rec = imu_readings(limb, truth, NOISE, seed=seed + 10, gyro_bias=bias)
+    start = {j.name: truth.q[0, j.idx_q] for j in limb.joints if not j.is_rotation}
+    tracker = Tracker(limb, FilterSettings(noise=NOISE), start)
+    est = tracker.track(rec)
+    errors = {
+        j.name: rmse_deg(est.q[50:, j.idx_q], truth.q[50:, j.idx_q])
+        for j in limb.joints
+        if not j.is_rotation
+    }
+    print(seed, {k: round(v, 2) for k, v in errors.items()})
+    assert max(errors.values()) < 1.0, errors
+    assert not tracker.restarts
+    # the root's linear acceleration is tracked too (in the trunk's axes)
+    err_acc = est.sensors["base_accel"][200:, 0] - truth.base_accel[200:]
+    assert np.sqrt(np.mean(err_acc**2)) < 0.5  # [m/s^2], amplitude about 3
+    # only the trunk's heading is unobservable
+    assert [d.joints for d in tracker.observability.absolute_unobservable] == [["root_joint"]]
+
+
+HIP_BALL = """<robot name="ball_leg">
+  <link name="pelvis"/>
+  <joint name="hip" type="ball"><parent link="pelvis"/><child link="thigh"/></joint>
+  <link name="thigh"/>
+  <joint name="thigh_imu_fixed" type="fixed"><parent link="thigh"/><child link="thigh_imu"/>
+    <origin xyz="0.07 0 -0.2" rpy="0 1.5708 0"/></joint>
+  <link name="thigh_imu"/>
+  <joint name="knee" type="revolute"><parent link="thigh"/><child link="shank"/>
+    <origin xyz="0 0 -0.43"/><axis xyz="0 1 0"/>
+    <limit lower="-0.1" upper="2.3" effort="1" velocity="1"/></joint>
+  <link name="shank"/>
+  <joint name="shank_imu_fixed" type="fixed"><parent link="shank"/><child link="shank_imu"/>
+    <origin xyz="0.03 0 -0.18" rpy="0 1.5708 0"/></joint>
+  <link name="shank_imu"/>
+</robot>"""
+
+
+def test_a_hip_as_one_ball_joint_has_no_gimbal_lock():
+    """A ball hip swinging through what a flexion-abduction-rotation triple would call its
+    gimbal lock: the knee stays within 1 deg and the hip orientation within 2 deg."""
+    limb = Limb(HIP_BALL, {"thigh": "thigh_imu", "shank": "shank_imu"})
+    assert [j.kind for j in limb.joints] == ["ball", "revolute"]
+    truth = random_trajectory(limb, 60.0, 100.0, seed=3)
+    rec = imu_readings(limb, truth, NOISE, seed=4)
+    est = Tracker(limb, FilterSettings(noise=NOISE), {"knee": truth.q[0, 4]}).track(rec)
+    assert rmse_deg(est.joint("knee")[50:], truth.q[50:, 4]) < 1.0
+    # hip orientation error: the angle of q_true^-1 q_est, about any axis but vertical
+    # (its heading about gravity is not observable): tilt error of the thigh's axis
+    R = [limb.T_world_imu(q)[0].rotation for q in est.q[50::50]]
+    R_true = [limb.T_world_imu(q)[0].rotation for q in truth.q[50::50]]
+    tilt = [np.degrees(np.arccos(np.clip(a[2] @ b[2], -1, 1))) for a, b in zip(R, R_true)]
+    assert np.sqrt(np.mean(np.square(tilt))) < 2.0
+
+
+def test_base_choices_override_the_root():
+    for base, kind in (("ball", "ball"), ("floating", "floating")):
+        limb = Limb("leg", {"pelvis": "pelvis_imu", "thigh": "thigh_imu"}, base=base)
+        assert limb.joints[0].kind == kind, base
+    assert Limb("leg", {"thigh": "thigh_imu"}, base="fixed").joints[0].name == "hip_flexion"
+    with pytest.raises(LimbtrackError, match="IMU 'pelvis' is on frame 'pelvis_imu', which no"):
+        Limb("leg", {"pelvis": "pelvis_imu", "thigh": "thigh_imu"}, base="fixed")
+    # a root joint written floating in the URDF, fixed again
+    limb = Limb("ring_chain", {"seg2": "imu2"}, base="fixed")
+    assert [j.kind for j in limb.joints] == ["ball"]
+    with pytest.raises(LimbtrackError, match="base must be one of urdf, fixed, ball, floating"):
+        Limb("leg", {"thigh": "thigh_imu"}, base="free")
+
+
+def test_floating_joint_away_from_the_root_is_refused():
+    xml = HIP_BALL.replace('name="knee" type="revolute"', 'name="knee" type="floating"')
+    with pytest.raises(UnsupportedJoint, match="'knee'.*must be the root of the chain"):
+        Limb(xml, {"shank": "shank_imu"})
+
+
+def test_floating_root_only_its_heading_is_unobservable():
+    report = analyze_observability(Limb("ring_chain", {f"seg{k}": f"imu{k}" for k in range(1, 6)}))
+    assert report.heading_joints == ["seg1_free"] and len(report.absolute_unobservable) == 1
+    assert "rotation of 'seg1_free' about gravity" in report.messages()[0]
+
+
+def test_cli_writes_quaternions_for_rotations(tmp_path):
+    limb = Limb("leg", {"pelvis": "pelvis_imu", "thigh": "thigh_imu"}, base="ball")
+    truth = random_trajectory(limb, 4.0, 100.0, seed=1)
+    rec = imu_readings(limb, truth, NOISE, seed=2)
+    rec.to_csv(tmp_path / "rec.csv")
+    out = tmp_path / "est.csv"
+    res = subprocess.run(
+        [sys.executable, "-m", "limbtrack", "track", str(tmp_path / "rec.csv"), "--urdf", "leg",
+         "--base", "ball", "--imu", "pelvis=pelvis_imu", "--imu", "thigh=thigh_imu",
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    cols = read_estimates_csv(out)
+    names = list(cols)
+    assert names[:5] == ["time", "root_joint_qw", "root_joint_qx", "root_joint_qy", "root_joint_qz"]
+    assert {"root_joint_std_x", "root_joint_std_y", "root_joint_std_z", "hip_flexion_std"} <= set(
+        names
+    )
+    q = np.column_stack([cols[f"root_joint_q{a}"] for a in "wxyz"])
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
