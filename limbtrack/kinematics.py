@@ -27,6 +27,7 @@ Pinocchio's ``getFrameVelocity`` / ``getFrameClassicalAcceleration`` for every j
 
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 from typing import TYPE_CHECKING
 
@@ -34,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from limbtrack.manifold import FLOATING, PRISMATIC, REVOLUTE, quat_to_matrix
+from limbtrack.manifold import FLOATING, PRISMATIC, REVOLUTE
 
 if TYPE_CHECKING:
     from limbtrack.limb import Limb
@@ -134,26 +135,30 @@ def _axis_rotation(axis, j, c, s, Rot):  # pragma: no cover - compiled
 def orientations(chain, q, scr):  # pragma: no cover - compiled
     """Per joint at configuration q: the relative rotation ``Rrel = R_parent_joint R_j(q_j)``,
     the world rotation ``Rw``, the origin ``t`` in the parent frame and a prismatic joint's
-    axis ``u`` in the parent frame, into the scratch."""
+    axis ``u`` in the parent frame, into the scratch.
+
+    (Written with scalars and whole-array indices: views of the scratch inside this loop
+    cost more than the arithmetic.)"""
     nj = chain.parent.shape[0] - 1
-    Rw, Rrel_all, t_all, u_all = scr.Rw, scr.Rrel, scr.t, scr.u
-    Rot = scr.m33[1]
+    Rw, Rr, t_all, u_all = scr.Rw, scr.Rrel, scr.t, scr.u
+    Rot = scr.m33
     Rpj = chain.R_parent_joint
+    tpj = chain.t_parent_joint
     axis = chain.axis
+    parent, kinds, iq = chain.parent, chain.kind, chain.iq
     for i in range(3):
         for k in range(3):
             Rw[0, i, k] = 1.0 if i == k else 0.0
     for j in range(1, nj + 1):
-        p = chain.parent[j]
-        kind = chain.kind[j]
-        Rrel = Rrel_all[j]
+        p = parent[j]
+        kind = kinds[j]
         for i in range(3):
-            t_all[j, i] = chain.t_parent_joint[j, i]
+            t_all[j, i] = tpj[j, i]
         if kind == PRISMATIC:
             for a in range(3):
                 for b in range(3):
-                    Rrel[a, b] = Rpj[j, a, b]
-            d = q[chain.iq[j]]
+                    Rr[j, a, b] = Rpj[j, a, b]
+            d = q[iq[j]]
             for i in range(3):
                 u_all[j, i] = (
                     Rpj[j, i, 0] * axis[j, 0]
@@ -163,113 +168,151 @@ def orientations(chain, q, scr):  # pragma: no cover - compiled
                 t_all[j, i] += u_all[j, i] * d
         else:
             if kind == REVOLUTE:
-                th = q[chain.iq[j]]
-                _axis_rotation(axis, j, np.cos(th), np.sin(th), Rot)
+                th = q[iq[j]]
+                c = math.cos(th)
+                s_ = math.sin(th)
+                kx, ky, kz = axis[j, 0], axis[j, 1], axis[j, 2]
+                v = 1.0 - c
+                Rot[0, 0, 0] = c + kx * kx * v
+                Rot[0, 0, 1] = kx * ky * v - kz * s_
+                Rot[0, 0, 2] = kx * kz * v + ky * s_
+                Rot[0, 1, 0] = ky * kx * v + kz * s_
+                Rot[0, 1, 1] = c + ky * ky * v
+                Rot[0, 1, 2] = ky * kz * v - kx * s_
+                Rot[0, 2, 0] = kz * kx * v - ky * s_
+                Rot[0, 2, 1] = kz * ky * v + kx * s_
+                Rot[0, 2, 2] = c + kz * kz * v
             else:
-                quat_to_matrix(q, chain.iq[j], Rot)
+                i0 = iq[j]
+                x, y, z, w = q[i0], q[i0 + 1], q[i0 + 2], q[i0 + 3]
+                Rot[0, 0, 0] = 1.0 - 2.0 * (y * y + z * z)
+                Rot[0, 0, 1] = 2.0 * (x * y - z * w)
+                Rot[0, 0, 2] = 2.0 * (x * z + y * w)
+                Rot[0, 1, 0] = 2.0 * (x * y + z * w)
+                Rot[0, 1, 1] = 1.0 - 2.0 * (x * x + z * z)
+                Rot[0, 1, 2] = 2.0 * (y * z - x * w)
+                Rot[0, 2, 0] = 2.0 * (x * z - y * w)
+                Rot[0, 2, 1] = 2.0 * (y * z + x * w)
+                Rot[0, 2, 2] = 1.0 - 2.0 * (x * x + y * y)
             for a in range(3):
                 for b in range(3):
-                    Rrel[a, b] = (
-                        Rpj[j, a, 0] * Rot[0, b]
-                        + Rpj[j, a, 1] * Rot[1, b]
-                        + Rpj[j, a, 2] * Rot[2, b]
+                    Rr[j, a, b] = (
+                        Rpj[j, a, 0] * Rot[0, 0, b]
+                        + Rpj[j, a, 1] * Rot[0, 1, b]
+                        + Rpj[j, a, 2] * Rot[0, 2, b]
                     )
         for i in range(3):
             for k in range(3):
                 Rw[j, i, k] = (
-                    Rw[p, i, 0] * Rrel[0, k] + Rw[p, i, 1] * Rrel[1, k] + Rw[p, i, 2] * Rrel[2, k]
+                    Rw[p, i, 0] * Rr[j, 0, k]
+                    + Rw[p, i, 1] * Rr[j, 1, k]
+                    + Rw[p, i, 2] * Rr[j, 2, k]
                 )
 
 
 @njit(cache=True)
-def rates(chain, v, a, base_accel, R_ji, t_ji, scr, gravity, out):  # pragma: no cover
+def rates(
+    chain, v, vo, a, ao, base_accel, bo, R_ji, t_ji, scr, gravity, out
+):  # pragma: no cover - compiled
     """Readings (6 n_imu,) into out, for the orientations already in the scratch.
 
-    Linear in (a, base_accel) for fixed q and v = 0; with ``gravity`` False the gravity term
-    is left out (used for the Jacobian of the readings in the accelerations).
+    The rates are ``v[vo:vo + nv]``, the accelerations ``a[ao:ao + nv]`` and a floating
+    root's acceleration ``base_accel[bo:bo + 3]`` (offsets into whole vectors rather than
+    slices, and scalars rather than views: views cost compiled code more than the
+    arithmetic). Linear in (a, base_accel) for fixed q and v = 0; with ``gravity`` False
+    the gravity term is left out (used for the Jacobian of the readings in the
+    accelerations).
     """
     nj = chain.parent.shape[0] - 1
-    Rw, Rrel_all, t_all, u_all, w, dw, acc = scr.Rw, scr.Rrel, scr.t, scr.u, scr.w, scr.dw, scr.acc
-    tmp = scr.m3[0]
-    tmp2 = scr.m3[1]
-    u = scr.m3[2]
+    Rw, Rr, t_all, u_all, w, dw, acc = scr.Rw, scr.Rrel, scr.t, scr.u, scr.w, scr.dw, scr.acc
+    axis = chain.axis
+    parent, kinds, ivs, imu_joint, g = (
+        chain.parent,
+        chain.kind,
+        chain.iv,
+        chain.imu_joint,
+        chain.gravity,
+    )
     for i in range(3):
         w[0, i] = 0.0
         dw[0, i] = 0.0
         acc[0, i] = 0.0
-    axis = chain.axis
     for j in range(1, nj + 1):
-        p = chain.parent[j]
-        kind = chain.kind[j]
-        Rrel = Rrel_all[j]
-        t = t_all[j]
-        iv = chain.iv[j]
+        p = parent[j]
+        kind = kinds[j]
+        iv = ivs[j]
+        tx, ty, tz = t_all[j, 0], t_all[j, 1], t_all[j, 2]
+        wx, wy, wz = w[p, 0], w[p, 1], w[p, 2]
+        ax_, ay_, az_ = dw[p, 0], dw[p, 1], dw[p, 2]
+        # classical acceleration of the joint origin, parent axes:
+        # a_p + domega_p x t + omega_p x (omega_p x t) [+ 2 omega_p x u dq + u ddq]
+        cx = wy * tz - wz * ty
+        cy = wz * tx - wx * tz
+        cz = wx * ty - wy * tx
+        ox = acc[p, 0] + (ay_ * tz - az_ * ty) + (wy * cz - wz * cy)
+        oy = acc[p, 1] + (az_ * tx - ax_ * tz) + (wz * cx - wx * cz)
+        oz = acc[p, 2] + (ax_ * ty - ay_ * tx) + (wx * cy - wy * cx)
         if kind == PRISMATIC:
-            _cross(w[p], u_all[j], tmp2)
-            for i in range(3):
-                tmp2[i] = 2.0 * v[iv] * tmp2[i] + a[iv] * u_all[j, i]
-        else:
-            for i in range(3):
-                tmp2[i] = 0.0
-        # classical acceleration of the joint origin, parent axes
-        _cross(dw[p], t, tmp)
-        for i in range(3):
-            tmp[i] += acc[p, i] + tmp2[i]
-        _cross(w[p], t, u)
-        _cross(w[p], u, tmp2)
-        for i in range(3):
-            tmp[i] += tmp2[i]
-        for k in range(3):
-            u[k] = Rrel[0, k] * w[p, 0] + Rrel[1, k] * w[p, 1] + Rrel[2, k] * w[p, 2]
-            acc[j, k] = Rrel[0, k] * tmp[0] + Rrel[1, k] * tmp[1] + Rrel[2, k] * tmp[2]
-            dw[j, k] = Rrel[0, k] * dw[p, 0] + Rrel[1, k] * dw[p, 1] + Rrel[2, k] * dw[p, 2]
-        # u = R^T omega_p; the relative rate and acceleration in the child frame: tmp, tmp2
+            ux, uy, uz = u_all[j, 0], u_all[j, 1], u_all[j, 2]
+            dd = v[vo + iv]
+            ddd = a[ao + iv]
+            ox += 2.0 * dd * (wy * uz - wz * uy) + ddd * ux
+            oy += 2.0 * dd * (wz * ux - wx * uz) + ddd * uy
+            oz += 2.0 * dd * (wx * uy - wy * ux) + ddd * uz
+        # into the child frame: R^T
+        px = Rr[j, 0, 0] * wx + Rr[j, 1, 0] * wy + Rr[j, 2, 0] * wz
+        py = Rr[j, 0, 1] * wx + Rr[j, 1, 1] * wy + Rr[j, 2, 1] * wz
+        pz = Rr[j, 0, 2] * wx + Rr[j, 1, 2] * wy + Rr[j, 2, 2] * wz
+        acc[j, 0] = Rr[j, 0, 0] * ox + Rr[j, 1, 0] * oy + Rr[j, 2, 0] * oz
+        acc[j, 1] = Rr[j, 0, 1] * ox + Rr[j, 1, 1] * oy + Rr[j, 2, 1] * oz
+        acc[j, 2] = Rr[j, 0, 2] * ox + Rr[j, 1, 2] * oy + Rr[j, 2, 2] * oz
+        ex = Rr[j, 0, 0] * ax_ + Rr[j, 1, 0] * ay_ + Rr[j, 2, 0] * az_
+        ey = Rr[j, 0, 1] * ax_ + Rr[j, 1, 1] * ay_ + Rr[j, 2, 1] * az_
+        ez = Rr[j, 0, 2] * ax_ + Rr[j, 1, 2] * ay_ + Rr[j, 2, 2] * az_
+        # relative rate r and acceleration s in the child frame
         if kind == REVOLUTE:
-            for k in range(3):
-                tmp[k] = axis[j, k] * v[iv]
-                tmp2[k] = axis[j, k] * a[iv]
+            qd = v[vo + iv]
+            qdd = a[ao + iv]
+            rx, ry, rz = axis[j, 0] * qd, axis[j, 1] * qd, axis[j, 2] * qd
+            sx, sy, sz = axis[j, 0] * qdd, axis[j, 1] * qdd, axis[j, 2] * qdd
         elif kind == PRISMATIC:
-            for k in range(3):
-                tmp[k] = 0.0
-                tmp2[k] = 0.0
+            rx = ry = rz = 0.0
+            sx = sy = sz = 0.0
         else:
-            for k in range(3):
-                tmp[k] = v[iv + k]
-                tmp2[k] = a[iv + k]
+            rx, ry, rz = v[vo + iv], v[vo + iv + 1], v[vo + iv + 2]
+            sx, sy, sz = a[ao + iv], a[ao + iv + 1], a[ao + iv + 2]
             if kind == FLOATING:
-                for k in range(3):
-                    acc[j, k] += base_accel[k]
+                acc[j, 0] += base_accel[bo]
+                acc[j, 1] += base_accel[bo + 1]
+                acc[j, 2] += base_accel[bo + 2]
+        w[j, 0] = px + rx
+        w[j, 1] = py + ry
+        w[j, 2] = pz + rz
+        dw[j, 0] = ex + sx + (py * rz - pz * ry)
+        dw[j, 1] = ey + sy + (pz * rx - px * rz)
+        dw[j, 2] = ez + sz + (px * ry - py * rx)
+    for m in range(imu_joint.shape[0]):
+        j = imu_joint[m]
+        tx, ty, tz = t_ji[m, 0], t_ji[m, 1], t_ji[m, 2]
+        wx, wy, wz = w[j, 0], w[j, 1], w[j, 2]
+        ax_, ay_, az_ = dw[j, 0], dw[j, 1], dw[j, 2]
+        cx = wy * tz - wz * ty
+        cy = wz * tx - wx * tz
+        cz = wx * ty - wy * tx
+        ox = acc[j, 0] + (ay_ * tz - az_ * ty) + (wy * cz - wz * cy)
+        oy = acc[j, 1] + (az_ * tx - ax_ * tz) + (wz * cx - wx * cz)
+        oz = acc[j, 2] + (ax_ * ty - ay_ * tx) + (wx * cy - wy * cx)
+        if gravity:
+            # gravity in the joint frame: Rw^T g
+            gx = Rw[j, 0, 0] * g[0] + Rw[j, 1, 0] * g[1] + Rw[j, 2, 0] * g[2]
+            gy = Rw[j, 0, 1] * g[0] + Rw[j, 1, 1] * g[1] + Rw[j, 2, 1] * g[2]
+            gz = Rw[j, 0, 2] * g[0] + Rw[j, 1, 2] * g[1] + Rw[j, 2, 2] * g[2]
+            ox -= gx
+            oy -= gy
+            oz -= gz
         for k in range(3):
-            w[j, k] = u[k] + tmp[k]
-            dw[j, k] += tmp2[k]
-        _cross(u, tmp, tmp2)
-        for k in range(3):
-            dw[j, k] += tmp2[k]
-    g = chain.gravity
-    for m in range(chain.imu_joint.shape[0]):
-        j = chain.imu_joint[m]
-        _cross(dw[j], t_ji[m], tmp)
-        _cross(w[j], t_ji[m], u)
-        _cross(w[j], u, tmp2)
-        for i in range(3):
-            tmp[i] += acc[j, i] + tmp2[i]
-        for k in range(3):
-            gw = 0.0
-            wk = 0.0
-            ak = 0.0
-            for i in range(3):
-                wk += R_ji[m, i, k] * w[j, i]
-                ak += R_ji[m, i, k] * tmp[i]
-            if gravity:
-                for i in range(3):
-                    R_w_imu = (
-                        Rw[j, i, 0] * R_ji[m, 0, k]
-                        + Rw[j, i, 1] * R_ji[m, 1, k]
-                        + Rw[j, i, 2] * R_ji[m, 2, k]
-                    )
-                    gw += R_w_imu * g[i]
-            out[6 * m + k] = wk
-            out[6 * m + 3 + k] = ak - gw
+            out[6 * m + k] = R_ji[m, 0, k] * wx + R_ji[m, 1, k] * wy + R_ji[m, 2, k] * wz
+            out[6 * m + 3 + k] = R_ji[m, 0, k] * ox + R_ji[m, 1, k] * oy + R_ji[m, 2, k] * oz
 
 
 @njit(cache=True)
@@ -287,7 +330,7 @@ def readings(chain, q, v, a, base_accel, R_ji, t_ji, scr, out):  # pragma: no co
         scr: :class:`Scratch`.
     """
     orientations(chain, q, scr)
-    rates(chain, v, a, base_accel, R_ji, t_ji, scr, True, out)
+    rates(chain, v, 0, a, 0, base_accel, 0, R_ji, t_ji, scr, True, out)
 
 
 class CompiledModel:

@@ -47,16 +47,19 @@ def quat_to_matrix(q, i, R):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def rotvec_to_matrix(v, R):  # pragma: no cover - compiled
-    """R = exp([v]x) (3, 3) of a rotation vector v [rad] (Rodrigues)."""
-    angle = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+def rotvec_to_matrix(v, i, R):  # pragma: no cover - compiled
+    """R = exp([v]x) (3, 3) of the rotation vector v[i:i+3] [rad] (Rodrigues).
+
+    (An offset rather than a slice: a view passed to a compiled call costs more than this
+    whole function.)"""
+    angle = math.sqrt(v[i] * v[i] + v[i + 1] * v[i + 1] + v[i + 2] * v[i + 2])
     if angle < 1e-8:
         a_ = 1.0 - angle * angle / 6.0
         b_ = 0.5 - angle * angle / 24.0
     else:
         a_ = math.sin(angle) / angle
         b_ = (1.0 - math.cos(angle)) / (angle * angle)
-    kx, ky, kz = v[0], v[1], v[2]
+    kx, ky, kz = v[i], v[i + 1], v[i + 2]
     R[0, 0] = 1.0 - b_ * (ky * ky + kz * kz)
     R[0, 1] = -a_ * kz + b_ * kx * ky
     R[0, 2] = a_ * ky + b_ * kx * kz

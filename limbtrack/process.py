@@ -396,7 +396,7 @@ def transition(kind, iq, iv, lay, pp, x, dt, F, Q):  # pragma: no cover - compil
         else:
             for i in range(3):
                 step[i] = dt * x[nv + off + b + i] + 0.5 * dt * dt * x[2 * nv + off + b + i]
-            rotvec_to_matrix(step, R)
+            rotvec_to_matrix(step, 0, R)
             right_jacobian(step, J)
             for r in range(3):
                 for c in range(3):

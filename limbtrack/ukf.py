@@ -48,6 +48,10 @@ DONE, RESTART, FAILED = 0, 1, 2
 NIS_CAP = 1000.0
 #: Largest factor the adaptive noise may put on R (a std 100 times the nominal).
 SCALE_MAX = 1e4
+#: Covariance and mean entries below this are set to zero: cross-covariances that decay
+#: geometrically (a Gauss-Markov state coupled to nothing) would otherwise become subnormal
+#: numbers, which the processor computes with a hundred times more slowly.
+TINY = 1e-150
 
 #: Update parameters: r_diag (m,) noise variances; zupt_var (3,) variances of the
 #: zero-velocity pseudo-measurements (rate, acceleration, root acceleration); limits_on;
@@ -102,6 +106,106 @@ def _cho_solve(L, b, out, n):  # pragma: no cover - compiled
         out[a] = acc / L[a, a]
 
 
+#: Products with more multiply-adds than this go to BLAS; smaller ones are plain loops
+#: (no call overhead).
+BLAS_FLOPS = 1024
+
+
+@njit(cache=True)
+def _dot(A, B):  # pragma: no cover - compiled
+    """A @ B for whole (contiguous) arrays."""
+    n, k = A.shape
+    m = B.shape[1]
+    if n * k * m > BLAS_FLOPS:
+        return np.dot(A, B)
+    out = np.zeros((n, m))
+    for i in range(n):
+        for t in range(k):
+            a = A[i, t]
+            for j in range(m):
+                out[i, j] += a * B[t, j]
+    return out
+
+
+@njit(cache=True)
+def _gram(A, B):  # pragma: no cover - compiled
+    """A^T @ B for whole arrays of the same number of rows."""
+    k, n = A.shape
+    m = B.shape[1]
+    if n * k * m > BLAS_FLOPS:
+        return np.dot(np.ascontiguousarray(A.T), B)
+    out = np.zeros((n, m))
+    for t in range(k):
+        for i in range(n):
+            a = A[t, i]
+            for j in range(m):
+                out[i, j] += a * B[t, j]
+    return out
+
+
+@njit(cache=True)
+def _dot_lower_t(A, Li, k):  # pragma: no cover - compiled
+    """A[:, :k] @ Li[:k, :k]^T for a lower-triangular Li."""
+    n = A.shape[0]
+    if n * k * k > 2 * BLAS_FLOPS:
+        return np.dot(np.ascontiguousarray(A[:, :k]), np.ascontiguousarray(Li[:k, :k].T))
+    out = np.zeros((n, k))
+    for i in range(n):
+        for a in range(k):
+            acc = 0.0
+            for b in range(a + 1):
+                acc += A[i, b] * Li[a, b]
+            out[i, a] = acc
+    return out
+
+
+@njit(cache=True)
+def _outer_self(W):  # pragma: no cover - compiled
+    """W @ W^T."""
+    n, k = W.shape
+    if n * n * k > BLAS_FLOPS:
+        return np.dot(W, np.ascontiguousarray(W.T))
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            acc = 0.0
+            for t in range(k):
+                acc += W[i, t] * W[j, t]
+            out[i, j] = acc
+            out[j, i] = acc
+    return out
+
+
+@njit(cache=True)
+def _tail_product(H, L, start):  # pragma: no cover - compiled
+    """H @ L[start:, start:] for a lower-triangular L (the linear tail's sigma points)."""
+    m, k = H.shape
+    if m * k * k > 2 * BLAS_FLOPS:
+        return np.dot(H, np.ascontiguousarray(L[start:, start:]))
+    out = np.zeros((m, k))
+    for r in range(m):
+        for c in range(k):
+            acc = 0.0
+            for t in range(c, k):
+                acc += H[r, t] * L[start + t, start + c]
+            out[r, c] = acc
+    return out
+
+
+@njit(cache=True)
+def _lower_inverse(Ls, Li, n):  # pragma: no cover - compiled
+    """Li = Ls^-1 for a lower-triangular Ls[:n, :n] (forward substitution per column)."""
+    for c in range(n):
+        for r in range(n):
+            Li[r, c] = 0.0
+        Li[c, c] = 1.0 / Ls[c, c]
+        for r in range(c + 1, n):
+            acc = 0.0
+            for t in range(c, r):
+                acc -= Ls[r, t] * Li[t, c]
+            Li[r, c] = acc / Ls[r, r]
+
+
 @njit(cache=True)
 def apply_step(chain, lay, x, d, out):  # pragma: no cover - compiled
     """out = x (+) d: the configuration retracted, every other state added (out may be x)."""
@@ -114,14 +218,15 @@ def apply_step(chain, lay, x, d, out):  # pragma: no cover - compiled
 def clamp(par, x):  # pragma: no cover - compiled
     """Clamp the 1-DoF angles of a mean to the joint limits; True if any was clamped."""
     hit = False
-    for i in range(par.clamp_q.shape[0]):
-        c = par.clamp_q[i]
+    clamp_q, lower, upper = par.clamp_q, par.lower, par.upper
+    for i in range(clamp_q.shape[0]):
+        c = clamp_q[i]
         if c >= 0:
-            if x[c] < par.lower[i]:
-                x[c] = par.lower[i]
+            if x[c] < lower[i]:
+                x[c] = lower[i]
                 hit = True
-            elif x[c] > par.upper[i]:
-                x[c] = par.upper[i]
+            elif x[c] > upper[i]:
+                x[c] = upper[i]
                 hit = True
     return hit
 
@@ -130,81 +235,27 @@ def clamp(par, x):  # pragma: no cover - compiled
 def mounting(chain, lay, xs, R_ji, t_ji, dR):  # pragma: no cover - compiled
     """The IMUs' placements in their joints for mean xs: nominal, or with its mounting."""
     off = lay.off
+    R0, t0 = chain.R_joint_imu, chain.t_joint_imu
     for k in range(lay.n_imu):
         for a in range(3):
-            t_ji[k, a] = chain.t_joint_imu[k, a]
+            t_ji[k, a] = t0[k, a]
             for b in range(3):
-                R_ji[k, a, b] = chain.R_joint_imu[k, a, b]
+                R_ji[k, a, b] = R0[k, a, b]
         if lay.mrot >= 0:
-            rotvec_to_matrix(xs[lay.mrot + off + 3 * k : lay.mrot + off + 3 * k + 3], dR)
+            rotvec_to_matrix(xs, lay.mrot + off + 3 * k, dR)
             for a in range(3):
                 for b in range(3):
                     R_ji[k, a, b] = (
-                        chain.R_joint_imu[k, a, 0] * dR[0, b]
-                        + chain.R_joint_imu[k, a, 1] * dR[1, b]
-                        + chain.R_joint_imu[k, a, 2] * dR[2, b]
+                        R0[k, a, 0] * dR[0, b] + R0[k, a, 1] * dR[1, b] + R0[k, a, 2] * dR[2, b]
                     )
         if lay.moff >= 0:
             for a in range(3):
                 t_ji[k, a] += xs[lay.moff + off + 3 * k + a]
 
 
-@njit(cache=True)
-def predict_readings(chain, lay, par, xs, R_ji, t_ji, dR, scr, z):  # pragma: no cover
-    """h(xs) into z (m,): the readings of mean xs, angles clamped, with its mounting and
-    biases. ``xs`` is modified (clamped); the scratch keeps its orientations."""
-    if par.limits_on:
-        clamp(par, xs)
-    mounting(chain, lay, xs, R_ji, t_ji, dR)
-    orientations(chain, xs[: lay.nq], scr)
-    _rates_and_biases(chain, lay, xs, R_ji, t_ji, scr, z)
-
-
-@njit(cache=True, inline="always")
-def _rates_and_biases(chain, lay, xs, R_ji, t_ji, scr, z):  # pragma: no cover - compiled
-    nq, nv, off = lay.nq, lay.nv, lay.off
-    base = xs[lay.base + off : lay.base + off + 3] if lay.base >= 0 else xs[0:3]
-    rates(chain, xs[nq : nq + nv], xs[nq + nv : nq + 2 * nv], base, R_ji, t_ji, scr, True, z)
-    add_biases(lay, xs, z)
-
-
-@njit(cache=True)
-def linear_part(chain, lay, R_ji, t_ji, scr, H):  # pragma: no cover - compiled
-    """H (m, n - n_nl): the readings' derivative in the tangent coordinates from n_nl on,
-    in which they are linear (joint and root accelerations, biases), at the orientations in
-    the scratch."""
-    nv = lay.nv
-    m = lay.m
-    zero_v = np.zeros(nv)
-    unit_a = np.zeros(nv)
-    unit_b = np.zeros(3)
-    col = np.empty(m)
-    for c in range(lay.n - lay.n_nl):
-        i = lay.n_nl + c
-        for r in range(m):
-            H[r, c] = 0.0
-        if 2 * nv <= i < 3 * nv:
-            unit_a[i - 2 * nv] = 1.0
-            rates(chain, zero_v, unit_a, unit_b, R_ji, t_ji, scr, False, col)
-            unit_a[i - 2 * nv] = 0.0
-            for r in range(m):
-                H[r, c] = col[r]
-        elif lay.base >= 0 and lay.base <= i < lay.base + 3:
-            unit_b[i - lay.base] = 1.0
-            rates(chain, zero_v, unit_a, unit_b, R_ji, t_ji, scr, False, col)
-            unit_b[i - lay.base] = 0.0
-            for r in range(m):
-                H[r, c] = col[r]
-        elif lay.gbias >= 0 and lay.gbias <= i < lay.gbias + 3 * lay.n_imu:
-            k = i - lay.gbias
-            H[6 * (k // 3) + k % 3, c] = 1.0
-        elif lay.abias >= 0 and lay.abias <= i < lay.abias + 3 * lay.n_imu:
-            k = i - lay.abias
-            H[6 * (k // 3) + 3 + k % 3, c] = 1.0
-
-
 @njit(cache=True, inline="always")
 def add_biases(lay, xs, z):  # pragma: no cover - compiled
+    """Add the mean's gyro and accelerometer biases to the readings z."""
     off = lay.off
     for k in range(lay.n_imu):
         for a in range(3):
@@ -212,6 +263,21 @@ def add_biases(lay, xs, z):  # pragma: no cover - compiled
                 z[6 * k + a] += xs[lay.gbias + off + 3 * k + a]
             if lay.abias >= 0:
                 z[6 * k + 3 + a] += xs[lay.abias + off + 3 * k + a]
+
+
+@njit(cache=True)
+def predict_readings(chain, lay, par, xs, R_ji, t_ji, dR, scr, z):  # pragma: no cover
+    """h(xs) into z (m,): the readings of mean xs, angles clamped, with its mounting (into
+    R_ji, t_ji) and biases. ``xs`` is modified (clamped); the scratch keeps its
+    orientations. (The filter's sigma points run the same steps inline.)"""
+    if par.limits_on:
+        clamp(par, xs)
+    mounting(chain, lay, xs, R_ji, t_ji, dR)
+    orientations(chain, xs, scr)
+    nq, nv = lay.nq, lay.nv
+    bo = lay.base + lay.off if lay.base >= 0 else 0
+    rates(chain, xs, nq, xs, nq + nv, xs, bo, R_ji, t_ji, scr, True, z)
+    add_biases(lay, xs, z)
 
 
 @njit(cache=True)
@@ -248,9 +314,9 @@ def run(
     FP = np.empty((n, n))
     nz_col = np.empty((n, n), dtype=np.int64)
     nz_cnt = np.empty(n, dtype=np.int64)
-    A = np.empty((n, n))
     L = np.empty((n, n))
     Ls = np.empty((m, m))
+    Li = np.empty((m, m))
     S = np.empty((m, m))
     zs = np.empty((n_sig, m))
     z0 = np.empty(m)
@@ -267,11 +333,20 @@ def run(
     R_ji = np.empty((lay.n_imu, 3, 3))
     t_ji = np.empty((lay.n_imu, 3))
     dR = np.empty((3, 3))
-    K = np.empty((n, m))
     Rm = np.empty((lay.n_imu, 3, 3))
     tm = np.empty((lay.n_imu, 3))
     n_lin = n - n_nl
     Hlin = np.empty((m, max(n_lin, 1)))
+    nq = lay.nq
+    bo = lay.base + off if lay.base >= 0 else 0
+    mounted = lay.mrot >= 0 or lay.moff >= 0
+    limits_on = par.limits_on
+    R0, t0 = chain.R_joint_imu, chain.t_joint_imu
+    zero_v = np.zeros(nv)
+    unit_a = np.zeros(nv)
+    unit_b = np.zeros(3)
+    col_buf = np.empty(m)
+    sqrt_scale = math.sqrt(n + par.lam)
     scr_sig = Scratch(
         np.empty_like(scr.Rw),
         np.empty_like(scr.Rrel),
@@ -309,13 +384,14 @@ def run(
                     f = F[r, c]
                     for cc in range(n):
                         FP[r, cc] += f * P[c, cc]
-            for r in range(n):  # P = FP F^T + Q
-                for c in range(n):
+            for r in range(n):  # P = FP F^T + Q, lower triangle mirrored (symmetric)
+                for c in range(r + 1):
                     s = Q[r, c]
                     for t in range(nz_cnt[c]):
                         cc = nz_col[c, t]
                         s += FP[r, cc] * F[c, cc]
                     P[r, c] = s
+                    P[c, r] = s
         have_prev = True
         if out.record:
             for r in range(nx):
@@ -334,41 +410,91 @@ def run(
             flags |= MISSING
         nis = math.nan
         if mv > 0:
-            for r in range(n):
-                for c in range(n):
-                    A[r, c] = (n + par.lam) * P[r, c]
-            if not cholesky_lower(A, L, n):
+            # L L^T = (n + lambda) P: the factor of P, scaled
+            if not cholesky_lower(P, L, n):
                 return FAILED, k
+            for r in range(n):
+                for c in range(r + 1):
+                    L[r, c] *= sqrt_scale
             # the mean's readings and orientations; the linear tail's derivative there
             for i in range(nx):
                 xs[i] = x[i]
             predict_readings(chain, lay, par, xs, Rm, tm, dR, scr, z0)
             if n_lin > 0:
-                linear_part(chain, lay, Rm, tm, scr, Hlin)
+                # the readings' derivative in the linear tail (accelerations, the root's
+                # acceleration, biases) at the mean's orientations
+                for c in range(n_lin):
+                    i = n_nl + c
+                    for r in range(m):
+                        Hlin[r, c] = 0.0
+                    if 2 * nv <= i < 3 * nv or (lay.base >= 0 and lay.base <= i < lay.base + 3):
+                        for r in range(nv):
+                            unit_a[r] = 0.0
+                        for r in range(3):
+                            unit_b[r] = 0.0
+                        if i < 3 * nv:
+                            unit_a[i - 2 * nv] = 1.0
+                        else:
+                            unit_b[i - lay.base] = 1.0
+                        rates(
+                            chain,
+                            zero_v,
+                            0,
+                            unit_a,
+                            0,
+                            unit_b,
+                            0,
+                            Rm,
+                            tm,
+                            scr,
+                            False,
+                            col_buf,
+                        )
+                        for r in range(m):
+                            Hlin[r, c] = col_buf[r]
+                    elif lay.gbias >= 0 and lay.gbias <= i < lay.gbias + 3 * lay.n_imu:
+                        kk = i - lay.gbias
+                        Hlin[6 * (kk // 3) + kk % 3, c] = 1.0
+                    elif lay.abias >= 0 and lay.abias <= i < lay.abias + 3 * lay.n_imu:
+                        kk = i - lay.abias
+                        Hlin[6 * (kk // 3) + 3 + kk % 3, c] = 1.0
             for i in range(mv):
                 zs[0, i] = z0[idx[i]]
-            for col in range(n):
+            for col in range(n_nl):  # the columns that move nonlinear coordinates
                 for sgn in range(2):
                     s_ = 1 + col + sgn * n
                     sign = 1.0 if sgn == 0 else -1.0
-                    if col >= n_nl:
-                        # moves only the linear coordinates: z = z_mean + H (+-L_col)
-                        for r in range(mv):
-                            acc_ = z0[idx[r]]
-                            for c in range(col - n_nl, n_lin):
-                                acc_ += Hlin[idx[r], c] * sign * L[n_nl + c, col]
-                            zs[s_, r] = acc_
-                        continue
                     for i in range(n):
                         delta[i] = sign * L[i, col]
                     apply_step(chain, lay, x, delta, xs)
-                    if col < nv:  # the configuration moves: new orientations
-                        predict_readings(chain, lay, par, xs, R_ji, t_ji, dR, scr_sig, zfull)
-                    else:  # the mean's orientations, other rates (and mounting)
+                    if mounted:
                         mounting(chain, lay, xs, R_ji, t_ji, dR)
-                        _rates_and_biases(chain, lay, xs, R_ji, t_ji, scr, zfull)
+                        R_use, t_use = R_ji, t_ji
+                    else:
+                        R_use, t_use = R0, t0
+                    if col < nv:  # the configuration moves: new orientations
+                        if limits_on:
+                            clamp(par, xs)
+                        orientations(chain, xs, scr_sig)
+                        rates(
+                            chain, xs, nq, xs, nq + nv, xs, bo, R_use, t_use, scr_sig, True, zfull
+                        )
+                    else:  # the mean's orientations, other rates
+                        rates(chain, xs, nq, xs, nq + nv, xs, bo, R_use, t_use, scr, True, zfull)
+                    add_biases(lay, xs, zfull)
                     for i in range(mv):
                         zs[s_, i] = zfull[idx[i]]
+            if n_lin > 0:
+                # sigma points along the linear tail: z = z_mean +- H L_col, H L in one product
+                Hsel = np.empty((mv, n_lin))
+                for r in range(mv):
+                    for c in range(n_lin):
+                        Hsel[r, c] = Hlin[idx[r], c]
+                HL = _tail_product(Hsel, L, n_nl)
+                for c in range(n_lin):
+                    for r in range(mv):
+                        zs[1 + n_nl + c, r] = z0[idx[r]] + HL[r, c]
+                        zs[1 + n + n_nl + c, r] = z0[idx[r]] - HL[r, c]
             for i in range(mv):
                 acc_ = par.wm0 * zs[0, i]
                 for s_ in range(1, n_sig):
@@ -382,14 +508,13 @@ def run(
                     da = zs[s_, a] - zp[a]
                     Hd[s_, a] = da
                     HdW[s_, a] = wc * da
-            S_mv = np.dot(HdW.T, Hd)
+            S_mv = _gram(HdW, Hd)
             # P_xz = sum_s w_c dx_s dz_s^T = w_i L (dz_+ - dz_-)
             D = np.empty((n, mv))
             for col in range(n):
                 for a in range(mv):
                     D[col, a] = Hd[1 + col, a] - Hd[1 + n + col, a]
-            Lc = np.ascontiguousarray(L[:, :])
-            Pxz = np.dot(Lc, D)
+            Pxz = _dot(L, D)
             for r in range(n):
                 for a in range(mv):
                     Pxz[r, a] *= par.wi
@@ -399,13 +524,17 @@ def run(
                     S[a, b] = S_mv[a, b]
                 S[a, a] += par.r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
                 y[a] = Z[k, idx[a]] - zp[a]
-            Ssub = S[:mv, :mv]
-            if not cholesky_lower(Ssub, Ls, mv):
+            if not cholesky_lower(S, Ls, mv):
                 return FAILED, k
-            _cho_solve(Ls, y, sol, mv)
+            # whitened innovation u = Ls^-1 y: NIS = |u|^2
+            _lower_inverse(Ls, Li, mv)
             nis = 0.0
             for a in range(mv):
-                nis += y[a] * sol[a]
+                acc_ = 0.0
+                for b in range(a + 1):
+                    acc_ += Li[a, b] * y[b]
+                sol[a] = acc_
+                nis += acc_ * acc_
             w_ema = min(1.0, dt / 1.0) if dt > 0.0 else 0.01
             monitor[1] += w_ema * (min(nis / mv, NIS_CAP) - monitor[1])
             if par.adapt_time > 0.0:
@@ -442,20 +571,27 @@ def run(
                             r_a = par.r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
                             S[a, a] += r_a * (nu / par.robust_c - 1.0)
                             changed = True
-                    if changed and not cholesky_lower(Ssub, Ls, mv):
-                        return FAILED, k
+                    if changed:
+                        if not cholesky_lower(S, Ls, mv):
+                            return FAILED, k
+                        _lower_inverse(Ls, Li, mv)
+                        for a in range(mv):
+                            acc_ = 0.0
+                            for b in range(a + 1):
+                                acc_ += Li[a, b] * y[b]
+                            sol[a] = acc_
+                # K = P_xz S^-1 = W Ls^-1 with W = P_xz Ls^-T: x += W u, P -= W W^T
+                W = _dot_lower_t(Pxz, Li, mv)
                 for r in range(n):
-                    _cho_solve(Ls, Pxz[r], K[r], mv)
-                for r in range(n):
-                    s = 0.0
+                    acc_ = 0.0
                     for a in range(mv):
-                        s += K[r, a] * y[a]
-                    delta[r] = s
+                        acc_ += W[r, a] * sol[a]
+                    delta[r] = acc_
                 apply_step(chain, lay, x, delta, x)
-                KP = np.dot(np.ascontiguousarray(K[:, :mv]), Pxz.T)
+                WW = _outer_self(W)
                 for r in range(n):
                     for c in range(n):
-                        P[r, c] -= KP[r, c]
+                        P[r, c] -= WW[r, c]
         else:
             flags |= PREDICT_ONLY
         if rest[k]:
@@ -486,8 +622,13 @@ def run(
         for r in range(n):
             for c in range(r + 1, n):
                 v = 0.5 * (P[r, c] + P[c, r])
+                if abs(v) < TINY:
+                    v = 0.0
                 P[r, c] = v
                 P[c, r] = v
+        for i in range(nx):
+            if abs(x[i]) < TINY:
+                x[i] = 0.0
         if par.limits_on and clamp(par, x):
             flags |= AT_LIMIT
         for i in range(nx):

@@ -22,7 +22,7 @@ ARM = Limb("arm", imus={"upper": "upper_arm_imu", "wrist": "wrist_imu", "hand": 
 @given(vec3)
 def test_rotation_vector_matches_pinocchio_exp3(v):
     R = np.empty((3, 3))
-    rotvec_to_matrix(np.array(v), R)
+    rotvec_to_matrix(np.array(v), 0, R)
     assert np.allclose(R, pin.exp3(np.array(v)), atol=1e-12)
     assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
 
