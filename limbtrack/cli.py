@@ -258,7 +258,21 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     track.add_argument("recording", metavar="RECORDING.csv")
     track.add_argument(
-        "--out", required=True, metavar="ESTIMATES.csv", help="the estimates CSV to write"
+        "--out",
+        required=True,
+        metavar="ESTIMATES.csv",
+        help="the estimates to write: a CSV, or an OpenSim motion if it ends in .mot or .sto",
+    )
+    track.add_argument(
+        "--format",
+        choices=("csv", "mot", "sto"),
+        help="format of --out (default: from its suffix, csv otherwise); mot/sto: OpenSim "
+        "coordinates in degrees (metres if prismatic)",
+    )
+    track.add_argument(
+        "--orientations",
+        metavar="FILE.sto",
+        help="also write every IMU segment's estimated orientation as an OpenSense quaternion table",
     )
     _add_tracking_options(track)
 
@@ -380,6 +394,7 @@ def _input_options(args: argparse.Namespace) -> InputOptions:
 
 def _cmd_track(args: argparse.Namespace) -> int:
     from limbtrack.limb import Limb
+    from limbtrack.opensim import format_for, track_to_files
     from limbtrack.pipeline import track_file
     from limbtrack.tracker import Tracker
 
@@ -395,15 +410,29 @@ def _cmd_track(args: argparse.Namespace) -> int:
     for line in _observability_warnings(tracker, initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
     out.parent.mkdir(parents=True, exist_ok=True)
-    report = track_file(
-        tracker,
-        recording,
-        out,
-        progress=args.progress,
-        options=_input_options(args),
-        smooth=args.smooth,
-    )
+    if args.format is None and args.orientations is None and format_for(out) == "csv":
+        report = track_file(
+            tracker,
+            recording,
+            out,
+            progress=args.progress,
+            options=_input_options(args),
+            smooth=args.smooth,
+        )
+    else:
+        report = track_to_files(
+            tracker,
+            recording,
+            out,
+            args.format,
+            args.orientations,
+            progress=args.progress,
+            options=_input_options(args),
+            smooth=args.smooth,
+        )
     print("\n".join(report.lines()))
+    if args.orientations:
+        print(f"wrote segment orientations to {args.orientations}")
     return 0
 
 

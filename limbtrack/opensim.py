@@ -1,0 +1,458 @@
+"""Estimates as OpenSim files: a motion of coordinates and an OpenSense orientation table.
+
+Two files, both plain text that OpenSim reads without limbtrack (``opensim`` is needed only
+by the tests that read them back):
+
+**Motion** (``.mot`` or ``.sto``, OpenSim's Storage format, version 1)::
+
+    angles                  <- the file's name (its stem)
+    version=1
+    nRows=N
+    nColumns=1+M            <- time plus M coordinates
+    inDegrees=yes
+    endheader
+    time<TAB>J1<TAB>J2 ...
+
+``time`` [s]; one column per coordinate: a revolute or continuous joint ``J`` in [deg], a
+prismatic joint in [m]. OpenSim coordinates are scalars, so a ball joint or a moving root
+``J`` (estimated as a unit quaternion ``J_qw, J_qx, J_qy, J_qz``) becomes three columns
+``J_rx, J_ry, J_rz`` [deg]: the body-fixed X-Y-Z Euler angles of OpenSim's ``BallJoint``
+and ``FreeJoint``, R_parent_child = Rx(rx) Ry(ry) Rz(rz), unwrapped over time so that a
+motion through +-180 deg stays continuous. (A root's translation is not estimated.)
+
+**Orientations** (``.sto``, OpenSense's ``DataType=Quaternion`` table, version 3): one
+column per IMU-carrying segment named ``<segment>_imu`` (the name OpenSense's IMU placer
+looks for on the model), each cell ``w,x,y,z``: the rotation R_world_segment of the link
+the IMU is fixed to, from forward kinematics of the estimated configuration, with w >= 0.
+"world" is the URDF's root frame: limbtrack's shipped models are z-up, OpenSim's ground is
+y-up, so give OpenSense ``sensor_to_opensim_rotations = (-pi/2, 0, 0)`` for them.
+
+Both files are written to a temporary file in the destination folder and moved into place
+with :func:`os.replace` when complete: a run that fails leaves the previous file (or no
+file), never half of one. ``nRows`` must be known before the first row, so the estimates
+are read twice: once to count rows, once to convert them, in chunks (bounded memory).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io as _io
+import math
+import os
+import re
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
+
+import numpy as np
+import pinocchio as pin
+
+from limbtrack.errors import LimbtrackError, RecordingError
+
+if TYPE_CHECKING:
+    from limbtrack.limb import Limb
+    from limbtrack.pipeline import TrackReport
+    from limbtrack.tracker import Tracker
+
+QUAT_SUFFIXES = ("_qw", "_qx", "_qy", "_qz")  # scalar first, as in the estimates CSV
+EULER_SUFFIXES = ("_rx", "_ry", "_rz")
+FORMATS = ("csv", "mot", "sto")
+
+_PRISMATIC = re.compile(r"^JointModelP(X|Y|Z|rismatic)")
+
+
+@dataclass(frozen=True)
+class EstimateColumns:
+    """The joints of an estimates CSV and the form each is in.
+
+    Attributes:
+        header: every column name, in file order.
+        scalar: 1-DoF joints: a column ``J`` [rad or m] with ``J_std``.
+        quaternion: ball joints or a moving root: ``J_qw, J_qx, J_qy, J_qz`` (unit
+            quaternion, scalar first).
+    """
+
+    header: tuple[str, ...]
+    scalar: tuple[str, ...]
+    quaternion: tuple[str, ...]
+
+    @classmethod
+    def from_header(cls, header: Sequence[str]) -> EstimateColumns:
+        names = set(header)
+        scalar = tuple(c for c in header if f"{c}_std" in names and c != "time")
+        quaternion = tuple(
+            c[: -len("_qw")]
+            for c in header
+            if c.endswith("_qw") and all(c[:-3] + s in names for s in QUAT_SUFFIXES)
+        )
+        return cls(tuple(header), scalar, quaternion)
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        return self.scalar + self.quaternion
+
+
+def format_for(path: str | Path, fmt: str | None = None) -> str:
+    """The output format: ``fmt`` if given, else from the suffix (``.mot``, ``.sto``; else csv)."""
+    if fmt is not None:
+        if fmt not in FORMATS:
+            raise LimbtrackError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+        return fmt
+    suffix = Path(path).suffix.lower().lstrip(".")
+    return suffix if suffix in ("mot", "sto") else "csv"
+
+
+# ---------------------------------------------------------------------- reading estimates
+def _read_header(path: Path) -> list[str]:
+    try:
+        with open(path, newline="") as f:
+            first = f.readline()
+    except OSError as e:
+        raise RecordingError(f"cannot read estimates {path}: {e}") from None
+    header = [c.strip() for c in first.strip().split(",")] if first.strip() else []
+    if "time" not in header:
+        raise RecordingError(f"{path} is not an estimates CSV: no 'time' column in its header")
+    return header
+
+
+def iter_estimates(path: str | Path, chunk_rows: int = 20000) -> Iterator[np.ndarray]:
+    """Rows of an estimates CSV in chunks, each shape (n, len(header)); bounded memory."""
+    path = Path(path)
+    _read_header(path)
+    with open(path, newline="") as f:
+        f.readline()
+        while True:
+            lines = [line for line in (f.readline() for _ in range(chunk_rows)) if line.strip()]
+            if not lines:
+                return
+            try:
+                yield np.loadtxt(_io.StringIO("".join(lines)), delimiter=",", ndmin=2)
+            except ValueError as e:
+                raise RecordingError(f"{path}: not an estimates CSV: {e}") from None
+
+
+def read_estimates(path: str | Path) -> tuple[EstimateColumns, np.ndarray]:
+    """A whole estimates CSV: its columns and its table, shape (N, len(header))."""
+    columns = EstimateColumns.from_header(_read_header(Path(path)))
+    chunks = list(iter_estimates(path))
+    if not chunks:
+        raise RecordingError(f"{path} has a header but no rows")
+    return columns, np.concatenate(chunks)
+
+
+def _count_rows(path: Path) -> int:
+    with open(path, "rb") as f:
+        f.readline()
+        return sum(1 for line in f if line.strip())
+
+
+# ---------------------------------------------------------------------- posing the limb
+def check_columns(limb: Limb, columns: EstimateColumns) -> None:
+    """Raise unless the estimates hold every joint of ``limb``'s model in the right form."""
+    model = limb.model
+    missing = []
+    for j in range(1, model.njoints):
+        name, jm = model.names[j], model.joints[j]
+        wanted = name in columns.scalar if jm.nv == 1 else name in columns.quaternion
+        if not wanted:
+            missing.append(name if jm.nv == 1 else ",".join(name + s for s in QUAT_SUFFIXES))
+    if missing:
+        raise RecordingError(
+            f"the estimates have no column(s) {', '.join(missing)} for the limb's joints; "
+            f"joints in the file: {', '.join(columns.joints) or '(none)'}"
+        )
+
+
+def _pinocchio_configuration(limb: Limb, row: Mapping[str, float]) -> np.ndarray:
+    """Pinocchio configuration q, shape (model.nq,), of one estimates row.
+
+    Args:
+        limb: the limb whose ``model`` is posed.
+        row: column name -> value of one row of the estimates CSV.
+
+    1-DoF joints: ``J`` [rad] (revolute, continuous) or [m] (prismatic), entered as
+    ``integrate(neutral, J)`` (a continuous joint's q is (cos, sin)). Ball joints and a moving
+    root: ``J_qw, J_qx, J_qy, J_qz`` (scalar first), stored in q as (x, y, z, w), normalised;
+    a free-flyer's translation from ``J_tx, J_ty, J_tz`` [m] where present, else zero.
+    """
+    model = limb.model
+    q = pin.neutral(model)
+    for j in range(1, model.njoints):
+        name, jm = model.names[j], model.joints[j]
+        i = jm.idx_q
+        if jm.nv == 1:
+            value = float(row[name])
+            if jm.nq == 1:
+                q[i] = value
+            else:  # continuous: (cos, sin)
+                q[i : i + 2] = math.cos(value), math.sin(value)
+            continue
+        quat_wxyz = np.array([row[name + s] for s in QUAT_SUFFIXES], dtype=float)
+        norm = float(np.linalg.norm(quat_wxyz))
+        if not norm > 0:
+            raise RecordingError(f"joint {name!r}: quaternion {quat_wxyz} is not a rotation")
+        quat_xyzw = np.roll(quat_wxyz / norm, -1)
+        if jm.nq == 4:
+            q[i : i + 4] = quat_xyzw
+        elif jm.nq == 7:
+            q[i : i + 3] = [float(row.get(f"{name}_t{a}", 0.0)) for a in "xyz"]
+            q[i + 3 : i + 7] = quat_xyzw
+        else:
+            raise LimbtrackError(f"joint {name!r} ({jm.shortname()}) cannot be posed from a row")
+    return q
+
+
+def segment_frames(limb: Limb) -> list[tuple[str, int]]:
+    """Per IMU: (segment name, frame id) of the link the IMU is fixed to.
+
+    An IMU frame that is a link fixed to another link (the URDF's usual IMU link) is on
+    that other link; an IMU that is itself a moving link is its own segment; an
+    :class:`~limbtrack.limb.ImuSite` is on the frame it was attached to (for a joint frame:
+    the link that joint moves).
+    """
+    model = limb.model
+    frames = model.frames
+    out = []
+    for imu in limb.imus:
+        fid = imu.frame_id
+        frame = frames[fid]
+        if frame.type == pin.FrameType.BODY:
+            if frames[frame.parentFrame].type == pin.FrameType.FIXED_JOINT:
+                fid = frames[frame.parentFrame].parentFrame
+        else:
+            fid = frame.parentFrame
+        if frames[fid].type == pin.FrameType.JOINT:  # the link that joint moves
+            fid = next(
+                (
+                    k
+                    for k, f in enumerate(frames)
+                    if f.type == pin.FrameType.BODY and f.parentFrame == fid
+                ),
+                fid,
+            )
+        while frames[fid].type not in (pin.FrameType.BODY, pin.FrameType.JOINT) and fid > 0:
+            fid = frames[fid].parentFrame
+        out.append((frames[fid].name, fid))
+    return out
+
+
+def orientation_columns(limb: Limb) -> list[str]:
+    """OpenSense column names, ``<segment>_imu``; ``<segment>_<imu>_imu`` where two share one."""
+    segments = [s for s, _ in segment_frames(limb)]
+    return [
+        f"{s}_imu" if segments.count(s) == 1 else f"{s}_{imu.name}_imu"
+        for s, imu in zip(segments, limb.imus)
+    ]
+
+
+def _quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation matrix, w >= 0."""
+    quat_xyzw = pin.Quaternion(R).normalized().coeffs()
+    quat_wxyz = np.roll(np.asarray(quat_xyzw, dtype=float), 1)
+    return quat_wxyz if quat_wxyz[0] >= 0 else -quat_wxyz
+
+
+def euler_xyz(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Body-fixed X-Y-Z Euler angles [rad] of unit quaternions (w, x, y, z), shape (N, 3).
+
+    R = Rx(a) Ry(b) Rz(c), the rotation sequence of OpenSim's BallJoint and FreeJoint.
+    """
+    from scipy.spatial.transform import Rotation
+
+    quat_wxyz = np.atleast_2d(quat_wxyz)
+    return Rotation.from_quat(np.roll(quat_wxyz, -1, axis=1)).as_euler("XYZ")
+
+
+def motion_columns(limb: Limb, columns: EstimateColumns) -> list[str]:
+    """Coordinate names of the motion file, in the limb's joint order."""
+    names = []
+    for j in range(1, limb.model.njoints):
+        name = limb.model.names[j]
+        if limb.model.joints[j].nv == 1:
+            names.append(name)
+        else:
+            names.extend(name + s for s in EULER_SUFFIXES)
+    return names
+
+
+class _MotionRows:
+    """Coordinates of estimates rows in OpenSim's units, continuous Euler angles across chunks."""
+
+    def __init__(self, limb: Limb, columns: EstimateColumns) -> None:
+        index = {c: i for i, c in enumerate(columns.header)}
+        self.parts: list[tuple[str, list[int], float]] = []  # kind, column indices, scale
+        for j in range(1, limb.model.njoints):
+            name, jm = limb.model.names[j], limb.model.joints[j]
+            if jm.nv == 1:
+                prismatic = bool(_PRISMATIC.match(jm.shortname()))
+                self.parts.append(("scalar", [index[name]], 1.0 if prismatic else 180 / math.pi))
+            else:
+                self.parts.append(("quat", [index[name + s] for s in QUAT_SUFFIXES], 180 / math.pi))
+        self.previous: dict[int, np.ndarray] = {}
+
+    def __call__(self, table: np.ndarray) -> np.ndarray:
+        out = []
+        for k, (kind, cols, scale) in enumerate(self.parts):
+            if kind == "scalar":
+                out.append(table[:, cols[0] : cols[0] + 1] * scale)
+                continue
+            angles = euler_xyz(table[:, cols])
+            if k in self.previous:  # continue the unwrapping from the previous chunk
+                angles = np.unwrap(np.vstack([self.previous[k], angles]), axis=0)[1:]
+            else:
+                angles = np.unwrap(angles, axis=0)
+            self.previous[k] = angles[-1:]
+            out.append(angles * scale)
+        return np.hstack(out)
+
+
+def _format_rows(table: np.ndarray, cell: str = "%.10g") -> str:
+    row = "\t".join([cell] * table.shape[1]) + "\n"
+    return (row * len(table)) % tuple(table.ravel().tolist())
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def _atomic_text(path: Path) -> Iterator[TextIO]:
+    """A text file in ``path``'s folder that replaces ``path`` only when the block succeeds."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would outlive the replace
+        with os.fdopen(fd, "w", newline="") as f:
+            yield f
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_opensim(
+    estimates: str | Path,
+    limb: Limb,
+    motion: str | Path | None = None,
+    orientations: str | Path | None = None,
+    chunk_rows: int = 20000,
+) -> int:
+    """Convert an estimates CSV into an OpenSim motion and/or an OpenSense orientation table.
+
+    Args:
+        estimates: the estimates CSV (format in :mod:`limbtrack.io`).
+        limb: the limb the estimates are of (its model is posed for the orientations; its
+            joint kinds choose degrees or metres).
+        motion: the ``.mot``/``.sto`` motion file to write (None: none).
+        orientations: the OpenSense quaternion ``.sto`` to write (None: none).
+        chunk_rows: rows converted at a time.
+
+    Returns:
+        The number of rows written.
+
+    Raises:
+        RecordingError: the estimates lack a joint of the limb, or are not an estimates CSV.
+    """
+    estimates = Path(estimates)
+    columns = EstimateColumns.from_header(_read_header(estimates))
+    check_columns(limb, columns)
+    n_rows = _count_rows(estimates)
+    time_index = columns.header.index("time")
+    coordinates = motion_columns(limb, columns)
+    to_motion = _MotionRows(limb, columns)
+    segments = segment_frames(limb)
+    model, data = limb.model, limb.model.createData()
+    with contextlib.ExitStack() as stack:
+        mot = stack.enter_context(_atomic_text(Path(motion))) if motion is not None else None
+        ori = (
+            stack.enter_context(_atomic_text(Path(orientations)))
+            if orientations is not None
+            else None
+        )
+        if mot is not None:
+            mot.write(
+                f"{Path(motion).stem}\nversion=1\nnRows={n_rows}\n"  # type: ignore[arg-type]
+                f"nColumns={1 + len(coordinates)}\ninDegrees=yes\nendheader\n"
+            )
+            mot.write("\t".join(["time", *coordinates]) + "\n")
+        first = True
+        for table in iter_estimates(estimates, chunk_rows):
+            time = table[:, time_index : time_index + 1]
+            if mot is not None:
+                mot.write(_format_rows(np.hstack([time, to_motion(table)])))
+            if ori is None:
+                continue
+            if first:
+                steps = np.diff(time[:, 0])
+                rate = 1.0 / float(np.median(steps)) if steps.size else 0.0
+                ori.write(f"DataRate={rate:.6f}\nDataType=Quaternion\nversion=3\nendheader\n")
+                ori.write("\t".join(["time", *orientation_columns(limb)]) + "\n")
+                first = False
+            lines = []
+            for row in table:
+                q = _pinocchio_configuration(limb, dict(zip(columns.header, row)))
+                pin.framesForwardKinematics(model, data, q)
+                cells = [
+                    ",".join(f"{c:.10g}" for c in _quat_wxyz(data.oMf[fid].rotation))
+                    for _, fid in segments
+                ]
+                lines.append("\t".join([f"{row[time_index]:.10g}", *cells]) + "\n")
+            ori.write("".join(lines))
+    return n_rows
+
+
+def track_to_files(
+    tracker: Tracker,
+    recording: str | Path,
+    out: str | Path,
+    fmt: str | None = None,
+    orientations: str | Path | None = None,
+    **track_options: object,
+) -> TrackReport:
+    """:func:`limbtrack.pipeline.track_file` into a CSV, a motion file and/or orientations.
+
+    Args:
+        tracker, recording: as for :func:`~limbtrack.pipeline.track_file`.
+        out: the estimates file; its format from ``fmt`` or its suffix (:func:`format_for`).
+        fmt: ``"csv"``, ``"mot"`` or ``"sto"`` (None: from the suffix).
+        orientations: an OpenSense orientation table to write as well (None: none).
+        track_options: passed to ``track_file`` (progress, options, smooth, ...).
+
+    A CSV is streamed as always. A motion file is made from a temporary estimates CSV in
+    ``out``'s folder once tracking ends. If tracking stops early (a malformed row, Ctrl-C),
+    the rows estimated so far are still converted into complete files, and the error is
+    raised again.
+    """
+    from limbtrack.pipeline import track_file
+
+    out = Path(out)
+    kind = format_for(out, fmt)
+    if kind == "csv" and orientations is None:
+        return track_file(tracker, recording, out, **track_options)  # type: ignore[arg-type]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if kind == "csv":
+        csv_path, temporary = out, False
+    else:
+        fd, name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".csv")
+        os.close(fd)
+        csv_path, temporary = Path(name), True
+    motion = out if kind != "csv" else None
+    try:
+        try:
+            report = track_file(tracker, recording, csv_path, **track_options)  # type: ignore[arg-type]
+        except BaseException:
+            if csv_path.is_file() and _count_rows(csv_path) > 0:
+                write_opensim(csv_path, tracker.limb, motion, orientations)
+            raise
+        write_opensim(csv_path, tracker.limb, motion, orientations)
+    finally:
+        if temporary:
+            with contextlib.suppress(OSError):
+                csv_path.unlink()
+    report.out = out
+    return report
