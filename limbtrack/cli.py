@@ -2,7 +2,8 @@
 
 Commands: ``demo`` (the paper's experiment), ``track`` (a recording CSV -> joint angles),
 ``batch`` (many recordings on a Dask cluster),
-``convert`` (vendor exports -> a recording CSV), ``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
+``convert`` (vendor exports -> a recording CSV), ``view`` (a 3-D replay of estimates in the
+browser), ``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
 (the URDFs limbtrack can find by name). A user's mistake ends in one line on stderr,
 ``limbtrack: error: ...``, and exit status 1 (2 for malformed arguments); no traceback.
 """
@@ -320,6 +321,35 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     inspect.add_argument("urdf", metavar="URDF", help="URDF file or model name")
 
+    view = sub.add_parser(
+        "view",
+        help="3-D replay of estimates in the browser (pip install 'limbtrack[view]')",
+        description="Serve a web page on 127.0.0.1 that replays ESTIMATES.csv on the URDF's limb: "
+        "a time slider and play button, the IMU frames as axes, each joint's angle with its "
+        "1-sigma. --save writes the motion as one self-contained HTML file instead.",
+    )
+    view.add_argument("estimates", metavar="ESTIMATES.csv")
+    view.add_argument("--urdf", required=True, metavar="LIMB.urdf", help="URDF file or model name")
+    view.add_argument(
+        "--imu",
+        action="append",
+        metavar="NAME=FRAME",
+        help="IMU frames to draw, as for track (default: the URDF's frames named *imu)",
+    )
+    view.add_argument(
+        "--recording", metavar="REC.csv", help="the recording: its readings are shown per IMU"
+    )
+    view.add_argument(
+        "--gravity",
+        default="0,0,-9.81",
+        metavar="GX,GY,GZ",
+        help="gravity in the URDF root frame, for the up direction (default: 0,0,-9.81)",
+    )
+    view.add_argument("--port", type=int, default=8080, help="port on 127.0.0.1 (default 8080)")
+    view.add_argument(
+        "--save", metavar="replay.html", help="write a self-contained HTML replay and exit"
+    )
+
     sub.add_parser(
         "models",
         help="URDF model names limbtrack finds by itself",
@@ -551,6 +581,39 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    from limbtrack.view import _require
+
+    _require()  # before any work: a missing extra is one line naming the fix
+    from limbtrack.io import read_header, read_recording_csv
+    from limbtrack.limb import Limb
+    from limbtrack.opensim import read_estimates
+    from limbtrack.view import Replay, default_imus
+
+    columns, table = read_estimates(args.estimates)
+    if not columns.joints:
+        raise LimbtrackError(f"{args.estimates} has no joint columns (J with J_std)")
+    imus = _parse_imus(args.imu) if args.imu else default_imus(args.urdf, columns.joints)
+    gravity = _parse_floats(args.gravity, 3, "--gravity")
+    limb = Limb(args.urdf, imus=imus, joints=list(columns.joints), gravity=gravity)
+    recording = None
+    if args.recording:
+        names = [c[: -len("_gyr_x")] for c in read_header(args.recording) if c.endswith("_gyr_x")]
+        recording = read_recording_csv(args.recording, names)
+    replay = Replay(limb, columns, table, args.urdf, recording, port=0 if args.save else args.port)
+    if args.save:
+        path = replay.save_html(args.save)
+        replay.stop()
+        print(f"wrote {path} ({len(table)} rows); open it in a browser")
+        return 0
+    print(f"replay of {args.estimates} at http://127.0.0.1:{replay.port}/ (Ctrl-C to stop)")
+    try:
+        replay.serve_forever()
+    except KeyboardInterrupt:
+        print("replay stopped")
+    return 0
+
+
 def _cmd_models(args: argparse.Namespace) -> int:
     from limbtrack.catalog import available_models, find_urdf
 
@@ -569,6 +632,7 @@ COMMANDS = {
     "batch": _cmd_batch,
     "convert": _cmd_convert,
     "inspect": _cmd_inspect,
+    "view": _cmd_view,
     "models": _cmd_models,
 }
 
