@@ -600,12 +600,17 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if args.recording:
         names = [c[: -len("_gyr_x")] for c in read_header(args.recording) if c.endswith("_gyr_x")]
         recording = read_recording_csv(args.recording, names)
-    replay = Replay(limb, columns, table, args.urdf, recording, port=0 if args.save else args.port)
-    if args.save:
-        path = replay.save_html(args.save)
-        replay.stop()
+    if args.save:  # a server on a free port only to serialise the scene: keep it quiet
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            replay = Replay(limb, columns, table, args.urdf, recording, port=0)
+            path = replay.save_html(args.save)
+            replay.stop()
         print(f"wrote {path} ({len(table)} rows); open it in a browser")
         return 0
+    replay = Replay(limb, columns, table, args.urdf, recording, port=args.port)
     print(f"replay of {args.estimates} at http://127.0.0.1:{replay.port}/ (Ctrl-C to stop)")
     try:
         replay.serve_forever()

@@ -143,6 +143,7 @@ class Replay:
         self._build_scene(robot, trimesh)
         self._build_gui()
         self.show(0)
+        self._place_camera()
         self._player = threading.Thread(target=self._play_loop, daemon=True)
         self._player.start()
 
@@ -156,6 +157,8 @@ class Replay:
         links = [link.name for link in robot.robot.links if model.existFrame(link.name)]
         with_visual: set[str] = set()
         self.links: dict[str, _Link] = {}
+        #: link -> names of the scene nodes drawn for it (URDF visuals, or bones)
+        self.drawn: dict[str, list[str]] = {}
         for name in links:
             node = scene.add_frame(f"/limb/{name}", show_axes=False)
             self.links[name] = _Link(name, model.getFrameId(name), node)
@@ -167,22 +170,32 @@ class Replay:
             mesh = mesh.copy()
             mesh.apply_transform(robot.get_transform(geom_name, link))
             scene.add_mesh_trimesh(f"/limb/{link}/visual_{k}", mesh)
+            self.drawn.setdefault(link, []).append(f"visual_{k}")
             with_visual.add(link)
         imu_links = {imu.frame for imu in self.limb.imus}
+
+        def offset(joint: Any) -> np.ndarray:
+            return (np.eye(4) if joint.origin is None else np.asarray(joint.origin))[:3, 3]
+
+        # A link's bone to an IMU link is thin (a strap) unless it is the link's only bone.
+        segment_bones = {
+            j.parent
+            for j in robot.robot.joints
+            if j.child not in imu_links and np.linalg.norm(offset(j)) > 1e-6
+        }
         for joint in robot.robot.joints:
             parent, child = joint.parent, joint.child
             if parent not in self.links or parent in with_visual:
                 continue
-            origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin)
-            self._add_bone(
-                trimesh, f"/limb/{parent}/bone_{child}", origin[:3, 3], child in imu_links
-            )
+            strap = child in imu_links and parent in segment_bones
+            if self._add_bone(trimesh, f"/limb/{parent}/bone_{child}", offset(joint), strap):
+                self.drawn.setdefault(parent, []).append(f"bone_{child}")
             if joint.type != "fixed":
                 scene.add_icosphere(
                     f"/limb/{parent}/joint_{joint.name}",
                     radius=1.4 * BONE_RADIUS,
                     color=JOINT_COLOR,
-                    position=tuple(origin[:3, 3]),
+                    position=tuple(offset(joint)),
                 )
         self.imu_nodes = []
         for imu in self.limb.imus:
@@ -194,12 +207,12 @@ class Replay:
             scene.add_label(f"/imu/{imu.name}/label", imu.name, position=(0.0, 0.0, 0.09))
         # The saved HTML has no GUI: there the angles and 1-sigma are this label.
         self.sigma_label = scene.add_label("/joints", "", visible=False)
-        self._place_camera(up)
 
-    def _add_bone(self, trimesh: Any, name: str, offset: np.ndarray, to_imu: bool) -> None:
+    def _add_bone(self, trimesh: Any, name: str, offset: np.ndarray, to_imu: bool) -> bool:
+        """A capsule from the parent link's origin to ``offset`` [m]; False if too short."""
         length = float(np.linalg.norm(offset))
         if length < 1e-6:
-            return
+            return False
         radius = BONE_RADIUS * (0.4 if to_imu else 1.0)
         capsule = trimesh.creation.capsule(height=length, radius=radius)  # centred, along z
         capsule.apply_translation((0.0, 0.0, length / 2))  # from the link origin to the child
@@ -216,17 +229,20 @@ class Replay:
             np.asarray(capsule.faces, dtype=np.uint32),
             color=(150, 150, 150) if to_imu else BONE_COLOR,
         )
+        return True
 
-    def _place_camera(self, up: np.ndarray) -> None:
-        """Look at the limb's middle from the side, far enough to see all of it."""
-        points = np.array([self.link_pose(name)[0] for name in self.links] or [[0.0, 0.0, 0.0]])
+    def _place_camera(self) -> None:
+        """Look at the limb's middle at the first row, from the side, seeing all of it."""
+        g = self.limb.gravity_world
+        up = -g / np.linalg.norm(g)
+        points = np.array([self.link_pose(name)[0] for name in self.links] or [np.zeros(3)])
         centre = points.mean(axis=0)
         extent = max(0.6, 2.0 * float(np.max(np.linalg.norm(points - centre, axis=1))))
         helper = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         side = helper - helper.dot(up) * up
         side /= np.linalg.norm(side)
         other = np.cross(up, side)
-        position = centre + 1.2 * extent * (side - 0.8 * other + 0.35 * up)
+        position = centre + 0.85 * extent * (side - 0.8 * other + 0.35 * up)
         camera = self.server.initial_camera
         camera.position = tuple(float(v) for v in position)
         camera.look_at = tuple(float(v) for v in centre)

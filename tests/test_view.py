@@ -90,6 +90,36 @@ def test_every_link_is_drawn_and_every_imu_has_axes(replay):
     assert [n.name for n in replay.imu_nodes] == ["/imu/upper", "/imu/wrist", "/imu/hand"]
 
 
+MESH_URDF = """<robot name="boxes">
+  <link name="base"><visual><origin xyz="0 0 0.1"/><geometry><box size="0.1 0.1 0.2"/></geometry>
+  </visual></link>
+  <joint name="hinge" type="revolute"><parent link="base"/><child link="arm"/>
+    <origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="1" velocity="1"/>
+  </joint>
+  <link name="arm"/>
+  <joint name="tip_fixed" type="fixed"><parent link="arm"/><child link="tip_imu"/>
+    <origin xyz="0.3 0 0"/></joint>
+  <link name="tip_imu"/>
+</robot>"""
+
+
+def test_urdf_visuals_are_drawn_and_bare_links_get_bones(tmp_path):
+    pytest.importorskip("viser", reason='pip install "limbtrack[view]"')
+    from limbtrack.view import Replay
+
+    (tmp_path / "e.csv").write_text("time,hinge,hinge_std,flags\n0,0.5,0.01,0\n0.1,0.7,0.01,0\n")
+    columns, table = read_estimates(tmp_path / "e.csv")
+    limb = Limb(MESH_URDF, imus={"tip": "tip_imu"})
+    r = Replay(limb, columns, table, urdf=MESH_URDF, port=0)
+    try:
+        assert r.drawn == {"base": ["visual_0"], "arm": ["bone_tip_imu"]}
+        r.slider.value = 0.1
+        position, _ = r.link_pose("tip_imu")
+        assert np.allclose(position, [0.3 * np.cos(0.7), 0, 0.2 - 0.3 * np.sin(0.7)], atol=1e-9)
+    finally:
+        r.stop()
+
+
 def test_save_writes_one_self_contained_html(arm_estimates, tmp_path):
     pytest.importorskip("viser", reason='pip install "limbtrack[view]"')
     done = run("view", str(arm_estimates), "--urdf", "arm", "--save", "replay.html", cwd=tmp_path)
