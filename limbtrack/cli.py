@@ -433,6 +433,13 @@ def _cmd_track(args: argparse.Namespace) -> int:
         raise LimbtrackError(f"recording {recording} does not exist")
     if out.exists() and out.resolve() == recording.resolve():
         raise LimbtrackError(f"--out {out} is the recording itself; choose another file")
+    if args.orientations and Path(args.orientations).resolve() in (
+        out.resolve(),
+        recording.resolve(),
+    ):
+        raise LimbtrackError(
+            f"--orientations {args.orientations} would overwrite --out or the recording"
+        )
     kwargs = _limb_arguments(args)
     limb = Limb(kwargs.pop("urdf"), **kwargs)
     initial = _parse_assignments(args.initial, "--initial") if args.initial else None

@@ -321,6 +321,13 @@ def test_a_bad_first_chunk_writes_no_file(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rec.csv"]
 
 
+def test_orientations_may_not_overwrite_the_motion(tracked):
+    done = run("track", "rec.csv", *ELBOW, "--out", "x.mot", "--orientations", "x.mot", cwd=tracked)
+    assert done.returncode == 1
+    assert "--orientations x.mot would overwrite --out or the recording" in done.stderr
+    assert not (tracked / "x.mot").exists()
+
+
 def test_format_for():
     assert lo.format_for("x.MOT") == "mot" and lo.format_for("x.sto") == "sto"
     assert lo.format_for("x.csv") == "csv" and lo.format_for("x") == "csv"
