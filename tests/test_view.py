@@ -88,6 +88,7 @@ def test_every_link_is_drawn_and_every_imu_has_axes(replay):
     names = set(replay.links)
     assert {"upper_arm", "forearm", "hand", "wrist_imu"} <= names
     assert [n.name for n in replay.imu_nodes] == ["/imu/upper", "/imu/wrist", "/imu/hand"]
+    assert replay.server.get_host() == "127.0.0.1"  # loopback only
 
 
 MESH_URDF = """<robot name="boxes">
