@@ -3,7 +3,8 @@
 Commands: ``demo`` (the paper's experiment), ``track`` (a recording CSV -> joint angles),
 ``batch`` (many recordings on a Dask cluster),
 ``convert`` (vendor exports -> a recording CSV), ``plan`` (where to put the IMUs: the
-bound per joint for candidate sets), ``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
+bound per joint for candidate sets), ``view`` (a 3-D replay of estimates in the browser),
+``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
 (the URDFs limbtrack can find by name). A user's mistake ends in one line on stderr,
 ``limbtrack: error: ...``, and exit status 1 (2 for malformed arguments); no traceback.
 """
@@ -281,7 +282,21 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     track.add_argument("recording", metavar="RECORDING.csv")
     track.add_argument(
-        "--out", required=True, metavar="ESTIMATES.csv", help="the estimates CSV to write"
+        "--out",
+        required=True,
+        metavar="ESTIMATES.csv",
+        help="the estimates to write: a CSV, or an OpenSim motion if it ends in .mot or .sto",
+    )
+    track.add_argument(
+        "--format",
+        choices=("csv", "mot", "sto"),
+        help="format of --out (default: from its suffix, csv otherwise); mot/sto: OpenSim "
+        "coordinates in degrees (metres if prismatic)",
+    )
+    track.add_argument(
+        "--orientations",
+        metavar="FILE.sto",
+        help="also write every IMU segment's estimated orientation as an OpenSense quaternion table",
     )
     _add_tracking_options(track)
 
@@ -339,6 +354,35 @@ def _build_parser() -> argparse.ArgumentParser:
         "sites (exhaustive up to 64 subsets, else greedy).",
     )
     _add_plan_options(plan)
+
+    view = sub.add_parser(
+        "view",
+        help="3-D replay of estimates in the browser (pip install 'limbtrack[view]')",
+        description="Serve a web page on 127.0.0.1 that replays ESTIMATES.csv on the URDF's limb: "
+        "a time slider and play button, the IMU frames as axes, each joint's angle with its "
+        "1-sigma. --save writes the motion as one self-contained HTML file instead.",
+    )
+    view.add_argument("estimates", metavar="ESTIMATES.csv")
+    view.add_argument("--urdf", required=True, metavar="LIMB.urdf", help="URDF file or model name")
+    view.add_argument(
+        "--imu",
+        action="append",
+        metavar="NAME=FRAME",
+        help="IMU frames to draw, as for track (default: the URDF's frames named *imu)",
+    )
+    view.add_argument(
+        "--recording", metavar="REC.csv", help="the recording: its readings are shown per IMU"
+    )
+    view.add_argument(
+        "--gravity",
+        default="0,0,-9.81",
+        metavar="GX,GY,GZ",
+        help="gravity in the URDF root frame, for the up direction (default: 0,0,-9.81)",
+    )
+    view.add_argument("--port", type=int, default=8080, help="port on 127.0.0.1 (default 8080)")
+    view.add_argument(
+        "--save", metavar="replay.html", help="write a self-contained HTML replay and exit"
+    )
 
     sub.add_parser(
         "models",
@@ -426,8 +470,9 @@ def _input_options(args: argparse.Namespace) -> InputOptions:
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
-    from limbtrack.io import prepare_output
+    from limbtrack.io import check_outputs, prepare_output
     from limbtrack.limb import Limb
+    from limbtrack.opensim import format_for, track_to_files
     from limbtrack.pipeline import track_file
     from limbtrack.tracker import Tracker
 
@@ -435,6 +480,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     if not recording.is_file():
         raise LimbtrackError(f"recording {recording} does not exist")
     settings, options = _settings(args), _input_options(args)
+    outputs = [out] + ([Path(args.orientations)] if args.orientations else [])
+    check_outputs(outputs, [recording])  # by identity: links to the recording are refused
     prepare_output(out, [recording])  # before any computing: the input stays untouched
     kwargs = _limb_arguments(args)
     limb = Limb(kwargs.pop("urdf"), **kwargs)
@@ -442,10 +489,24 @@ def _cmd_track(args: argparse.Namespace) -> int:
     tracker = Tracker(limb, settings, initial)
     for line in _observability_warnings(tracker, initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
-    report = track_file(
-        tracker, recording, out, progress=args.progress, options=options, smooth=args.smooth
-    )
+    if args.format is None and args.orientations is None and format_for(out) == "csv":
+        report = track_file(
+            tracker, recording, out, progress=args.progress, options=options, smooth=args.smooth
+        )
+    else:
+        report = track_to_files(
+            tracker,
+            recording,
+            out,
+            args.format,
+            args.orientations,
+            progress=args.progress,
+            options=options,
+            smooth=args.smooth,
+        )
     print("\n".join(report.lines()))
+    if args.orientations:
+        print(f"wrote segment orientations to {args.orientations}")
     return 0
 
 
@@ -585,6 +646,44 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     for f in model.frames:
         if f.type == pin.FrameType.BODY:
             print(f"  {f.name:<32} on joint {model.names[f.parentJoint]}")
+    return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from limbtrack.view import _require
+
+    _require()  # before any work: a missing extra is one line naming the fix
+    from limbtrack.io import read_header, read_recording_csv
+    from limbtrack.limb import Limb
+    from limbtrack.opensim import read_estimates
+    from limbtrack.view import Replay, default_imus
+
+    columns, table = read_estimates(args.estimates)
+    if not columns.joints:
+        raise LimbtrackError(f"{args.estimates} has no joint columns (J with J_std)")
+    imus = _parse_imus(args.imu) if args.imu else default_imus(args.urdf, columns.joints)
+    gravity = _parse_floats(args.gravity, 3, "--gravity")
+    limb = Limb(args.urdf, imus=imus, joints=list(columns.joints), gravity=gravity)
+    recording = None
+    if args.recording:
+        names = [c[: -len("_gyr_x")] for c in read_header(args.recording) if c.endswith("_gyr_x")]
+        recording = read_recording_csv(args.recording, names)
+    if args.save:  # a server on a free port only to serialise the scene: keep it quiet
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            replay = Replay(limb, columns, table, args.urdf, recording, port=0)
+            path = replay.save_html(args.save)
+            replay.stop()
+        print(f"wrote {path} ({len(table)} rows); open it in a browser")
+        return 0
+    replay = Replay(limb, columns, table, args.urdf, recording, port=args.port)
+    print(f"replay of {args.estimates} at http://127.0.0.1:{replay.port}/ (Ctrl-C to stop)")
+    try:
+        replay.serve_forever()
+    except KeyboardInterrupt:
+        print("replay stopped")
     return 0
 
 
@@ -789,6 +888,7 @@ COMMANDS = {
     "batch": _cmd_batch,
     "convert": _cmd_convert,
     "inspect": _cmd_inspect,
+    "view": _cmd_view,
     "models": _cmd_models,
     "plan": _cmd_plan,
 }
