@@ -78,6 +78,10 @@ class FilterSettings:
             next is let in with its outlying channels down-weighted (Huber). A glitch is
             brief; innovations that stay large mean the model is behind (fast motion), and
             rejecting them would lock the filter out while its prediction drifts away.
+        honest_std: widen the reported 1-sigma by the square root of the recent mean NIS per
+            channel when it exceeds 1: when the readings depart from the model more than the
+            noise says, the filter's own covariance is too small, and the std says so
+            (``Estimates.misfit``). The estimates themselves do not change.
         restart_after_rejects: this many consecutive gated samples restart the filter
             (only reachable with ``max_consecutive_rejects`` at least as large).
         divergence_nis: the filter is restarted when the mean NIS per channel, averaged
@@ -110,6 +114,7 @@ class FilterSettings:
     startup_samples: int = 5
     max_gap: float = 0.25
     max_consecutive_rejects: int = 1
+    honest_std: bool = True
     restart_after_rejects: int = 25
     divergence_nis: float | None = 200.0
     restart_cooldown: float = 2.0
@@ -198,6 +203,9 @@ class Estimates:
         sensors: estimated state blocks per row by name (``gyro_bias`` [rad/s],
             ``accel_bias`` [m/s^2], ``mount_rotation`` [rad], ``mount_offset`` [m], each
             (N, n_imu, 3); ``base_accel`` [m/s^2], (N, 1, 3)); only those estimated.
+        misfit: per row, the factor (>= 1) the stds carry for readings that fit the model
+            worse than the sensor noise says: the square root of the recent mean NIS per
+            channel (1 where they fit; see ``FilterSettings.honest_std``).
     """
 
     time: np.ndarray
@@ -210,6 +218,7 @@ class Estimates:
     flags: np.ndarray
     nis: np.ndarray
     sensors: dict[str, np.ndarray] = field(default_factory=dict)
+    misfit: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.time)
@@ -293,6 +302,7 @@ class Estimates:
             cat("flags"),
             cat("nis"),
             {k: np.concatenate([p.sensors[k] for p in parts]) for k in first.sensors},
+            None if first.misfit is None else cat("misfit"),
         )
 
 
@@ -589,6 +599,7 @@ class Tracker:
             "var": np.empty((n, L.size)),
             "flags": np.zeros(n, dtype=np.int64),
             "nis": np.empty(n),
+            "nis_mean": np.empty(n),
         }
         m = L.size
         if self.record:
@@ -598,6 +609,7 @@ class Tracker:
             out["var"],
             out["flags"],
             out["nis"],
+            out["nis_mean"],
             self.record,
             out.get("P", np.empty((1, 1, 1))),
             out.get("xp", np.empty((1, 1))),
@@ -707,8 +719,16 @@ class Tracker:
     def _estimates(self, time: np.ndarray, out: dict) -> Estimates:
         L = self.layout
         X, V = out["x"], out["var"]
-        std = np.sqrt(np.clip(V, 0, None))
         N = len(time)
+        # The readings' misfit: the running mean NIS per channel, which a consistent filter
+        # keeps near 1. Above 1 the sensors depart from the model more than the noise says
+        # (soft tissue, mounting, a joint that is not a hinge), and the 1-sigma is widened
+        # by its square root (the variance factor of least squares), so that it covers the
+        # error it does not see.
+        misfit = np.ones(N)
+        if self.settings.honest_std:
+            misfit = np.sqrt(np.clip(np.nan_to_num(out["nis_mean"], nan=1.0), 1.0, None))
+        std = np.sqrt(np.clip(V, 0, None)) * misfit[:, None]
         sensors = {}
         for name in ("base_accel", "gyro_bias", "accel_bias", "mount_rotation", "mount_offset"):
             b = L.block(name)
@@ -725,6 +745,7 @@ class Tracker:
             out["flags"],
             out["nis"],
             sensors,
+            misfit,
         )
 
     def with_settings(self, **changes: object) -> Tracker:

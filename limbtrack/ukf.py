@@ -67,9 +67,10 @@ UpdateParams = namedtuple(
 )
 
 #: Per-sample outputs: x (N, nx) posterior mean; var (N, n) its tangent variances; flags
-#: (N,); nis (N,); record (bool) and, when true, P (N, n, n) posterior, xp (N, nx) and Pp
-#: (N, n, n) predicted (for the smoother).
-Outputs = namedtuple("Outputs", "x var flags nis record P xp Pp")
+#: (N,); nis (N,); nis_mean (N,) the running mean NIS per channel (about 1 s); record (bool)
+#: and, when true, P (N, n, n) posterior, xp (N, nx) and Pp (N, n, n) predicted (for the
+#: smoother).
+Outputs = namedtuple("Outputs", "x var flags nis nis_mean record P xp Pp")
 
 
 @njit(cache=True)
@@ -641,6 +642,7 @@ def run(
                     out.P[k, r, c] = P[r, c]
         out.flags[k] = flags
         out.nis[k] = nis
+        out.nis_mean[k] = monitor[1]
         if monitor[0] >= par.restart_rejects or (
             monitor[1] > par.divergence_nis and monitor[2] > par.cooldown
         ):
