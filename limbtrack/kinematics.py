@@ -352,6 +352,14 @@ class CompiledModel:
         """Length of the measurement vector: 6 per IMU."""
         return 6 * len(self.limb.imus)
 
+    def jacobian(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, eps: float = 1e-6
+    ) -> np.ndarray:
+        """d h / d [dq, v, a] by central differences in the tangent, shape (6 n_imu, 3 nv)."""
+        from limbtrack.measurement import tangent_jacobian
+
+        return tangent_jacobian(self, q, v, a, eps)
+
     def __call__(
         self,
         q: np.ndarray,

@@ -450,6 +450,7 @@ class Limb:
         self.kind_codes = np.array([-1] + [_KIND_CODE[j.kind] for j in self.joints], dtype=np.int64)
         self.iq = np.array([0] + [j.idx_q for j in self.joints], dtype=np.int64)
         self.iv = np.array([0] + [j.idx_v for j in self.joints], dtype=np.int64)
+        self._all_scalar = not any(j.is_rotation for j in self.joints)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -514,12 +515,16 @@ class Limb:
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """q (+) dq: the configuration moved by a tangent step dq (nv,)."""
+        if self._all_scalar:  # 1-DoF joints only: the retraction is the sum
+            return np.asarray(q, dtype=float) + np.asarray(dq, dtype=float)
         out = np.asarray(q, dtype=float).copy()
         manifold.retract(self.kind_codes, self.iq, self.iv, out, np.asarray(dq, float), out)
         return out
 
     def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
         """q1 (-) q0: the tangent step dq (nv,) with q1 = q0 (+) dq."""
+        if self._all_scalar:
+            return np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
         out = np.empty(self.nv)
         manifold.difference(
             self.kind_codes, self.iq, self.iv, np.asarray(q0, float), np.asarray(q1, float), out

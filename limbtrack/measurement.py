@@ -133,13 +133,21 @@ class MeasurementModel:
         self, q: np.ndarray, v: np.ndarray, a: np.ndarray, eps: float = 1e-6
     ) -> np.ndarray:
         """d h / d [dq, v, a] by central differences in the tangent, shape (6 n_imu, 3 nv)."""
-        nv = self.limb.nv
-        q, v, a = (np.asarray(x, float) for x in (q, v, a))
-        jac = np.empty((self.size, 3 * nv))
-        for i in range(3 * nv):
-            step = np.zeros(3 * nv)
-            step[i] = eps
-            hi = self(self.limb.integrate(q, step[:nv]), v + step[nv : 2 * nv], a + step[2 * nv :])
-            lo = self(self.limb.integrate(q, -step[:nv]), v - step[nv : 2 * nv], a - step[2 * nv :])
-            jac[:, i] = (hi - lo) / (2 * eps)
-        return jac
+        return tangent_jacobian(self, q, v, a, eps)
+
+
+def tangent_jacobian(h, q: np.ndarray, v: np.ndarray, a: np.ndarray, eps: float = 1e-6):
+    """d h / d [dq, v, a] of an observation model ``h(q, v, a)`` (Pinocchio's or the
+    compiled one) by central differences in the tangent (q moved by ``q (+) d``), shape
+    (6 n_imu, 3 nv)."""
+    limb = h.limb
+    nv = limb.nv
+    q, v, a = (np.asarray(x, float) for x in (q, v, a))
+    jac = np.empty((h.size, 3 * nv))
+    for i in range(3 * nv):
+        step = np.zeros(3 * nv)
+        step[i] = eps
+        hi = h(limb.integrate(q, step[:nv]), v + step[nv : 2 * nv], a + step[2 * nv :])
+        lo = h(limb.integrate(q, -step[:nv]), v - step[nv : 2 * nv], a - step[2 * nv :])
+        jac[:, i] = (hi - lo) / (2 * eps)
+    return jac

@@ -17,7 +17,7 @@ angles that changes no reading at every pose. Losing rank at isolated poses (gim
 hinge axis that happens to be vertical) is normal and is not reported.
 
 The test is local and numerical, at sampled states ``x = (theta, dtheta, ddtheta)``, with
-``h(x)`` the stacked readings (:class:`~limbtrack.measurement.MeasurementModel`) and
+``h(x)`` the stacked readings (the compiled :class:`~limbtrack.kinematics.CompiledModel`) and
 ``H_s = dh/dtheta`` at state ``s``:
 
 * unseen joints: their angle, velocity and acceleration columns of ``dh/dx`` vanish;
@@ -50,8 +50,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pinocchio as pin
 
+from limbtrack.kinematics import CompiledModel
 from limbtrack.limb import Limb
-from limbtrack.measurement import MeasurementModel
 
 #: A joint is "involved" in a direction when its weight (unit-norm direction) exceeds this.
 INVOLVED_WEIGHT = 0.1
@@ -461,7 +461,7 @@ def analyze_states(
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0 < tol < 1:
         raise ValueError(f"tol must be a number in (0, 1), got {tol!r}")
     n = theta.shape[0]
-    h = MeasurementModel(limb)
+    h = CompiledModel(limb)  # the filter's own model; Pinocchio's to rounding
     loose = math.sqrt(tol)
 
     jac_h = np.stack([h.jacobian(theta[s], dtheta[s], ddtheta[s]) for s in range(n)])
@@ -577,7 +577,7 @@ def analyze_observability(
     Samples ``n_samples`` states: angles uniform within the joint limits (``[-pi, pi]`` for
     unlimited joints), velocities ~ N(0, 1 rad/s), accelerations ~ N(0, 2 rad/s^2). At
     each, ``dh/d[theta, dtheta, ddtheta]`` is taken by central differences
-    (:meth:`MeasurementModel.jacobian`) and the IMU frame Jacobians from Pinocchio. Then:
+    (:meth:`CompiledModel.jacobian`) and the IMU frame Jacobians from Pinocchio. Then:
 
     * joints whose three columns are zero at every state are *unseen*;
     * a *heading* is reported when the chain can turn every IMU about one vertical line at

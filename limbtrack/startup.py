@@ -232,7 +232,7 @@ def _finite_limits(limb) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def gravity_rank(h: MeasurementModel, n_poses: int = 8, seed: int = 0) -> int:
+def gravity_rank(h: MeasurementModel | CompiledModel, n_poses: int = 8, seed: int = 0) -> int:
     """How many configuration directions the accelerometers fix at rest (the largest rank
     of d f_imu / d q over random poses within the limits).
 

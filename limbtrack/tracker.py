@@ -7,8 +7,7 @@ accelerations [rad/s^2], a floating root's linear acceleration [m/s^2], then the
 states (gyro bias per IMU axis [rad/s] by default). The covariance lives in the tangent
 space. The filter itself runs compiled in :mod:`limbtrack.ukf` (one implementation, every
 joint kind); this module gives it a Python face: settings, start-up from the first readings,
-restarts, chunks, zero-velocity detection, and the :class:`Estimates`. The sigma-point
-weights are filterpy's (``MerweScaledSigmaPoints``); no filterpy object leaves this module.
+restarts, chunks, zero-velocity detection, and the :class:`Estimates`.
 """
 
 from __future__ import annotations
@@ -327,8 +326,6 @@ class Tracker:
         settings: FilterSettings | None = None,
         initial_pose: Mapping[str, float] | None = None,
     ) -> None:
-        from filterpy.kalman import MerweScaledSigmaPoints
-
         self.limb = limb
         self.settings = s = settings or FilterSettings()
         self.h = MeasurementModel(limb)
@@ -367,15 +364,12 @@ class Tracker:
         self.observability = analyze_observability(limb)
         #: Configuration directions the accelerometers fix at rest: fewer than nv means the
         #: starting pose is ambiguous without ``initial_pose``.
-        self.gravity_rank = gravity_rank(self.h)
         self.model = CompiledModel(limb)
+        self.gravity_rank = gravity_rank(self.model)
         self.state: TrackerState | None = None
         self.samples_done = 0
         n = L.size
-        points = MerweScaledSigmaPoints(
-            n, alpha=s.sigma_alpha, beta=s.sigma_beta, kappa=s.sigma_kappa
-        )
-        lam = s.sigma_alpha**2 * (n + s.sigma_kappa) - n
+        lam, wm0, wc0, wi = ukf.sigma_weights(n, s.sigma_alpha, s.sigma_beta, s.sigma_kappa)
         clamp_q = np.full(limb.nv, -1, dtype=np.int64)
         for j in limb.joints:
             if not j.is_rotation:
@@ -394,9 +388,9 @@ class Tracker:
             ),
             max_rejects=float(s.max_consecutive_rejects),
             lam=float(lam),
-            wm0=float(points.Wm[0]),
-            wc0=float(points.Wc[0]),
-            wi=float(points.Wm[1]),
+            wm0=wm0,
+            wc0=wc0,
+            wi=wi,
             max_gap=float(s.max_gap),
             restart_rejects=float(s.restart_after_rejects),
             divergence_nis=float(self.divergence_nis),

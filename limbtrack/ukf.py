@@ -5,7 +5,7 @@ Per sample, over the actual time step dt (:mod:`limbtrack.process`):
 1. predict: the mean along the process model (``q <- q (+) (dt v + dt^2/2 a)``, ...) and
    ``P <- F P F^T + Q`` in the tangent space (F is sparse: a few entries per row);
 2. sigma points in the tangent: ``x_s = x (+) (+-) L_i``, ``L L^T = (n + lambda) P``
-   (Van der Merwe's scaled points, weights from filterpy), 1-DoF angles clamped to the
+   (Van der Merwe's scaled points, :func:`sigma_weights`), 1-DoF angles clamped to the
    joint limits, passed through the compiled observation model
    (:func:`limbtrack.kinematics.readings`). The state is ordered so that the biases, which
    add to the readings, come last: a column of the lower Cholesky factor L past the
@@ -71,6 +71,19 @@ UpdateParams = namedtuple(
 #: and, when true, P (N, n, n) posterior, xp (N, nx) and Pp (N, n, n) predicted (for the
 #: smoother).
 Outputs = namedtuple("Outputs", "x var flags nis nis_mean record P xp Pp")
+
+
+def sigma_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[float, ...]:
+    """Van der Merwe's scaled sigma points for n dimensions: (lambda, w_m0, w_c0, w_i).
+
+    ``lambda = alpha^2 (n + kappa) - n``, ``w_m0 = lambda / (n + lambda)``, ``w_c0 = w_m0 +
+    1 - alpha^2 + beta``, ``w_i = 1 / (2 (n + lambda))`` for the 2n points ``x (+) +-L_i``,
+    ``L L^T = (n + lambda) P`` (Van der Merwe 2004; filterpy's ``MerweScaledSigmaPoints``,
+    which the tests hold these to).
+    """
+    lam = alpha**2 * (n + kappa) - n
+    wm0 = lam / (n + lam)
+    return float(lam), float(wm0), float(wm0 + 1.0 - alpha**2 + beta), float(0.5 / (n + lam))
 
 
 @njit(cache=True)

@@ -123,8 +123,15 @@ def test_adaptive_noise_learns_an_underestimated_noise(elbow):
     gyro_factor, accel_factor = np.sqrt(scale_fast)  # on the standard deviations
     assert 3.0 < gyro_factor < 7.0 and 3.0 < accel_factor < 7.0
     fixed = Tracker(elbow, FilterSettings(noise=told)).track(rec)
-    # the adapted filter's 1-sigma is honest; the fixed one claims far too much precision
-    covered = np.mean(np.abs(fast.angle - truth.theta)[500:] < 2 * fast.angle_std[500:])
-    covered_fixed = np.mean(np.abs(fixed.angle - truth.theta)[500:] < 2 * fixed.angle_std[500:])
-    print("2-sigma coverage: adaptive", covered, "fixed", covered_fixed)
-    assert covered > covered_fixed + 0.2
+    raw = Tracker(elbow, FilterSettings(noise=told, honest_std=False)).track(rec)
+
+    def coverage(est):
+        return np.mean(np.abs(est.angle - truth.theta)[500:] < 2 * est.angle_std[500:])
+
+    # the adapted filter's 1-sigma is honest; so is the fixed one's, widened by its misfit
+    # (honest_std); the filter's own covariance, told too little noise, claims far too much
+    covered, covered_fixed, covered_raw = coverage(fast), coverage(fixed), coverage(raw)
+    print("2-sigma coverage: adaptive", covered, "fixed", covered_fixed, "raw", covered_raw)
+    assert covered > covered_raw + 0.2 and covered_fixed > covered_raw + 0.2
+    assert covered > 0.85 and covered_fixed > 0.85
+    assert fixed.misfit[500:].mean() > 3.0  # about the 5x the noise was underestimated

@@ -273,7 +273,9 @@ def test_smoothing_lowers_the_error(tmp_path, elbow):
 
 
 def test_interrupted_run_leaves_a_valid_partial_file(tmp_path, elbow):
-    truth = random_trajectory(elbow, 600.0, 100.0, seed=61)
+    # long enough that the run is still going when the interrupt comes (the filter does
+    # 100 k rows a second): 2000 s, 200 k rows
+    truth = random_trajectory(elbow, 2000.0, 100.0, seed=61)
     imu_readings(elbow, truth, SensorNoise(0.01, 0.05), seed=62).to_csv(tmp_path / "long.csv")
     out = tmp_path / "partial.csv"
     proc = subprocess.Popen(

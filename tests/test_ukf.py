@@ -62,3 +62,17 @@ def test_compiled_filter_equals_reference(name):
     print(f"covariance {rel:.1e}")
     assert rel < 1e-6, f"{name}: covariance differs by {rel:.2e} (relative)"
     assert np.isfinite(est.q).all()
+
+
+@pytest.mark.parametrize("n", [1, 9, 45])
+def test_sigma_weights_are_filterpys(n):
+    from filterpy.kalman import MerweScaledSigmaPoints
+
+    from limbtrack.ukf import sigma_weights
+
+    for alpha, beta, kappa in ((1.0, 2.0, 0.0), (0.5, 2.0, 1.0), (1e-3, 2.0, 0.0)):
+        points = MerweScaledSigmaPoints(n, alpha=alpha, beta=beta, kappa=kappa)
+        lam, wm0, wc0, wi = sigma_weights(n, alpha, beta, kappa)
+        assert np.isclose(wm0, points.Wm[0]) and np.isclose(wc0, points.Wc[0])
+        assert np.allclose(points.Wm[1:], wi) and np.allclose(points.Wc[1:], wi)
+        assert np.isclose(lam, alpha**2 * (n + kappa) - n)
