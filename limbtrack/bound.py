@@ -524,6 +524,13 @@ def joint_angle_bound(
         >>> b.rms_deg().shape
         (2,)
     """
+    rotations = [jt.name for jt in limb.joints if jt.is_rotation]
+    if rotations:
+        raise LimbtrackError(
+            f"the bound covers chains of 1-DoF joints; {', '.join(rotations)} "
+            "(a ball joint or moving root) is not supported yet: lock it (joints=) or fix the "
+            "root (base='fixed')"
+        )
     if average not in AVERAGES:
         raise LimbtrackError(f"average must be one of {', '.join(AVERAGES)}; got {average!r}")
     noise = noise or SensorNoise()

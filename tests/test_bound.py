@@ -28,6 +28,7 @@ from limbtrack.bound import (
     whitened_jacobians,
 )
 from limbtrack.catalog import find_urdf
+from limbtrack.errors import LimbtrackError
 from limbtrack.io import EstimatesWriter
 from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import MeasurementModel, SensorNoise
@@ -462,3 +463,10 @@ def test_a_tighter_start_prior_never_raises_the_bound_and_plan_has_help():
     with pytest.raises(SystemExit) as done:
         cli.main(["plan", "--help"])
     assert done.value.code == 0
+
+
+def test_rotation_joints_are_refused_with_the_remedy():
+    from limbtrack.ring import IMUS
+
+    with pytest.raises(LimbtrackError, match="seg1_free, seg2_ball .*not supported yet"):
+        joint_angle_bound(Limb("ring_chain", IMUS), None)
