@@ -507,9 +507,41 @@ class Tracker:
             ):
                 blk = L.block(name)
                 P[blk, blk] = np.eye(blk.stop - blk.start) * std**2
+            if L.mounting:
+                blk = L.block("mount_rotation")
+                for k, cov in enumerate(self.mount_rotation_prior()):
+                    i = blk.start + 3 * k
+                    P[i : i + 3, i : i + 3] = cov
             if L.gyro_bias:
                 self._bias_from_static_start(head, x, P)
         return x, P
+
+    def mount_rotation_prior(self) -> list[np.ndarray]:
+        """Prior covariance (3, 3) of each IMU's mounting rotation [rad^2], in its axes.
+
+        A turn of the IMU about its segment's own hinge axis reads exactly as an offset of
+        that joint's angle, and any turn of an IMU on a ball joint or a moving root as a
+        turn of that joint: no reading tells them apart, so the mounting is not allowed to
+        move along those directions (it would soak up the angle). What is left is the tilt
+        of the IMU off the hinge axis, which the readings do see. A hinge whose starting
+        angle is stated (``initial_pose``) is the exception: the stated angle tells the two
+        apart, and the whole mounting is calibrated from it and the motion.
+        """
+        std = self.settings.process.mount_std
+        fixed = (1e-4 * std) ** 2
+        out = []
+        for imu in self.limb.imus:
+            joint = self.limb.joints[imu.parent_joint - 1]
+            axis = self.model.chain.axis[imu.parent_joint]
+            if joint.is_rotation:
+                out.append(np.eye(3) * fixed)
+            elif joint.kind in ("revolute", "continuous") and joint.name not in self.initial_pose:
+                a = imu.T_joint_imu.rotation.T @ axis  # the hinge axis in the IMU's axes
+                aa = np.outer(a, a)
+                out.append(std**2 * (np.eye(3) - aa) + fixed * aa)
+            else:
+                out.append(np.eye(3) * std**2)
+        return out
 
     def _bias_from_static_start(self, head: np.ndarray, x: np.ndarray, P: np.ndarray) -> None:
         """A still start (every IMU quiet over the start-up samples) reads its gyro bias."""

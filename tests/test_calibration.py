@@ -135,3 +135,57 @@ def test_adaptive_noise_learns_an_underestimated_noise(elbow):
     assert covered > covered_raw + 0.2 and covered_fixed > covered_raw + 0.2
     assert covered > 0.85 and covered_fixed > 0.85
     assert fixed.misfit[500:].mean() > 3.0  # about the 5x the noise was underestimated
+
+
+def _mounting_case(seed: int):
+    """Elbow/forearm, 300 s, gyro bias up to 0.02 rad/s, the IMU 5 deg off about each axis
+    and 2 cm away from where the URDF puts it."""
+    import pinocchio as pin
+
+    from limbtrack.limb import ImuSite
+
+    nominal = Limb("elbow_forearm", {"wrist": "wrist_imu"})
+    T = nominal.imus[0].T_joint_imu
+    R_off = pin.rpy.rpyToMatrix(*np.radians([5.0, 5.0, 5.0]))
+    site = ImuSite(
+        "forearm",
+        tuple(T.translation + np.full(3, 0.02 / np.sqrt(3))),
+        tuple(pin.rpy.matrixToRpy(T.rotation @ R_off)),
+    )
+    actual = Limb("elbow_forearm", {"wrist": site})
+    truth = random_trajectory(actual, 300.0, 100.0, seed=seed)
+    bias = np.random.default_rng(seed).uniform(-0.02, 0.02, (1, 3))
+    rec = imu_readings(actual, truth, SensorNoise(0.01, 0.05), seed=seed + 5, gyro_bias=bias)
+    return nominal, truth, rec
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_mounting_calibrated_from_a_stated_pose_and_motion(seed):
+    """The documented workflow for sensors placed by hand: --calibrate-mounting with the
+    starting pose stated (--initial). Elbow <= 1 deg, forearm <= 1.5 deg, with or without
+    accelerometer biases estimated too; the nominal mounting alone is 5 deg off."""
+    limb, truth, rec = _mounting_case(seed)
+    start = dict(zip(limb.joint_names, truth.q[0]))
+    for extra in ({}, {"accel_bias": True}):
+        est = Tracker(limb, FilterSettings(mounting=True, **extra), start).track(rec)
+        err = rmse_deg(est.angle, truth.q, skip=500)
+        print(seed, extra, np.round(err, 2))
+        assert err[0] <= 1.0 and err[1] <= 1.5, (extra, err)
+    nominal = rmse_deg(Tracker(limb, FilterSettings(), start).track(rec).angle, truth.q, 500)
+    assert nominal.max() > 3.0
+
+
+def test_mounting_turn_about_an_unstated_hinge_is_not_estimated():
+    """Without a stated starting angle, a turn of the IMU about its own hinge axis is the
+    joint's angle offset: its prior is pinned along the axis, free across it."""
+    limb = Limb("elbow_forearm", {"wrist": "wrist_imu"})
+    axis = limb.imus[0].T_joint_imu.rotation.T @ np.array([0.0, 0.0, 1.0])
+    free = Tracker(limb, FilterSettings(mounting=True)).mount_rotation_prior()[0]
+    stated = Tracker(limb, FilterSettings(mounting=True), {"forearm_pronation": 0.0})
+    std = FilterSettings().process.mount_std
+    assert axis @ free @ axis < 1e-6 * std**2
+    assert np.isclose(axis @ stated.mount_rotation_prior()[0] @ axis, std**2)
+    other = np.cross(axis, [1.0, 0.0, 0.0])
+    other /= np.linalg.norm(other)
+    assert np.isclose(other @ free @ other, std**2)
