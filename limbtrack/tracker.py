@@ -36,6 +36,10 @@ DONE, RESTART, FAILED = ukf.DONE, ukf.RESTART, ukf.FAILED
 ZUPT_RATE_STD = 0.005
 ZUPT_ACCEL_STD = 0.05
 ZUPT_BASE_STD = 0.05
+#: Least reported std [rad] of a heading that no reading fixes and no starting pose states
+#: (a uniformly unknown angle has a std of pi / sqrt(3) = 1.8 rad; one radian already says
+#: "unknown" without swamping plots).
+UNKNOWN_HEADING_STD = 1.0
 
 
 class Flag(IntFlag):
@@ -366,6 +370,13 @@ class Tracker:
         #: starting pose is ambiguous without ``initial_pose``.
         self.model = CompiledModel(limb)
         self.gravity_rank = gravity_rank(self.model)
+        #: Tangent coordinates of a heading no reading fixes and no starting pose states:
+        #: their reported std is at least :data:`UNKNOWN_HEADING_STD` (see _estimates).
+        heading = set(self.observability.heading_joints)
+        unstated = heading and not heading <= set(self.initial_pose)
+        self.unknown_heading = np.array(
+            [bool(unstated) and name in heading for name in limb.tangent_joint], dtype=bool
+        )
         self.state: TrackerState | None = None
         self.samples_done = 0
         n = L.size
@@ -755,6 +766,11 @@ class Tracker:
         if self.settings.honest_std:
             misfit = np.sqrt(np.clip(np.nan_to_num(out["nis_mean"], nan=1.0), 1.0, None))
         std = np.sqrt(np.clip(V, 0, None)) * misfit[:, None]
+        # A heading that nothing fixes (no reading, no stated starting pose) is unknown in
+        # absolute terms whatever the covariance, which a linear update shrinks: say so.
+        head = np.flatnonzero(self.unknown_heading)
+        if head.size:
+            std[:, L.dq][:, head] = np.maximum(std[:, L.dq][:, head], UNKNOWN_HEADING_STD)
         sensors = {}
         for name in ("base_accel", "gyro_bias", "accel_bias", "mount_rotation", "mount_offset"):
             b = L.block(name)
