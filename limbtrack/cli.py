@@ -219,6 +219,12 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
         help="do not refuse readings that look like deg/s or g",
     )
     p.add_argument(
+        "--no-fit-check",
+        action="store_true",
+        help="do not check, before tracking, that the readings fit the limb's model (flipped "
+        "or swapped axes, wrong units or gravity, noise)",
+    )
+    p.add_argument(
         "--height",
         type=_positive,
         metavar="M",
@@ -466,6 +472,7 @@ def _input_options(args: argparse.Namespace) -> InputOptions:
         args.accel_range,
         check_units=not args.no_unit_check,
         rate_hz=args.rate,
+        check_fit=not args.no_fit_check,
     )
 
 
@@ -505,6 +512,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
             smooth=args.smooth,
         )
     print("\n".join(report.lines()))
+    for line in report.warnings:
+        print(f"limbtrack: warning: {line}", file=sys.stderr)
     if args.orientations:
         print(f"wrote segment orientations to {args.orientations}")
     return 0

@@ -419,6 +419,9 @@ def track_to_files(
 
     out = Path(out)
     kind = format_for(out, fmt)
+    from limbtrack.fit import fit_path
+
+    track_options.setdefault("fit_json", fit_path(out))  # beside out, not the temporary CSV
     if kind == "csv" and orientations is None:
         return track_file(tracker, recording, out, **track_options)  # type: ignore[arg-type]
     out.parent.mkdir(parents=True, exist_ok=True)

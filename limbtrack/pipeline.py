@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from limbtrack.fit import FitAccumulator, FitSummary, check_recording, fit_path, zero_dropouts
 from limbtrack.io import EstimatesWriter, Recording, iter_recording_csv, prepare_output
 from limbtrack.tracker import Flag, Tracker
 
@@ -38,6 +39,10 @@ class TrackReport:
         restarts: (row, reason) of every filter restart.
         skipped_rows: rows at the start with no reading, left out (the recording starts
             when the readings begin).
+        fit: how well the readings fit the model (:class:`~limbtrack.fit.FitSummary`).
+        fit_json: where the fit summary was written (``ESTIMATES.fit.json``).
+        warnings: one line each: what the checks before the run suspect, dropouts read as
+            zeros, and a fit verdict other than ok.
     """
 
     rows: int = 0
@@ -49,6 +54,9 @@ class TrackReport:
     sensors: dict[str, dict[str, list[float]]] = field(default_factory=dict)
     restarts: list[tuple[int, str]] = field(default_factory=list)
     skipped_rows: int = 0
+    fit: FitSummary | None = None
+    fit_json: Path | None = None
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def realtime_factor(self) -> float:
@@ -82,6 +90,10 @@ class TrackReport:
                 )
         for row, reason in self.restarts:
             out.append(f"  filter restarted at row {row + 1}: {reason}")
+        if self.fit is not None:
+            out += self.fit.lines()
+        if self.fit_json is not None:
+            out.append(f"  fit summary: {self.fit_json}")
         return out
 
 
@@ -106,6 +118,9 @@ class InputOptions:
         gyro_range, accel_range: the sensors' full-scale range [rad/s], [m/s^2] (None:
             detect clipped flat tops instead).
         check_units: refuse readings that look like deg/s or g (see :mod:`limbtrack.checks`).
+        check_fit: check that the first chunk fits the limb's model before tracking
+            (:func:`limbtrack.fit.check_recording`: flipped or swapped axes, wrong units or
+            gravity, noise); refuse what is certain, warn about the rest.
         rate_hz: the sampling rate [Hz] of a recording without a ``time`` column (see
             :func:`limbtrack.io.iter_recording_csv`).
     """
@@ -116,6 +131,7 @@ class InputOptions:
     accel_range: float | None = None
     check_units: bool = True
     rate_hz: float | None = None
+    check_fit: bool = True
 
 
 #: Memory budget of the smoother's covariances per chunk [bytes].
@@ -131,6 +147,7 @@ def track_file(
     on_chunk: Callable[[int], None] | None = None,
     options: InputOptions | None = None,
     smooth: bool = False,
+    fit_json: str | Path | None = None,
 ) -> TrackReport:
     """Track a recording CSV into an estimates CSV, chunk by chunk.
 
@@ -144,13 +161,16 @@ def track_file(
         options: units and sensor ranges of the recording (:class:`InputOptions`).
         smooth: Rauch-Tung-Striebel smoothing within each chunk (chunks shrink so that the
             covariances fit in :data:`SMOOTHER_BYTES`).
+        fit_json: where to write the fit summary (default ``ESTIMATES.fit.json`` beside
+            ``out``, :func:`limbtrack.fit.fit_path`), atomically.
 
     Returns:
         A :class:`TrackReport`.
 
     Raises:
-        RecordingError: a malformed recording; every row before the bad row is tracked and
-            written first.
+        RecordingError: a malformed recording (every row before the bad row is tracked and
+            written first), or one that cannot fit the limb's model (before anything is
+            written; see :func:`limbtrack.fit.check_recording`).
         OutputError: ``out`` is the recording (by file identity: a hard or symbolic link to
             it counts), its folder cannot be created, or a write fails (a full disk).
     """
@@ -170,6 +190,11 @@ def track_file(
     convert_units(first, opts.gyro_unit, opts.accel_unit)
     if opts.check_units:
         check_units(first, float(np.linalg.norm(tracker.limb.gravity_world)))
+    zeros = zero_dropouts(first)  # before the checks: a dropout is not a reading
+    n_zero = int(zeros.any(axis=1).sum())
+    zero_imus = set(np.array(first.imu_names)[zeros.any(axis=0)])
+    warnings = check_recording(tracker, first, opts.accel_unit) if opts.check_fit else []
+    fit = FitAccumulator()
     bar = tqdm(
         total=_estimate_rows(Path(recording)),
         unit=" rows",
@@ -189,8 +214,10 @@ def track_file(
             if sat_rows.any():  # left out of the update: a clipped reading is not a reading
                 chunk.gyro[saturated[:, :, :3]] = np.nan
                 chunk.accel[saturated[:, :, 3:]] = np.nan
+            valid = np.isfinite(chunk.measurements(tracker.limb.imu_names)).sum(axis=1)
             est = tracker.process(chunk, smooth=smooth)
             est.flags[sat_rows] |= int(Flag.SATURATED)
+            fit.add(est, valid)
             writer.write(est.time, est.table(), est.flags)
             for f in Flag:
                 if f.value:
@@ -204,6 +231,9 @@ def track_file(
             chunk = next(chunks, None)
             if chunk is not None:
                 convert_units(chunk, opts.gyro_unit, opts.accel_unit)
+                zeros = zero_dropouts(chunk)
+                n_zero += int(zeros.any(axis=1).sum())
+                zero_imus |= set(np.array(chunk.imu_names)[zeros.any(axis=0)])
         bar.total = writer.rows
         bar.refresh()
     report.flag_counts = counts
@@ -212,6 +242,17 @@ def track_file(
     skipped = first.first_row  # rows before the readings begin (see iter_recording_csv)
     report.restarts = [(row + skipped, why) for row, why in tracker.restarts]
     report.skipped_rows = skipped
+    fit.zero_rows = n_zero
+    if n_zero:
+        warnings.append(
+            f"{n_zero} rows where IMU {', '.join(sorted(zero_imus))} read exactly 0 on all six "
+            "channels (a dropout written as zeros; no accelerometer reads 0, 0, 0): taken as "
+            "missing and flagged MISSING"
+        )
+    report.fit = fit.summary(len(tracker.restarts), warnings)
+    verdict = report.fit.warning()
+    report.warnings = warnings + ([verdict] if verdict else [])
+    report.fit_json = report.fit.write_json(fit_path(out) if fit_json is None else fit_json)
     if tracker.state is not None:
         L, x = tracker.layout, tracker.state.x
         names = tracker.limb.imu_names

@@ -1,0 +1,545 @@
+"""Does the recording fit the model? Checks before the run and a fit summary after it.
+
+A recording that does not fit the limb's model (a flipped or swapped axis, a wrong unit, a
+wrong gravity, readings that are noise) still gives the filter numbers to fuse; without a
+check it returns a confident wrong answer. This module refuses what is certain and warns,
+naming the likely cause, about the rest.
+
+Before the run (:func:`check_recording`, on the first chunk):
+
+* **Gyro against accelerometer.** Gravity is fixed in the world, so in the IMU's axes the
+  specific force f turns as ``df/dt = -omega x f`` (plus the change of the IMU's linear
+  acceleration). Over windows of ``dt_w`` the least-squares gain
+  ``k = sum(df . p) / sum(p . p)`` with ``p = -(omega x f) dt_w`` is about 1 for consistent
+  readings, about 1/57 when the gyro is in deg/s (57 when rad/s data were converted as
+  deg/s), about -1 for a left-handed frame (a swap of two axes of both sensors: a
+  reflection), and near 0 when only one sensor's axes are swapped or the readings are noise.
+  The correlation ``rho`` of df with p says how much of the accelerometer's turning the
+  gyro explains. An accelerometer whose sign is flipped (f -> -f) leaves k unchanged: this
+  test cannot see it.
+* **Accelerometer magnitude.** The median of |f| over a human limb's motion is near g;
+  about 9.8 g means ``--accel-unit g`` on data already in m/s^2.
+* **Start-up residual.** The start-up fit (:func:`limbtrack.startup.initial_state`) is run
+  on a few windows of the first seconds; when no pose explains the accelerometers (RMS
+  residual above :data:`START_RESIDUAL` in every window) but the negated accelerometers fit,
+  the accelerometer sign or the gravity sign is wrong; when neither fits, the gravity
+  direction or the IMU frame is.
+* **Dropouts written as zeros** (:func:`zero_dropouts`): a real accelerometer never reads
+  exactly (0, 0, 0); such rows are made missing (NaN, flagged MISSING) with a warning.
+
+After the run (:class:`FitAccumulator` -> :class:`FitSummary`): the normalised innovation
+squared (NIS) per channel, which averages 1 for a filter whose noise and model are right.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.special import gammaincinv
+
+from limbtrack.errors import RecordingError
+
+if TYPE_CHECKING:
+    from limbtrack.io import Recording
+    from limbtrack.tracker import Estimates, Tracker
+
+#: Window of the gyro-accelerometer consistency test [s] (long enough that the
+#: accelerometer's turn stands above its noise, short enough for small-angle rotation).
+CONSISTENCY_WINDOW = 0.1
+#: Below this predicted turn of gravity (sum over windows of |p|/|f| [rad]) the consistency
+#: test cannot tell: the limb hardly turns.
+MIN_TURN = 2.0
+#: Start-up accelerometer residual [m/s^2] (RMS per channel) above which no pose explains
+#: the readings. Clean simulations fit to the noise (0.05-0.3), real skin-mounted starts
+#: to about 1; 2 m/s^2 is 0.2 g (a gravity along the wrong axis of the elbow: 2.5).
+START_RESIDUAL = 2.0
+#: Verdict thresholds on the NIS per channel (1 for a consistent filter): the median, and
+#: the mean of log10 (robust to single spikes). See :meth:`FitSummary.verdict`.
+POOR_MEDIAN_NIS = 4.0
+BAD_MEDIAN_NIS = 25.0
+#: Fraction of updated rows above their 99 % chi-square quantile beyond which the fit is
+#: poor (1 % expected), and does not fit.
+POOR_FRACTION = 0.2
+BAD_FRACTION = 0.6
+#: Histogram of NIS per channel: log10 bins from 1e-4 to 1e6.
+_EDGES = np.linspace(-4.0, 6.0, 201)
+
+
+# --------------------------------------------------------------------------- before the run
+def zero_dropouts(recording: Recording) -> np.ndarray:
+    """Rows where all six channels of an IMU are exactly 0.0, shape (N, n_imu), made NaN
+    in place (a dropout some loggers write as zeros; no accelerometer reads (0, 0, 0))."""
+    zero = (recording.gyro == 0.0).all(axis=2) & (recording.accel == 0.0).all(axis=2)
+    if zero.any():
+        recording.gyro[zero] = np.nan
+        recording.accel[zero] = np.nan
+    return zero
+
+
+@dataclass(frozen=True)
+class Consistency:
+    """Gyro against accelerometer for one IMU (see the module docstring).
+
+    Attributes:
+        gain: k, how far the accelerometers see gravity turn per turn the gyros predict.
+        rho: correlation of the accelerometer's change with the gyro's prediction, -1..1.
+        turn: the turn of gravity the gyros predict, summed over windows [rad].
+        z: k over its standard error (how sure the gain is; noise alone gives |z| ~ 1).
+    """
+
+    gain: float
+    rho: float
+    turn: float
+    z: float
+
+
+#: Axis swaps tried on one sensor when gyro and accelerometer disagree.
+SWAPS = {"x/y": [1, 0, 2], "y/z": [0, 2, 1], "x/z": [2, 1, 0]}
+
+
+def _consistency(t: np.ndarray, f: np.ndarray, w: np.ndarray, step: int) -> Consistency:
+    i0 = np.arange(0, len(t) - step, step)
+    i1 = i0 + step
+    dt = (t[i1] - t[i0])[:, None]
+    cw = np.concatenate([np.zeros((1, 3)), np.cumsum(w, axis=0)])  # NaN rows drop their window
+    w_mean = (cw[i1] - cw[i0]) / step
+    f_mid = 0.5 * (f[i0] + f[i1])
+    p = -np.cross(w_mean, f_mid) * dt
+    df = f[i1] - f[i0]
+    ok = np.isfinite(p).all(axis=1) & np.isfinite(df).all(axis=1)
+    p, df, fm = p[ok], df[ok], f_mid[ok]
+    pp, dd = float(np.sum(p * p)), float(np.sum(df * df))
+    if pp <= 0 or dd <= 0:
+        return Consistency(math.nan, math.nan, 0.0, 0.0)
+    k = float(np.sum(df * p)) / pp
+    resid = float(np.sum((df - k * p) ** 2)) / max(df.size - 1, 1)
+    se = math.sqrt(resid / pp) if resid > 0 else 1e-12
+    norm = np.maximum(np.linalg.norm(fm, axis=1), 1e-9)
+    turn = float(np.sum(np.linalg.norm(p, axis=1) / norm))
+    return Consistency(k, k * math.sqrt(pp / dd), turn, k / se)
+
+
+def consistency(
+    recording: Recording,
+    window: float = CONSISTENCY_WINDOW,
+    gyro_axes: list[int] | None = None,
+    accel_axes: list[int] | None = None,
+) -> list[Consistency]:
+    """Per IMU, :class:`Consistency` of the gyro with the accelerometer's turning.
+
+    Args:
+        recording: readings in SI units.
+        window: window length [s].
+        gyro_axes, accel_axes: read the sensor's axes in this order (a hypothesis: [1, 0, 2]
+            undoes an x/y swap); None as recorded.
+    """
+    t = recording.time
+    if len(t) < 3:
+        return [Consistency(math.nan, math.nan, 0.0, 0.0) for _ in recording.imu_names]
+    step = max(1, int(round(window / float(np.median(np.diff(t))))))
+    out = []
+    for k in range(len(recording.imu_names)):
+        f, w = recording.accel[:, k], recording.gyro[:, k]
+        if gyro_axes is not None:
+            w = w[:, gyro_axes]
+        if accel_axes is not None:
+            f = f[:, accel_axes]
+        out.append(_consistency(t, f, w, step))
+    return out
+
+
+def start_residuals(
+    tracker: Tracker, recording: Recording, n_windows: int = 3, flip_above: float = 0.0
+) -> np.ndarray:
+    """RMS accelerometer residual [m/s^2] of the start-up fit, per window of the first
+    10 s (rows (n_windows, 2): as read, and with the accelerometers negated; the second is
+    NaN where the first is at most ``flip_above``)."""
+    from limbtrack.startup import initial_state
+
+    s = tracker.settings
+    Z = recording.measurements(tracker.limb.imu_names)
+    n = len(Z)
+    m = s.startup_samples
+    span = min(n, int(10.0 * max(recording.rate_hz, 1.0))) if n > 1 else n
+    starts = np.unique(np.linspace(0, max(span - m, 0), n_windows).astype(int))
+    n_imu = len(tracker.limb.imus)
+    acc = np.concatenate([np.arange(6 * i + 3, 6 * i + 6) for i in range(n_imu)])
+    flip = np.ones(Z.shape[1])
+    flip[acc] = -1.0
+    out = []
+    for i0 in starts:
+        head = Z[i0 : i0 + m]
+        times = recording.time[i0 : i0 + m]
+        row: list[float] = []
+        for sign in (np.ones(Z.shape[1]), flip):
+            zh = head * sign
+            if row and not row[0] > flip_above:
+                row.append(math.nan)  # fits as read: the negated readings need no fit
+                continue
+            if not np.isfinite(zh[:, acc]).any():
+                row.append(math.nan)
+                continue
+            fit = initial_state(
+                tracker.model,
+                zh,
+                s.noise,
+                known=tracker.initial_pose or None,
+                times=times,
+                gyro_bias_std=s.process.gyro_bias_std if s.gyro_bias else 0.0,
+                accel_std=s.process.accel_std,
+                base_accel_std=s.process.base_accel_std,
+                n_candidates=200,
+            )
+            tk = times - times[0]
+            res = []
+            for k in range(len(zh)):
+                q = tracker.limb.integrate(fit.q, tk[k] * fit.v + 0.5 * tk[k] ** 2 * fit.a)
+                base = fit.base_accel if tracker.limb.floating else None
+                r = tracker.model(q, fit.v + tk[k] * fit.a, fit.a, base)[acc] - zh[k, acc]
+                res.append(r)
+            r = np.concatenate(res)
+            row.append(float(np.sqrt(np.nanmean(r * r))))
+        out.append(row)
+    return np.array(out)
+
+
+def check_recording(
+    tracker: Tracker,
+    recording: Recording,
+    accel_unit: str = "m/s2",
+    gravity_given: bool | None = None,
+) -> list[str]:
+    """Check that the first chunk of a recording fits the limb's model.
+
+    Args:
+        tracker: the tracker (its limb, gravity, settings and initial pose).
+        recording: the first chunk, in SI units (after :func:`~limbtrack.checks.convert_units`).
+        accel_unit: the unit the accelerometer columns were converted from.
+        gravity_given: the user gave the gravity vector (the message then suspects it first;
+            None: when it is not the default (0, 0, -9.81)).
+
+    Returns:
+        Warnings (one line each) for what is likely but not certain.
+
+    Raises:
+        RecordingError: for what is certain, naming the cause and the fix.
+    """
+    src = recording.source
+    if gravity_given is None:
+        gravity_given = not np.allclose(tracker.limb.gravity_world, (0.0, 0.0, -9.81))
+    g = float(np.linalg.norm(tracker.limb.gravity_world))
+    warnings: list[str] = []
+    for k, name in enumerate(recording.imu_names):
+        mag = np.linalg.norm(recording.accel[:, k], axis=1)
+        mag = mag[np.isfinite(mag)]
+        if not mag.size:
+            continue
+        med = float(np.median(mag))
+        if accel_unit == "g" and 5.0 * g < med < 20.0 * g:
+            raise RecordingError(
+                f"{src}: IMU {name!r} accelerometer magnitude has median {med:.0f} m/s^2 after "
+                f"--accel-unit g, {med / g:.1f} times gravity: the data are already in m/s^2. "
+                "Drop --accel-unit g"
+            )
+        if not 0.5 * g < med < 2.0 * g:
+            warnings.append(
+                f"IMU {name!r} accelerometer magnitude has median {med:.1f} m/s^2, far from "
+                f"gravity ({g:.2f}): wrong unit or scale, or readings that are not an "
+                "accelerometer's (check the columns and --accel-unit)"
+            )
+    # a short window for fast motion, a long one for slow (the accelerometer's turn over
+    # the window must stand above its noise); the surer of the two decides
+    as_read = [
+        max(pair, key=lambda c: abs(c.z) if math.isfinite(c.z) else -1.0)
+        for pair in zip(consistency(recording), consistency(recording, 5 * CONSISTENCY_WINDOW))
+    ]
+    hypotheses = {
+        f"{sensor} {swap} swapped": consistency(
+            recording, **{f"{sensor}_axes": axes}  # type: ignore[arg-type]
+        )
+        for sensor in ("gyro", "accel")
+        for swap, axes in SWAPS.items()
+    }
+    noise_like = set()
+    for k, name in enumerate(recording.imu_names):
+        c = as_read[k]
+        if not (c.turn >= MIN_TURN and math.isfinite(c.gain)):
+            continue
+        if 0.008 < c.gain < 0.04 and c.z > 8:
+            raise RecordingError(
+                f"{src}: IMU {name!r}: the accelerometers see gravity turn {c.gain:.3f} times as "
+                "far as the gyros say (1/57 = 0.017 for deg/s): the gyro is in deg/s, not "
+                "rad/s. Pass --gyro-unit deg/s"
+            )
+        if 25.0 < c.gain < 130.0 and c.z > 8:
+            raise RecordingError(
+                f"{src}: IMU {name!r}: the accelerometers see gravity turn {c.gain:.0f} times as "
+                "far as the gyros say (57 when rad/s are read as deg/s): the gyro is already in "
+                "rad/s. Drop --gyro-unit deg/s"
+            )
+        if c.rho > 0.8:
+            continue
+        best, fixed = max(((h[k].rho, what) for what, h in hypotheses.items()), default=(0, ""))
+        if best > 0.85 and best > c.rho + 0.15 and c.z * c.z > 100:
+            raise RecordingError(
+                f"{src}: IMU {name!r}: its gyro does not explain how its accelerometer turns "
+                f"(correlation {c.rho:+.2f}) but does with the {fixed.split()[0]} axes "
+                f"{fixed.split()[1]} exchanged ({best:+.2f}): the {fixed} (a left-handed frame "
+                "between the two sensors). Put the columns in the sensor's x, y, z order"
+            )
+        if c.gain < -0.5 and c.rho < -0.5:
+            raise RecordingError(
+                f"{src}: IMU {name!r}: gyro and accelerometer turn in opposite senses "
+                f"(gain {c.gain:+.2f}, correlation {c.rho:+.2f}; +1 expected): a left-handed "
+                "frame (two axes swapped, or one negated, on one or both sensors). Put the "
+                "columns in a right-handed x, y, z order"
+            )
+        if c.rho < 0.3:
+            noise_like.add(name)
+            warnings.append(
+                f"IMU {name!r}: the gyro does not explain how the accelerometer turns "
+                f"(correlation {c.rho:+.2f}, about +1 expected): an axis of one sensor "
+                "negated, the columns of different IMUs mixed, or readings that are noise"
+            )
+    res = start_residuals(tracker, recording, flip_above=0.5)
+    finite = res[np.isfinite(res[:, 0])]
+    flipped = (
+        finite.size
+        and float(np.median(finite[:, 0])) > START_RESIDUAL
+        and bool((finite[:, 0] > 4.0 * np.nan_to_num(finite[:, 1], nan=np.inf) + 0.2).all())
+    )
+    if flipped:
+        cause = (
+            "the gravity you gave (--gravity) points up: give the downward vector "
+            "(0,0,-9.81 for the shipped models), or the accelerometer sign is flipped"
+            if gravity_given
+            else "the accelerometer sign is flipped (it reads -g at rest): negate its "
+            "columns, or --gravity points up"
+        )
+        raise RecordingError(
+            f"{src}: no pose of the limb explains the accelerometers (start-up residual "
+            f"{float(np.median(finite[:, 0])):.1f} m/s^2 RMS, median of {len(finite)} windows; "
+            f"{START_RESIDUAL:g} allowed), but the negated readings fit "
+            f"({float(finite[:, 1].max()):.1f} m/s^2): {cause}"
+        )
+    if finite.size and (finite[:, 0] > START_RESIDUAL).all():
+        worst = float(finite[:, 0].min())
+        if noise_like:
+            raise RecordingError(
+                f"{src}: the readings look like noise: no pose of the limb explains the "
+                f"accelerometers (start-up residual {worst:.1f} m/s^2 RMS at best) and the "
+                f"gyro does not explain how they turn (IMU {', '.join(sorted(noise_like))}). "
+                "Check that the columns are this limb's IMU readings"
+            )
+        raise RecordingError(
+            f"{src}: no pose of the limb explains the accelerometers (start-up residual "
+            f"{worst:.1f} m/s^2 RMS at best over {len(finite)} windows, {START_RESIDUAL:g} "
+            "allowed): check --gravity (the URDF root's downward vector; "
+            f"{_vec(tracker.limb.gravity_world)} given), the IMU frames (--imu) and the "
+            "accelerometer's axes and units"
+        )
+    return warnings
+
+
+def _vec(v: np.ndarray) -> str:
+    return ",".join(f"{float(c):g}" for c in v)
+
+
+# --------------------------------------------------------------------------- after the run
+def chi2_quantile(dim: int, p: float = 0.99) -> float:
+    """The chi-square quantile of ``dim`` degrees of freedom at probability p."""
+    return float(2.0 * gammaincinv(0.5 * dim, p))
+
+
+@dataclass
+class FitSummary:
+    """How well the readings fit the model over a run.
+
+    Attributes:
+        rows: rows tracked.
+        updated_rows: rows with a measurement update (a finite NIS).
+        mean_nis_per_channel: mean over updated rows of NIS / channels (1 when consistent).
+        median_nis_per_channel: its median (from a log histogram, to 5 %).
+        fraction_above_99: fraction of updated rows whose NIS exceeds the 99 % chi-square
+            quantile of their number of channels (0.01 when consistent).
+        outlier_rows, predict_only_rows, missing_rows: rows flagged so.
+        zero_dropout_rows: rows where an IMU read exactly zero on all six channels (made
+            missing).
+        restarts: filter restarts.
+        verdict: ``"ok"``, ``"poor"`` or ``"does not fit"`` (see :meth:`judge`).
+        causes: likely causes, one sentence each, for a verdict other than ok.
+        warnings: what the checks before the run said.
+    """
+
+    rows: int = 0
+    updated_rows: int = 0
+    mean_nis_per_channel: float = math.nan
+    median_nis_per_channel: float = math.nan
+    fraction_above_99: float = math.nan
+    outlier_rows: int = 0
+    predict_only_rows: int = 0
+    missing_rows: int = 0
+    zero_dropout_rows: int = 0
+    restarts: int = 0
+    verdict: str = "ok"
+    causes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def judge(self) -> None:
+        """Set :attr:`verdict` and :attr:`causes`.
+
+        ``does not fit``: median NIS per channel above :data:`BAD_MEDIAN_NIS` or more than
+        :data:`BAD_FRACTION` of the rows beyond their 99 % quantile, or a restart per 10 s of
+        updated rows at 100 Hz (the filter keeps losing the limb). ``poor``: median above
+        :data:`POOR_MEDIAN_NIS` or more than :data:`POOR_FRACTION` beyond the quantile
+        (the noise settings or the model are off). Measured (benchmarks/bench_bad_inputs.py):
+        clean simulations with the default noise have a median 0.05-0.3 and under 1 %
+        beyond; every broken case in that script is above 30 or 60 %.
+        """
+        causes = []
+        if not self.updated_rows:
+            self.verdict = "does not fit" if self.rows else "ok"
+            if self.rows:
+                causes.append("no row had a reading to update with")
+            self.causes = causes
+            return
+        med, frac = self.median_nis_per_channel, self.fraction_above_99
+        restart_rate = self.restarts / max(self.updated_rows, 1) * 1000
+        if med > BAD_MEDIAN_NIS or frac > BAD_FRACTION or restart_rate > 1.0:
+            self.verdict = "does not fit"
+            causes.append(
+                "the readings do not follow the model: an axis swapped or negated, a wrong "
+                "unit, a wrong --gravity or --imu frame, an IMU on another segment, or noise"
+            )
+        elif med > POOR_MEDIAN_NIS or frac > POOR_FRACTION:
+            self.verdict = "poor"
+            causes.append(
+                "the readings depart from the model more than the noise settings allow: raise "
+                "--gyro-noise / --accel-noise, or check the IMU mounting (--calibrate-mounting)"
+            )
+        else:
+            self.verdict = "ok"
+        self.causes = causes
+
+    def lines(self) -> list[str]:
+        """Human-readable summary lines."""
+        out = [
+            f"  fit: {self.verdict}; NIS per channel mean {self.mean_nis_per_channel:.2f}, "
+            f"median {self.median_nis_per_channel:.2f} (1 expected); "
+            f"{100 * self.fraction_above_99:.1f} % of rows above the 99 % quantile (1 % expected)"
+        ]
+        if self.zero_dropout_rows:
+            out.append(f"  {self.zero_dropout_rows} rows read all zeros: taken as missing")
+        return out
+
+    def warning(self) -> str | None:
+        """The one-line warning for a verdict other than ok (None when ok)."""
+        if self.verdict == "ok":
+            return None
+        return (
+            f"the recording {'does not fit' if self.verdict == 'does not fit' else 'fits poorly'}"
+            f" the model (NIS per channel median {self.median_nis_per_channel:.1f}, "
+            f"{100 * self.fraction_above_99:.0f} % of rows beyond the 99 % quantile, "
+            f"{self.restarts} restarts): {' '.join(self.causes)}; the angles and their "
+            "std are not to be trusted"
+        )
+
+    def to_dict(self) -> dict:
+        return {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in asdict(self).items()
+        }
+
+    def write_json(self, path: str | Path) -> Path:
+        """Write as JSON, atomically (a temporary file in the same folder, then replace)."""
+        path = Path(path)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                json.dump(self.to_dict(), f, indent=2)
+                f.write("\n")
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return path
+
+
+def fit_path(out: str | Path) -> Path:
+    """``ESTIMATES.fit.json`` beside ``ESTIMATES.csv`` (same folder, same stem)."""
+    out = Path(out)
+    return out.with_name(out.stem + ".fit.json")
+
+
+class FitAccumulator:
+    """Running statistics of a run's innovations, chunk by chunk, in bounded memory."""
+
+    def __init__(self) -> None:
+        self.rows = 0
+        self.updated = 0
+        self.sum_nis = 0.0
+        self.above = 0
+        self.hist = np.zeros(len(_EDGES) + 1, dtype=np.int64)
+        self.flag_rows = {"outlier": 0, "predict_only": 0, "missing": 0}
+        self.zero_rows = 0
+        self._quantiles: dict[int, float] = {}
+
+    def add(self, estimates: Estimates, valid_channels: np.ndarray) -> None:
+        """One chunk: its estimates and the number of finite channels per row, (N,)."""
+        from limbtrack.tracker import Flag
+
+        nis = np.asarray(estimates.nis, float)
+        dim = np.asarray(valid_channels, int)
+        ok = np.isfinite(nis) & (dim > 0)
+        per = nis[ok] / dim[ok]
+        self.rows += len(nis)
+        self.updated += int(ok.sum())
+        self.sum_nis += float(per.sum())
+        with np.errstate(divide="ignore"):
+            self.hist += np.bincount(
+                np.searchsorted(_EDGES, np.log10(np.maximum(per, 1e-300))),
+                minlength=len(self.hist),
+            )
+        for d in np.unique(dim[ok]):
+            if d not in self._quantiles:
+                self._quantiles[int(d)] = chi2_quantile(int(d))
+            sel = ok & (dim == d)
+            self.above += int(np.count_nonzero(nis[sel] > self._quantiles[int(d)]))
+        flags = np.asarray(estimates.flags)
+        self.flag_rows["outlier"] += int(np.count_nonzero(flags & Flag.OUTLIER))
+        self.flag_rows["predict_only"] += int(np.count_nonzero(flags & Flag.PREDICT_ONLY))
+        self.flag_rows["missing"] += int(np.count_nonzero(flags & Flag.MISSING))
+
+    def median(self) -> float:
+        if not self.updated:
+            return math.nan
+        c = np.cumsum(self.hist)
+        i = int(np.searchsorted(c, 0.5 * self.updated))
+        lo = _EDGES[max(i - 1, 0)]
+        hi = _EDGES[min(i, len(_EDGES) - 1)]
+        return float(10 ** (0.5 * (lo + hi)))
+
+    def summary(self, restarts: int = 0, warnings: list[str] | None = None) -> FitSummary:
+        s = FitSummary(
+            rows=self.rows,
+            updated_rows=self.updated,
+            mean_nis_per_channel=self.sum_nis / self.updated if self.updated else math.nan,
+            median_nis_per_channel=self.median(),
+            fraction_above_99=self.above / self.updated if self.updated else math.nan,
+            outlier_rows=self.flag_rows["outlier"],
+            predict_only_rows=self.flag_rows["predict_only"],
+            missing_rows=self.flag_rows["missing"],
+            zero_dropout_rows=self.zero_rows,
+            restarts=restarts,
+            warnings=list(warnings or []),
+        )
+        s.judge()
+        return s
