@@ -62,12 +62,12 @@ MIN_TURN = 2.0
 START_RESIDUAL = 2.0
 #: Verdict thresholds on the NIS per channel (1 for a consistent filter): the median, and
 #: the mean of log10 (robust to single spikes). See :meth:`FitSummary.verdict`.
-POOR_MEDIAN_NIS = 4.0
-BAD_MEDIAN_NIS = 25.0
+POOR_MEDIAN_NIS = 2.0
+BAD_MEDIAN_NIS = 10.0
 #: Fraction of updated rows above their 99 % chi-square quantile beyond which the fit is
 #: poor (1 % expected), and does not fit.
 POOR_FRACTION = 0.2
-BAD_FRACTION = 0.6
+BAD_FRACTION = 0.9
 #: Histogram of NIS per channel: log10 bins from 1e-4 to 1e6.
 _EDGES = np.linspace(-4.0, 6.0, 201)
 
@@ -270,7 +270,8 @@ def check_recording(
     noise_like = set()
     for k, name in enumerate(recording.imu_names):
         c = as_read[k]
-        if not (c.turn >= MIN_TURN and math.isfinite(c.gain)):
+        # the turn the gyros predict, or (a gyro read 57 times too small) the one seen
+        if not (math.isfinite(c.gain) and c.turn * max(1.0, abs(c.gain)) >= MIN_TURN):
             continue
         if 0.008 < c.gain < 0.04 and c.z > 8:
             raise RecordingError(
@@ -286,15 +287,19 @@ def check_recording(
             )
         if c.rho > 0.8:
             continue
-        best, fixed = max(((h[k].rho, what) for what, h in hypotheses.items()), default=(0, ""))
-        if best > 0.85 and best > c.rho + 0.15 and c.z * c.z > 100:
+        best, z_best, fixed = max(
+            ((h[k].rho, h[k].z, what) for what, h in hypotheses.items()), default=(0.0, 0.0, "")
+        )
+        # a swap on one sensor: undoing it fits better than as read or than mirrored (a
+        # left-handed frame on both sensors reads k = -1 and is caught below)
+        if best > max(c.rho + 0.2, 0.4, 0.1 - c.rho) and z_best > 10:
             raise RecordingError(
                 f"{src}: IMU {name!r}: its gyro does not explain how its accelerometer turns "
                 f"(correlation {c.rho:+.2f}) but does with the {fixed.split()[0]} axes "
                 f"{fixed.split()[1]} exchanged ({best:+.2f}): the {fixed} (a left-handed frame "
                 "between the two sensors). Put the columns in the sensor's x, y, z order"
             )
-        if c.gain < -0.5 and c.rho < -0.5:
+        if c.gain < -0.5 and c.rho < -0.3 and c.z < -10:
             raise RecordingError(
                 f"{src}: IMU {name!r}: gyro and accelerometer turn in opposite senses "
                 f"(gain {c.gain:+.2f}, correlation {c.rho:+.2f}; +1 expected): a left-handed "
@@ -399,9 +404,13 @@ class FitSummary:
         :data:`BAD_FRACTION` of the rows beyond their 99 % quantile, or a restart per 10 s of
         updated rows at 100 Hz (the filter keeps losing the limb). ``poor``: median above
         :data:`POOR_MEDIAN_NIS` or more than :data:`POOR_FRACTION` beyond the quantile
-        (the noise settings or the model are off). Measured (benchmarks/bench_bad_inputs.py):
-        clean simulations with the default noise have a median 0.05-0.3 and under 1 %
-        beyond; every broken case in that script is above 30 or 60 %.
+        (the noise settings or the model are off). Measured on 20 s simulations
+        (benchmarks/bench_bad_inputs.py, tests/test_fit.py): clean elbow and arm with the
+        default noise have a median 0.04-0.2 and 0-3 % beyond; the elbow tracked with
+        noise settings 2x too small 1.7 and 26 % (poor), 3.3x too small 4.7 and 70 % (poor);
+        every broken recording of the benchmark (flipped or swapped axes, wrong unit or
+        gravity, noise) a median of 19-10,000 and 81-100 % beyond (gravity along x, the
+        mildest: 19 and 81 %); the arm with one IMU's gyro x/y swapped 67 and 97 %.
         """
         causes = []
         if not self.updated_rows:
@@ -416,7 +425,8 @@ class FitSummary:
             self.verdict = "does not fit"
             causes.append(
                 "the readings do not follow the model: an axis swapped or negated, a wrong "
-                "unit, a wrong --gravity or --imu frame, an IMU on another segment, or noise"
+                "unit, a wrong --gravity or --imu frame, an IMU on another segment, readings "
+                "that are noise, or --gyro-noise / --accel-noise far too small"
             )
         elif med > POOR_MEDIAN_NIS or frac > POOR_FRACTION:
             self.verdict = "poor"
