@@ -65,9 +65,22 @@ def run_case(rec, truth, extra, folder: Path, name: str):
     rec.to_csv(path)
     out = path.with_name(path.stem + "_est.csv")
     res = subprocess.run(
-        [sys.executable, "-m", "limbtrack", "track", str(path), "--urdf", "elbow_forearm",
-         "--imu", "wrist=wrist_imu", "--out", str(out), *extra],
-        capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "limbtrack",
+            "track",
+            str(path),
+            "--urdf",
+            "elbow_forearm",
+            "--imu",
+            "wrist=wrist_imu",
+            "--out",
+            str(out),
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
     )
     err = std = float("nan")
     if res.returncode == 0 and out.is_file():

@@ -6,6 +6,10 @@ rad/s (every rate 57 times too large), an accelerometer in g read as m/s^2 (grav
 applies it. Saturated samples — a channel pinned at the sensor's range — are found by the
 range when it is known, else by a flat top at the channel's extreme; they are left out of
 the update and flagged.
+
+The range check on the gyro only sees deg/s when the limb moves fast (a slow motion in deg/s
+stays under :data:`MAX_PLAUSIBLE_RATE`); :func:`limbtrack.fit.check_recording` catches it at
+any speed, from how far the accelerometers see gravity turn per turn the gyros predict.
 """
 
 from __future__ import annotations

@@ -262,7 +262,8 @@ def check_recording(
     ]
     hypotheses = {
         f"{sensor} {swap} swapped": consistency(
-            recording, **{f"{sensor}_axes": axes}  # type: ignore[arg-type]
+            recording,
+            **{f"{sensor}_axes": axes},  # type: ignore[arg-type]
         )
         for sensor in ("gyro", "accel")
         for swap, axes in SWAPS.items()

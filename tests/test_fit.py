@@ -21,7 +21,7 @@ from limbtrack import fit
 from limbtrack.checks import check_units
 from limbtrack.errors import RecordingError
 from limbtrack.io import read_estimates_csv
-from limbtrack.pipeline import InputOptions, track_file
+from limbtrack.pipeline import track_file
 from limbtrack.simulate import imu_readings, random_trajectory
 from limbtrack.tracker import Flag
 
@@ -79,7 +79,11 @@ def test_clean_recording_fits_and_summary_is_written_beside_the_estimates(
     assert 0 < data["median_nis_per_channel"] < 1 and data["fraction_above_99"] < 0.02
     assert any(line.startswith("  fit: ok; NIS per channel") for line in report.lines())
     # atomic: nothing but the estimates and the summary in the folder
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["angles.csv", "angles.fit.json", "rec.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "angles.csv",
+        "angles.fit.json",
+        "rec.csv",
+    ]
 
 
 def test_summary_over_chunks_equals_one_chunk_and_median_matches(
