@@ -4,7 +4,8 @@ Each case is a simulated elbow/forearm recording (20 s, 100 Hz, one wrist IMU) b
 way; the script runs the CLI on it and prints exit status, RMSE against the truth [deg],
 median reported 1-sigma [deg] and the first warning or error line.
 
-    python benchmarks/bench_bad_inputs.py
+    python benchmarks/bench_bad_inputs.py                   # the defaults
+    python benchmarks/bench_bad_inputs.py --no-fit-check    # extra options for every run
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ def main() -> None:
         print("| case | exit | RMSE [deg] | median std [deg] | printed |")
         print("| --- | --- | --- | --- | --- |")
         for name, (rec, truth, extra) in cases(limb).items():
-            code, err, std, said = run_case(rec, truth, extra, Path(tmp), name)
+            code, err, std, said = run_case(rec, truth, extra + sys.argv[1:], Path(tmp), name)
             text = " / ".join(s[:150] for s in said) or "(nothing)"
             print(f"| {name} | {code} | {err:.1f} | {std:.2f} | {text} |", flush=True)
 
