@@ -63,13 +63,14 @@ START_RESIDUAL = 2.0
 #: Verdict thresholds on the NIS per channel (1 for a consistent filter): the median, and
 #: the mean of log10 (robust to single spikes). See :meth:`FitSummary.verdict`.
 POOR_MEDIAN_NIS = 2.0
-BAD_MEDIAN_NIS = 10.0
+BAD_MEDIAN_NIS = 100.0
 #: Fraction of updated rows above their 99 % chi-square quantile beyond which the fit is
-#: poor (1 % expected), and does not fit.
+#: poor (1 % expected). No fraction means "does not fit": soft tissue (real RING,
+#: non-rigid mounting: 98 %) reaches what a wrong model does.
 POOR_FRACTION = 0.2
-BAD_FRACTION = 0.9
 #: Histogram of NIS per channel: log10 bins from 1e-4 to 1e6.
 _EDGES = np.linspace(-4.0, 6.0, 201)
+FIT_WORDS = {"poor": "fits the model poorly", "does not fit": "does not fit the model"}
 
 
 # --------------------------------------------------------------------------- before the run
@@ -401,17 +402,20 @@ class FitSummary:
     def judge(self) -> None:
         """Set :attr:`verdict` and :attr:`causes`.
 
-        ``does not fit``: median NIS per channel above :data:`BAD_MEDIAN_NIS` or more than
-        :data:`BAD_FRACTION` of the rows beyond their 99 % quantile, or a restart per 10 s of
-        updated rows at 100 Hz (the filter keeps losing the limb). ``poor``: median above
-        :data:`POOR_MEDIAN_NIS` or more than :data:`POOR_FRACTION` beyond the quantile
-        (the noise settings or the model are off). Measured on 20 s simulations
-        (benchmarks/bench_bad_inputs.py, tests/test_fit.py): clean elbow and arm with the
-        default noise have a median 0.04-0.2 and 0-3 % beyond; the elbow tracked with
-        noise settings 2x too small 1.7 and 26 % (poor), 3.3x too small 4.7 and 70 % (poor);
-        every broken recording of the benchmark (flipped or swapped axes, wrong unit or
-        gravity, noise) a median of 19-10,000 and 81-100 % beyond (gravity along x, the
-        mildest: 19 and 81 %); the arm with one IMU's gyro x/y swapped 67 and 97 %.
+        ``does not fit``: median NIS per channel above :data:`BAD_MEDIAN_NIS`, or more than
+        one restart per 1000 updated rows (the filter keeps losing the limb). ``poor``:
+        median above :data:`POOR_MEDIAN_NIS` or more than :data:`POOR_FRACTION` of the rows
+        beyond their 99 % quantile (the noise settings or the model are off). Measured on
+        20 s simulations (benchmarks/bench_bad_inputs.py --no-fit-check, tests/test_fit.py)
+        and the real RING chain (66 s, 5 IMUs): clean elbow and arm with the default noise
+        have a median 0.04-0.2 and 0-3 % beyond; the elbow with noise settings 2x too small
+        1.7 and 26 %, 3.3x too small 4.7 and 70 %; RING rigid 3.4 and 80 %, non-rigid (soft
+        mounting) 42 and 98 %, 1 restart in 2650 rows: all poor, since the estimates are
+        usable (RING beats VQF) but their std is too small. The broken recordings: gravity
+        along x 19 and 81 %, gyro x/y swapped 47 and 94 % (the fraction alone cannot tell
+        them from soft tissue: poor); accel x/y swapped 106, gravity up 300, accel flipped
+        376, gyro in deg/s 335, noise 530, accel in g twice 10,600, all with 99-100 % beyond
+        and 4-9 restarts (does not fit).
         """
         causes = []
         if not self.updated_rows:
@@ -422,7 +426,7 @@ class FitSummary:
             return
         med, frac = self.median_nis_per_channel, self.fraction_above_99
         restart_rate = self.restarts / max(self.updated_rows, 1) * 1000
-        if med > BAD_MEDIAN_NIS or frac > BAD_FRACTION or restart_rate > 1.0:
+        if med > BAD_MEDIAN_NIS or restart_rate > 1.0:
             self.verdict = "does not fit"
             causes.append(
                 "the readings do not follow the model: an axis swapped or negated, a wrong "
@@ -432,8 +436,10 @@ class FitSummary:
         elif med > POOR_MEDIAN_NIS or frac > POOR_FRACTION:
             self.verdict = "poor"
             causes.append(
-                "the readings depart from the model more than the noise settings allow: raise "
-                "--gyro-noise / --accel-noise, or check the IMU mounting (--calibrate-mounting)"
+                "the readings depart from the model far more than the noise settings allow: "
+                "soft tissue or mounting (try --calibrate-mounting), noise settings too small "
+                "(raise --gyro-noise / --accel-noise), or a model error the checks before the "
+                "run missed (an axis, a unit, --gravity, --imu)"
             )
         else:
             self.verdict = "ok"
@@ -455,8 +461,8 @@ class FitSummary:
         if self.verdict == "ok":
             return None
         return (
-            f"the recording {'does not fit' if self.verdict == 'does not fit' else 'fits poorly'}"
-            f" the model (NIS per channel median {self.median_nis_per_channel:.1f}, "
+            f"the recording {FIT_WORDS[self.verdict]} "
+            f"(NIS per channel median {self.median_nis_per_channel:.1f}, "
             f"{100 * self.fraction_above_99:.0f} % of rows beyond the 99 % quantile, "
             f"{self.restarts} restarts): {' '.join(self.causes)}; the angles and their "
             "std are not to be trusted"

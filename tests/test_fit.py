@@ -125,7 +125,7 @@ def test_accel_sign_flipped_is_refused(elbow_case, elbow_tracker):
 def test_accel_sign_flipped_on_the_arm_is_caught_by_the_fit(arm, arm_case, tmp_path):
     """The arm's IMUs can take almost any orientation: at rest a flipped accelerometer is a
     pose, so the check before the run lets it through; in motion the centripetal terms
-    disagree and the fit summary says so."""
+    disagree and the fit summary says so (median NIS per channel 27, 1 expected)."""
     rec = copy(arm_case[0])
     rec.accel *= -1.0
     tracker = lt.Tracker(arm)
@@ -133,9 +133,9 @@ def test_accel_sign_flipped_on_the_arm_is_caught_by_the_fit(arm, arm_case, tmp_p
     path = tmp_path / "rec.csv"
     rec.to_csv(path)
     report = track_file(tracker, path, tmp_path / "angles.csv")
-    assert report.fit is not None and report.fit.verdict == "does not fit"
-    assert report.warnings[-1].startswith("the recording does not fit the model")
-    assert "an axis swapped or negated" in report.warnings[-1]
+    assert report.fit is not None and report.fit.verdict == "poor"  # median NIS 27: not ok
+    assert report.warnings[-1].startswith("the recording fits the model poorly (NIS per")
+    assert "a model error the checks before the run missed (an axis" in report.warnings[-1]
 
 
 def test_no_fit_check_still_warns_through_the_cli(elbow_case, tmp_path):
@@ -255,7 +255,7 @@ def test_pure_noise_is_refused(elbow_case, elbow_tracker):
 
 
 def test_fit_summary_of_the_cli_reaches_the_warning_line():
-    summary = fit.FitSummary(rows=10, updated_rows=10, median_nis_per_channel=50.0,
+    summary = fit.FitSummary(rows=10, updated_rows=10, median_nis_per_channel=500.0,
                              fraction_above_99=1.0)  # fmt: skip
     summary.judge()
     assert summary.verdict == "does not fit"
