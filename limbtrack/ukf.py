@@ -147,7 +147,7 @@ def _gram(A, B):  # pragma: no cover - compiled
     k, n = A.shape
     m = B.shape[1]
     if n * k * m > BLAS_FLOPS:
-        return np.dot(np.ascontiguousarray(A.T), B)
+        return np.dot(A.T, B)
     out = np.zeros((n, m))
     for t in range(k):
         for i in range(n):
@@ -162,6 +162,8 @@ def _dot_lower_t(A, Li, k):  # pragma: no cover - compiled
     """A[:, :k] @ Li[:k, :k]^T for a lower-triangular Li."""
     n = A.shape[0]
     if n * k * k > 2 * BLAS_FLOPS:
+        if k == A.shape[1] and k == Li.shape[0]:
+            return np.dot(A, Li.T)
         return np.dot(np.ascontiguousarray(A[:, :k]), np.ascontiguousarray(Li[:k, :k].T))
     out = np.zeros((n, k))
     for i in range(n):
@@ -178,7 +180,7 @@ def _outer_self(W):  # pragma: no cover - compiled
     """W @ W^T."""
     n, k = W.shape
     if n * n * k > BLAS_FLOPS:
-        return np.dot(W, np.ascontiguousarray(W.T))
+        return np.dot(W, W.T)
     out = np.empty((n, n))
     for i in range(n):
         for j in range(i + 1):
