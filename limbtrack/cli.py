@@ -414,7 +414,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"{'joint':<20}{'RMSE [deg]':>12}{'paper [deg]':>13}")
     for name, value in result.rmse_deg.items():
         print(f"{name:<20}{value:>12.2f}{PAPER_RMSE_DEG[name]:>13.1f}")
-    print(f"{result.us_per_step:.1f} us per filter step, {result.realtime_factor:.0f}x real time")
+    print(
+        f"{result.us_per_step:.1f} us per filter step, {result.realtime_factor:.0f}x real time "
+        f"(start-up fit included; compiling or loading the filter took {result.warm_up:.1f} s "
+        "before, once per installation or run)"
+    )
     for kind, path in paths.items():
         print(f"{kind}: {path}")
     print("to track the recording it wrote, as you would a real one:")

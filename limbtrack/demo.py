@@ -47,6 +47,9 @@ class DemoResult:
     seconds: float
     rate_hz: float
     recording: Recording | None = None
+    #: Seconds to compile the filter (the first run after installing) or load it from
+    #: numba's cache, before the timed run.
+    warm_up: float = 0.0
 
     @property
     def us_per_step(self) -> float:
@@ -128,9 +131,14 @@ def run_demo(
     recording = imu_readings(limb, truth, noise, seed=seed + 1)
     tracker = Tracker(limb, FilterSettings(noise=noise))
     start = time.perf_counter()
+    tracker.track(recording.slice(0, 10))  # compiles the filter (first run) or loads it
+    warm_up = time.perf_counter() - start
+    start = time.perf_counter()
     estimates = tracker.track(recording)
     seconds = time.perf_counter() - start
-    return DemoResult(truth, estimates, rmse_deg(estimates, truth), seconds, rate_hz, recording)
+    return DemoResult(
+        truth, estimates, rmse_deg(estimates, truth), seconds, rate_hz, recording, warm_up
+    )
 
 
 #: The URDF the demo tracks, and the name of its copy in the output folder.
