@@ -324,3 +324,40 @@ def test_tracking_with_in_filter_mounting_calibration(trial):
     assert rmse < nominal
     # the estimated correction is of the size the ground truth shows (about 1 deg)
     assert np.all(np.degrees(np.linalg.norm(mount, axis=1)) < 3.0)
+
+
+# Through the CLI with the documented workflow for sensors placed by hand
+# (--calibrate-mounting with the starting pose stated), defaults otherwise, the nominal
+# mounting as IMU sites. Measured: wrist_1 1.30 deg (circle-100), 0.58 deg (circle-250).
+CLI_WORKFLOW_BOUND_DEG = {"circle-100": 1.6, "circle-250": 0.9}
+
+
+@pytest.mark.slow
+def test_cli_with_the_documented_workflow(trial, tmp_path):
+    import subprocess
+    import sys
+
+    from limbtrack.datasets import IMU_POSITIONS, IMU_SEGMENTS, NOMINAL_R_LINK_IMU, SEGMENT_LINKS
+    from limbtrack.io import read_estimates_csv
+
+    trial.scaled_recording().to_csv(tmp_path / "rec.csv")
+    imus = []
+    for seg in IMU_SEGMENTS:
+        xyz = ",".join(f"{v:.6f}" for v in IMU_POSITIONS[seg])
+        rpy = ",".join(f"{v:.9f}" for v in pin.rpy.matrixToRpy(NOMINAL_R_LINK_IMU[seg]))
+        imus += ["--imu", f"{seg}={SEGMENT_LINKS[seg]}@{xyz},{rpy}"]
+    joints = ["shoulder_pan_joint", "shoulder_lift_joint", "wrist_1_joint"]
+    initial = ",".join(f"{j}={START_POSE[j]}" for j in joints)
+    res = subprocess.run(
+        [sys.executable, "-m", "limbtrack", "track", str(tmp_path / "rec.csv"), "--urdf", "ur5",
+         "--joints", ",".join(joints), *imus, "--initial", initial, "--calibrate-mounting",
+         "--out", str(tmp_path / "est.csv")],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    est = read_estimates_csv(tmp_path / "est.csv")
+    limb = openaxes_limb("nominal")
+    truth = trial.truth_for(limb)[:, limb.joint_names.index("wrist_1_joint")]
+    rmse = float(np.degrees(np.sqrt(np.mean((est["wrist_1_joint"] - truth) ** 2))))
+    print(trial.name, "CLI, documented workflow: wrist_1", round(rmse, 2), "deg")
+    assert rmse < CLI_WORKFLOW_BOUND_DEG[trial.name]
