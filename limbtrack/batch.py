@@ -316,7 +316,7 @@ def track_many(
 
     A script that calls this with ``scheduler=None`` must do so under
     ``if __name__ == "__main__":``: the worker processes are spawned and import the
-    script's main module. Each worker loads the compiled kernel from numba's cache on its
+    script's main module. Each worker loads the compiled filter from numba's cache on its
     first job (or compiles it, some seconds, when the cache is stale or not writable).
     """
     jobs = list(jobs)

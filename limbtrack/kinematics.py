@@ -210,6 +210,22 @@ def orientations(chain, q, scr):  # pragma: no cover - compiled
                 )
 
 
+@njit(cache=True, inline="always")
+def _point_acceleration(acc, w, dw, j, tx, ty, tz):  # pragma: no cover - compiled
+    """Classical acceleration of the point t of body j, in j's axes:
+    ``a_j + domega_j x t + omega_j x (omega_j x t)``."""
+    wx, wy, wz = w[j, 0], w[j, 1], w[j, 2]
+    ax_, ay_, az_ = dw[j, 0], dw[j, 1], dw[j, 2]
+    cx = wy * tz - wz * ty
+    cy = wz * tx - wx * tz
+    cz = wx * ty - wy * tx
+    return (
+        acc[j, 0] + (ay_ * tz - az_ * ty) + (wy * cz - wz * cy),
+        acc[j, 1] + (az_ * tx - ax_ * tz) + (wz * cx - wx * cz),
+        acc[j, 2] + (ax_ * ty - ay_ * tx) + (wx * cy - wy * cx),
+    )
+
+
 @njit(cache=True)
 def rates(
     chain, v, vo, a, ao, base_accel, bo, R_ji, t_ji, scr, gravity, out
@@ -241,17 +257,11 @@ def rates(
         p = parent[j]
         kind = kinds[j]
         iv = ivs[j]
-        tx, ty, tz = t_all[j, 0], t_all[j, 1], t_all[j, 2]
         wx, wy, wz = w[p, 0], w[p, 1], w[p, 2]
         ax_, ay_, az_ = dw[p, 0], dw[p, 1], dw[p, 2]
-        # classical acceleration of the joint origin, parent axes:
-        # a_p + domega_p x t + omega_p x (omega_p x t) [+ 2 omega_p x u dq + u ddq]
-        cx = wy * tz - wz * ty
-        cy = wz * tx - wx * tz
-        cz = wx * ty - wy * tx
-        ox = acc[p, 0] + (ay_ * tz - az_ * ty) + (wy * cz - wz * cy)
-        oy = acc[p, 1] + (az_ * tx - ax_ * tz) + (wz * cx - wx * cz)
-        oz = acc[p, 2] + (ax_ * ty - ay_ * tx) + (wx * cy - wy * cx)
+        # classical acceleration of the joint origin, parent axes
+        # [+ 2 omega_p x u dq + u ddq for a prismatic joint]
+        ox, oy, oz = _point_acceleration(acc, w, dw, p, t_all[j, 0], t_all[j, 1], t_all[j, 2])
         if kind == PRISMATIC:
             ux, uy, uz = u_all[j, 0], u_all[j, 1], u_all[j, 2]
             dd = v[vo + iv]
@@ -293,15 +303,8 @@ def rates(
         dw[j, 2] = ez + sz + (px * ry - py * rx)
     for m in range(imu_joint.shape[0]):
         j = imu_joint[m]
-        tx, ty, tz = t_ji[m, 0], t_ji[m, 1], t_ji[m, 2]
         wx, wy, wz = w[j, 0], w[j, 1], w[j, 2]
-        ax_, ay_, az_ = dw[j, 0], dw[j, 1], dw[j, 2]
-        cx = wy * tz - wz * ty
-        cy = wz * tx - wx * tz
-        cz = wx * ty - wy * tx
-        ox = acc[j, 0] + (ay_ * tz - az_ * ty) + (wy * cz - wz * cy)
-        oy = acc[j, 1] + (az_ * tx - ax_ * tz) + (wz * cx - wx * cz)
-        oz = acc[j, 2] + (ax_ * ty - ay_ * tx) + (wx * cy - wy * cx)
+        ox, oy, oz = _point_acceleration(acc, w, dw, j, t_ji[m, 0], t_ji[m, 1], t_ji[m, 2])
         if gravity:
             # gravity in the joint frame: Rw^T g
             gx = Rw[j, 0, 0] * g[0] + Rw[j, 1, 0] * g[1] + Rw[j, 2, 0] * g[2]

@@ -51,7 +51,7 @@ from numba import njit
 from limbtrack.manifold import (
     PRISMATIC,
     REVOLUTE,
-    quat_times_exp,
+    retract,
     right_jacobian,
     rotvec_to_matrix,
 )
@@ -351,13 +351,7 @@ def predict_mean(kind, iq, iv, lay, pp, x, dt, out):  # pragma: no cover - compi
     step = np.empty(nv)
     for i in range(nv):
         step[i] = dt * x[nv + off + i] + 0.5 * dt * dt * x[2 * nv + off + i]
-    for jj in range(1, kind.shape[0]):
-        a = iq[jj]
-        b = iv[jj]
-        if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
-            out[a] = x[a] + step[b]
-        else:
-            quat_times_exp(x, a, step, b, out, a)
+    retract(kind, iq, iv, x, step, out)
     for i in range(nv):
         out[nv + off + i] = x[nv + off + i] + dt * x[2 * nv + off + i]
         out[2 * nv + off + i] = alpha * x[2 * nv + off + i]
