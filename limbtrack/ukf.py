@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from limbtrack.kinematics import Scratch, orientations, rates
-from limbtrack.manifold import difference, retract, rotvec_to_matrix
+from limbtrack.manifold import PRISMATIC, REVOLUTE, difference, retract, rotvec_to_matrix
 from limbtrack.process import predict_mean, transition
 
 # Flag bits (as limbtrack.tracker.Flag) and return codes (as limbtrack.tracker).
@@ -102,6 +102,29 @@ def cholesky_lower(A, L, n):  # pragma: no cover - compiled
                 L[i, j] = s / L[j, j]
         for j in range(i + 1, n):
             L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _factor(P, L, n, scale):  # pragma: no cover - compiled
+    """L = scale * chol(P) (lower); False if P is not positive definite. LAPACK for larger
+    matrices, the loop of :func:`cholesky_lower` for small ones (no call overhead)."""
+    if n >= 24:
+        try:
+            C = np.linalg.cholesky(P)
+        except Exception:  # numpy's LinAlgError: not positive definite
+            return False
+        for r in range(n):
+            for c in range(r + 1):
+                L[r, c] = scale * C[r, c]
+            for c in range(r + 1, n):
+                L[r, c] = 0.0
+        return True
+    if not cholesky_lower(P, L, n):
+        return False
+    for r in range(n):
+        for c in range(r + 1):
+            L[r, c] *= scale
     return True
 
 
@@ -363,6 +386,11 @@ def run(
     unit_b = np.zeros(3)
     col_buf = np.empty(m)
     sqrt_scale = math.sqrt(n + par.lam)
+    last_dt = -1.0
+    rotations = False
+    for jj in range(1, chain.kind.shape[0]):
+        if chain.kind[jj] != REVOLUTE and chain.kind[jj] != PRISMATIC:
+            rotations = True
     scr_sig = Scratch(
         np.empty_like(scr.Rw),
         np.empty_like(scr.Rrel),
@@ -383,15 +411,19 @@ def run(
             if dt > par.max_gap:
                 return RESTART, k
             monitor[2] += dt
-            transition(chain.kind, chain.iq, chain.iv, lay, pp, x, dt, F, Q)
+            # F and Q depend on dt alone for 1-DoF joints (and on the mean for rotations):
+            # an unchanged step reuses them
+            if rotations or dt != last_dt:
+                transition(chain.kind, chain.iq, chain.iv, lay, pp, x, dt, F, Q)
+                last_dt = dt
+                for r in range(n):  # the nonzeros of each row of F
+                    c_ = 0
+                    for c in range(n):
+                        if F[r, c] != 0.0:
+                            nz_col[r, c_] = c
+                            c_ += 1
+                    nz_cnt[r] = c_
             predict_mean(chain.kind, chain.iq, chain.iv, lay, pp, x, dt, x)
-            for r in range(n):  # the nonzeros of each row of F
-                c_ = 0
-                for c in range(n):
-                    if F[r, c] != 0.0:
-                        nz_col[r, c_] = c
-                        c_ += 1
-                nz_cnt[r] = c_
             for r in range(n):  # FP = F P
                 for c in range(n):
                     FP[r, c] = 0.0
@@ -427,11 +459,8 @@ def run(
         nis = math.nan
         if mv > 0:
             # L L^T = (n + lambda) P: the factor of P, scaled
-            if not cholesky_lower(P, L, n):
+            if not _factor(P, L, n, sqrt_scale):
                 return FAILED, k
-            for r in range(n):
-                for c in range(r + 1):
-                    L[r, c] *= sqrt_scale
             # the mean's readings and orientations; the linear tail's derivative there
             for i in range(nx):
                 xs[i] = x[i]
