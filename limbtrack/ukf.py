@@ -509,9 +509,18 @@ def run(
                 for sgn in range(2):
                     s_ = 1 + col + sgn * n
                     sign = 1.0 if sgn == 0 else -1.0
-                    for i in range(n):
-                        delta[i] = sign * L[i, col]
-                    apply_step(chain, lay, x, delta, xs)
+                    if not rotations:  # every coordinate adds (1-DoF joints: nq == nv)
+                        for i in range(nx):
+                            xs[i] = x[i] + (sign * L[i, col] if i >= col else 0.0)
+                    elif col < nv:  # the configuration moves: retract it
+                        for i in range(n):
+                            delta[i] = sign * L[i, col]
+                        apply_step(chain, lay, x, delta, xs)
+                    else:  # only the rates onward move (L is lower triangular)
+                        for i in range(nq):
+                            xs[i] = x[i]
+                        for i in range(nv, n):
+                            xs[i + off] = x[i + off] + (sign * L[i, col] if i >= col else 0.0)
                     if mounted:
                         mounting(chain, lay, xs, R_ji, t_ji, dR)
                         R_use, t_use = R_ji, t_ji
