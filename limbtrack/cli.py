@@ -927,19 +927,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         return COMMANDS[args.command](args)
-    except LimbtrackError as e:
-        print(f"limbtrack: error: {e}", file=sys.stderr)
-        return 1
-    except ValueError as e:  # invalid settings from the frozen dataclasses
-        print(f"limbtrack: error: {e}", file=sys.stderr)
-        return 1
-    except OSError as e:  # the environment: a full disk, a folder that cannot be written
-        where = f"{e.filename}: " if e.filename else ""
-        print(f"limbtrack: error: {where}{e.strerror or e}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
-        print("limbtrack: interrupted; rows written so far are kept", file=sys.stderr)
-        return 130
+        return _interrupt()
+    except Exception as e:
+        # an interrupt inside a library (the CSV parser) may come back wrapped in its error
+        if _interrupted(e):
+            return _interrupt()
+        if isinstance(e, (LimbtrackError, ValueError)):  # ValueError: invalid settings
+            print(f"limbtrack: error: {e}", file=sys.stderr)
+            return 1
+        if isinstance(e, OSError):  # the environment: a full disk, an unwritable folder
+            where = f"{e.filename}: " if e.filename else ""
+            print(f"limbtrack: error: {where}{e.strerror or e}", file=sys.stderr)
+            return 1
+        raise
+
+
+def _interrupted(e: BaseException | None) -> bool:
+    """True when an exception was caused by (or raised while handling) Ctrl-C."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
+def _interrupt() -> int:
+    print("limbtrack: interrupted; rows written so far are kept", file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

@@ -302,3 +302,19 @@ def test_convert_out_may_not_be_a_link_to_a_source(tmp_path):
     (tmp_path / "link.csv").symlink_to(export)
     line = _error_line(run("convert", "apdm", export, "--out", tmp_path / "link.csv"))
     assert "link.csv is the recording" in line and export.read_text() == "some vendor export\n"
+
+
+def test_an_interrupt_wrapped_by_a_library_is_still_an_interrupt(monkeypatch, capsys):
+    """Ctrl-C inside the CSV parser can surface as the parser's own error: exit 130 and the
+    usual line, not a traceback or an error about the file."""
+    from limbtrack import cli
+
+    def parse_interrupted(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as e:
+            raise ValueError("Error tokenizing data") from e
+
+    monkeypatch.setitem(cli.COMMANDS, "models", parse_interrupted)
+    assert cli.main(["models"]) == 130
+    assert "interrupted; rows written so far are kept" in capsys.readouterr().err

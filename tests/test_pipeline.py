@@ -302,7 +302,7 @@ def test_interrupted_run_leaves_a_valid_partial_file(tmp_path, elbow):
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "rows written so far are kept" in err
+    assert proc.returncode == 130 and "rows written so far are kept" in err, err
     cols = read_estimates_csv(out)
     rows = len(cols["time"])
     assert 0 < rows < len(truth.time) and rows % 20000 == 0
