@@ -48,3 +48,19 @@ def elbow_recording(elbow):
 def rmse_deg(estimate: np.ndarray, truth: np.ndarray, skip: int = 0) -> np.ndarray:
     """RMSE per column [deg] of angle arrays [rad], after ``skip`` rows."""
     return np.degrees(np.sqrt(np.mean((estimate[skip:] - truth[skip:]) ** 2, axis=0)))
+
+
+def write_motion_csv(path: Path, limb: Limb, trajectory, std: np.ndarray | None = None) -> Path:
+    """A known motion of a 1-DoF chain written as an estimates CSV (angles, their 1-sigma
+    [rad], zero flags): the input of ``plan --motion/--truth`` and ``view`` in the tests."""
+    from limbtrack.io import EstimatesWriter
+    from limbtrack.tracker import Estimates
+
+    std = np.zeros_like(trajectory.theta) if std is None else std
+    with EstimatesWriter(path, Estimates.column_names(limb.joints)) as writer:
+        writer.write(
+            trajectory.time,
+            np.hstack([trajectory.theta, std]),
+            np.zeros(len(trajectory.time), dtype=int),
+        )
+    return path

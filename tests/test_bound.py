@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, write_motion_csv
 from scipy.linalg import solve_discrete_are
 
 from limbtrack import cli
@@ -29,7 +29,6 @@ from limbtrack.bound import (
 )
 from limbtrack.catalog import find_urdf
 from limbtrack.errors import LimbtrackError
-from limbtrack.io import EstimatesWriter
 from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import MeasurementModel, SensorNoise
 from limbtrack.plan import (
@@ -41,7 +40,6 @@ from limbtrack.plan import (
 )
 from limbtrack.process import ProcessModel
 from limbtrack.simulate import random_trajectory
-from limbtrack.tracker import Estimates
 
 HUMAN_ARM = [
     "left_shoulder_Z",
@@ -294,12 +292,7 @@ def test_motion_from_an_estimates_csv_gives_the_same_bound(tmp_path):
     limb = LIMBS["elbow"]
     truth = random_trajectory(limb, 4.0, 100.0, seed=9)
     path = tmp_path / "est.csv"
-    with EstimatesWriter(path, Estimates.column_names(limb.joints)) as w:
-        w.write(
-            truth.time,
-            np.hstack([truth.theta, np.zeros_like(truth.theta)]),
-            np.zeros(len(truth.time)),
-        )
+    write_motion_csv(path, limb, truth)
     motion = motion_from_csv(path, limb)
     a = joint_angle_bound(limb, truth).rms_deg()
     b = joint_angle_bound(limb, motion).rms_deg()
@@ -397,12 +390,7 @@ def test_cli_plan_figure_shows_the_filter_error_along_a_truth_file(tmp_path, cap
     limb = Limb("elbow_forearm", imus={"w": "wrist_imu"})
     truth = random_trajectory(limb, 3.0, 100.0, seed=2)
     path = tmp_path / "truth.csv"
-    with EstimatesWriter(path, Estimates.column_names(limb.joints)) as w:
-        w.write(
-            truth.time,
-            np.hstack([truth.theta, np.zeros_like(truth.theta)]),
-            np.zeros(len(truth.time)),
-        )
+    write_motion_csv(path, limb, truth)
     code = cli.main(
         [
             "plan",

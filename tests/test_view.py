@@ -11,13 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, write_motion_csv
 
-from limbtrack.io import EstimatesWriter
 from limbtrack.limb import Limb
 from limbtrack.opensim import read_estimates
 from limbtrack.simulate import random_trajectory
-from limbtrack.tracker import Estimates
 
 ARM_IMUS = {"upper": "upper_arm_imu", "wrist": "wrist_imu", "hand": "hand_imu"}
 CHROMIUM = "/usr/bin/chromium"
@@ -47,10 +45,7 @@ def arm_estimates(tmp_path_factory) -> Path:
     truth = random_trajectory(limb, 4.0, 50.0, seed=3)
     std = np.radians(np.linspace(0.5, 3.0, len(truth.time)))[:, None] * np.ones(limb.nv)
     path = tmp_path_factory.mktemp("view") / "arm.csv"
-    with EstimatesWriter(path, Estimates.column_names(limb.joints)) as writer:
-        writer.write(
-            truth.time, np.hstack([truth.theta, std]), np.zeros(len(truth.time), dtype=int)
-        )
+    write_motion_csv(path, limb, truth, std)
     return path
 
 
