@@ -39,14 +39,24 @@ class SensorNoise:
     0.1 m/s^2 gave a median NIS of 184 for 12 channels and 4 restarts; 0.03 and 0.3 none.
     For bench rigs and simulations, give the sensors' own values (on simulated data the
     defaults cost little: elbow 0.03 -> 0.04 deg RMSE).
+
+    ``gyro_rest`` [rad/s] is the gyro noise while the limb is at rest (zero-velocity
+    updates): no motion, no soft tissue, so the gyro reads its bias plus the sensor's own
+    noise, often 30 times below ``gyro``. None (default): measured from the recording's
+    still periods by :func:`still_gyro_noise`. A still start then calibrates the gyro
+    bias in a second instead of a minute, and a heading no reading fixes (it integrates
+    the bias) drifts that much less.
     """
 
     gyro: float = 0.03
     accel: float = 0.3
+    gyro_rest: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("gyro", "accel"):
+        for name in ("gyro", "accel", "gyro_rest"):
             value = getattr(self, name)
+            if value is None and name == "gyro_rest":
+                continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SensorNoise.{name} must be a positive number, got {value!r}")
 
@@ -54,6 +64,57 @@ class SensorNoise:
         """Diagonal of the measurement covariance R, shape (6 n_imu,)."""
         per_imu = [self.gyro**2] * 3 + [self.accel**2] * 3
         return np.array(per_imu * n_imu, dtype=float)
+
+
+#: Still periods must hold this many samples in all before their noise is trusted.
+MIN_STILL_SAMPLES = 50
+#: At rest the gyro is trusted at most this many times more (in std) than in motion: a
+#: slow motion taken for rest must not pin the bias to it.
+MAX_REST_TRUST = 10.0
+
+
+def still_gyro_noise(
+    gyro: np.ndarray,
+    accel: np.ndarray,
+    time: np.ndarray,
+    gravity: float,
+    rest_gyro: float,
+    rest_accel: float,
+    rest_duration: float,
+) -> tuple[np.ndarray | None, int]:
+    """Each IMU's gyro noise [rad/s] at rest, measured from the recording's still periods.
+
+    A still period is a run of at least ``rest_duration`` [s] in which every IMU's gyro
+    norm is below ``rest_gyro`` [rad/s] and its accelerometer norm within ``rest_accel``
+    [m/s^2] of ``gravity``; the noise is the spread of the gyro about each period's own
+    mean (the bias), pooled over the three axes.
+
+    Args:
+        gyro, accel: readings, shape (N, n_imu, 3) [rad/s], [m/s^2].
+        time: [s], shape (N,).
+
+    Returns:
+        (noise per IMU (n_imu,) or None when the still samples number fewer than
+        :data:`MIN_STILL_SAMPLES`, number of still samples used).
+    """
+    n = len(time)
+    with np.errstate(invalid="ignore"):
+        quiet = (np.linalg.norm(gyro, axis=2) < rest_gyro).all(axis=1)
+        quiet &= (np.abs(np.linalg.norm(accel, axis=2) - gravity) < rest_accel).all(axis=1)
+    quiet &= np.isfinite(gyro).all(axis=(1, 2))
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], quiet.astype(np.int8), [0]])))
+    sq = np.zeros(gyro.shape[1])
+    count = 0
+    for start, stop in zip(edges[::2], edges[1::2]):
+        if stop - start < 3 or time[stop - 1] - time[start] < rest_duration:
+            continue
+        seg = gyro[start:stop]
+        sq += ((seg - seg.mean(axis=0)) ** 2).sum(axis=(0, 2))
+        count += (stop - start - 1) * 3  # one mean per axis and period
+    used = count // 3
+    if used < MIN_STILL_SAMPLES or n == 0:
+        return None, used
+    return np.sqrt(sq / count), used
 
 
 class MeasurementModel:

@@ -43,6 +43,10 @@ class TrackReport:
         fit_json: where the fit summary was written (``ESTIMATES.fit.json``).
         warnings: one line each: what the checks before the run suspect, dropouts read as
             zeros, and a fit verdict other than ok.
+        settings_used: what the filter ran with where the defaults depend on the
+            recording: ``gyro_noise`` [rad/s], ``accel_noise`` [m/s^2], ``gyro_noise_at_rest``
+            per IMU [rad/s] and ``still_samples`` it was measured from (0: not measured),
+            ``mounting_calibrated`` (bool).
     """
 
     rows: int = 0
@@ -57,6 +61,7 @@ class TrackReport:
     fit: FitSummary | None = None
     fit_json: Path | None = None
     warnings: list[str] = field(default_factory=list)
+    settings_used: dict = field(default_factory=dict)
 
     @property
     def realtime_factor(self) -> float:
@@ -90,11 +95,42 @@ class TrackReport:
                 )
         for row, reason in self.restarts:
             out.append(f"  filter restarted at row {row + 1}: {reason}")
+        used = self.settings_used
+        if used:
+            rest = ", ".join(f"{v:.4f}" for v in used["gyro_noise_at_rest"].values())
+            where = (
+                f"measured over {used['still_samples']} still samples"
+                if used["still_samples"]
+                else "no still period measured: the motion noise"
+            )
+            out.append(
+                f"  noise: gyro {used['gyro_noise']:g} rad/s, accel {used['accel_noise']:g} "
+                f"m/s^2 in motion; gyro at rest {rest} rad/s ({where})"
+            )
+            out.append(
+                "  mounting: " + ("calibrated" if used["mounting_calibrated"] else "taken as given")
+            )
         if self.fit is not None:
             out += self.fit.lines()
         if self.fit_json is not None:
             out.append(f"  fit summary: {self.fit_json}")
         return out
+
+
+def settings_used(tracker: Tracker) -> dict:
+    """What a tracker ran with where its defaults depend on the recording (see
+    :attr:`TrackReport.settings_used`)."""
+    noise = tracker.settings.noise
+    rest = tracker.rest_gyro_noise
+    if rest is None:
+        rest = np.full(len(tracker.limb.imus), noise.gyro)
+    return {
+        "gyro_noise": noise.gyro,
+        "accel_noise": noise.accel,
+        "gyro_noise_at_rest": {n: float(v) for n, v in zip(tracker.limb.imu_names, rest)},
+        "still_samples": int(tracker.rest_gyro_samples),
+        "mounting_calibrated": tracker.calibrates_mounting,
+    }
 
 
 def _estimate_rows(path: Path) -> int:
@@ -249,6 +285,7 @@ def track_file(
             "channels (a dropout written as zeros; no accelerometer reads 0, 0, 0): taken as "
             "missing and flagged MISSING"
         )
+    report.settings_used = settings_used(tracker)
     report.fit = fit.summary(len(tracker.restarts), warnings)
     verdict = report.fit.warning()
     report.warnings = warnings + ([verdict] if verdict else [])

@@ -64,7 +64,11 @@ class ProcessModel:
     Attributes:
         accel_std: stationary std of each joint's angular acceleration [rad/s^2].
         accel_time_constant: correlation time of the joint acceleration [s].
-        gyro_bias_walk: random-walk density of each gyro bias axis [rad/s/sqrt(s)].
+        gyro_bias_walk: random-walk density of each gyro bias axis [rad/s/sqrt(s)]
+            (2e-5: 0.07 deg/s per sqrt(hour), a MEMS gyro's in-run drift after warm-up;
+            10 times more let the bias soak up accelerometer model error in motion, and a
+            heading no reading fixes, which integrates it, drifted 2.3 deg in 47 s on the
+            real UR5 of OpenAXES, against 0.9 deg now).
         gyro_bias_std: prior std of each gyro bias axis at the start [rad/s].
         accel_bias_walk, accel_bias_std: the same for accelerometer biases (when estimated)
             [m/s^2/sqrt(s)], [m/s^2].
@@ -82,7 +86,7 @@ class ProcessModel:
 
     accel_std: float = 15.0
     accel_time_constant: float = 0.1
-    gyro_bias_walk: float = 2e-4
+    gyro_bias_walk: float = 2e-5
     gyro_bias_std: float = 0.05
     accel_bias_walk: float = 1e-3
     accel_bias_std: float = 0.2

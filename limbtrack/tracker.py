@@ -25,7 +25,12 @@ from limbtrack.errors import FilterDivergence, JointNotFound, LimbtrackError
 from limbtrack.io import Recording
 from limbtrack.kinematics import CompiledModel, scratch
 from limbtrack.limb import Limb
-from limbtrack.measurement import MeasurementModel, SensorNoise
+from limbtrack.measurement import (
+    MAX_REST_TRUST,
+    MeasurementModel,
+    SensorNoise,
+    still_gyro_noise,
+)
 from limbtrack.process import ProcessModel, StateLayout, process_params
 from limbtrack.startup import gravity_rank, initial_state
 
@@ -66,6 +71,10 @@ class FilterSettings:
         accel_bias: estimate an accelerometer bias per IMU axis (random walk).
         mounting: estimate each IMU's mounting rotation and offset on its segment (near
             constant states with the priors of :class:`~limbtrack.process.ProcessModel`).
+            Best with the starting pose stated (``initial_pose``): without it a turn of
+            an IMU about its own hinge reads as that joint's angle. Off by default: on
+            a simulated UR5 (six joints, two of them parallel, two IMUs) with a stated
+            start it let the filter diverge, and it costs about 2.5 times the time.
         zupt: zero-velocity updates while the limb is at rest (every IMU's gyro, less its
             bias estimate, below ``rest_gyro`` [rad/s] and accelerometer magnitude within
             ``rest_accel`` [m/s^2] of g, for ``rest_duration`` [s]).
@@ -333,12 +342,14 @@ class Tracker:
         self.limb = limb
         self.settings = s = settings or FilterSettings()
         self.h = MeasurementModel(limb)
+        #: Whether the mounting is being calibrated (``settings.mounting``).
+        self.calibrates_mounting = bool(s.mounting)
         self.layout = L = StateLayout(
             limb.nv,
             len(limb.imus),
             s.gyro_bias,
             s.accel_bias,
-            s.mounting,
+            self.calibrates_mounting,
             nq=limb.nq,
             base_accel=limb.floating,
         )
@@ -352,6 +363,10 @@ class Tracker:
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise LimbtrackError(f"initial angle of {name!r} must be finite [rad], got {value}")
         self.r_diag = s.noise.variances(len(limb.imus))
+        #: Each IMU's gyro noise at rest [rad/s] and the still samples it was measured
+        #: from (0: given, or no still period), set when a recording starts.
+        self.rest_gyro_noise: np.ndarray | None = None
+        self.rest_gyro_samples = 0
         margin = s.limit_margin
         self._lower = limb.lower - margin
         self._upper = limb.upper + margin
@@ -389,6 +404,7 @@ class Tracker:
         self._pp = process_params(L, s.process)
         self._params = ukf.UpdateParams(
             r_diag=self.r_diag,
+            r_rest=self.r_diag.copy(),
             zupt_var=np.array([ZUPT_RATE_STD**2, ZUPT_ACCEL_STD**2, ZUPT_BASE_STD**2]),
             limits_on=bool(s.joint_limits),
             lower=np.where(np.isfinite(self._lower), self._lower, -1e300),
@@ -654,6 +670,7 @@ class Tracker:
         )
         first_flags = 0
         if self.state is None:
+            self._learn_rest_noise(Z, time)
             x, P = self._start_state(Z, recording.source, head_times=time)
             monitor, t_prev = _new_monitor(), None
         else:
@@ -700,6 +717,29 @@ class Tracker:
         self.last_out = out if self.record else None
         self.state = TrackerState(x, P, float(time[-1]), self.samples_done, monitor, pending)
         return self._estimates(recording.time, out)
+
+    def _learn_rest_noise(self, Z: np.ndarray, time: np.ndarray) -> None:
+        """The gyro noise at rest: given, or measured from the still periods of the first
+        chunk (:func:`~limbtrack.measurement.still_gyro_noise`), between
+        ``noise.gyro / MAX_REST_TRUST`` and ``noise.gyro``; the motion noise without any."""
+        s, n_imu = self.settings, len(self.limb.imus)
+        used = 0
+        if s.noise.gyro_rest is not None:
+            per = np.full(n_imu, float(s.noise.gyro_rest))
+        else:
+            R = Z.reshape(len(Z), n_imu, 6)
+            g = float(np.linalg.norm(self.limb.gravity_world))
+            found, used = still_gyro_noise(
+                R[:, :, :3], R[:, :, 3:], time, g, s.rest_gyro, s.rest_accel, s.rest_duration
+            )
+            per = np.full(n_imu, s.noise.gyro) if found is None else found
+            per = np.clip(per, s.noise.gyro / MAX_REST_TRUST, s.noise.gyro)
+            used = 0 if found is None else used
+        r_rest = self.r_diag.copy()
+        for k in range(n_imu):
+            r_rest[6 * k : 6 * k + 3] = per[k] ** 2
+        self._params = self._params._replace(r_rest=r_rest)
+        self.rest_gyro_noise, self.rest_gyro_samples = per, used
 
     def _rest_mask(
         self,

@@ -53,8 +53,10 @@ SCALE_MAX = 1e4
 #: numbers, which the processor computes with a hundred times more slowly.
 TINY = 1e-150
 
-#: Update parameters: r_diag (m,) noise variances; zupt_var (3,) variances of the
-#: zero-velocity pseudo-measurements (rate, acceleration, root acceleration); limits_on;
+#: Update parameters: r_diag (m,) noise variances in motion; r_rest (m,) at rest (the
+#: sensor's own noise, no motion artefact: the gyro then reads its bias); zupt_var (3,)
+#: variances of the zero-velocity pseudo-measurements (rate, acceleration, root
+#: acceleration); limits_on;
 #: lower, upper (nv,) limits per tangent coordinate; clamp_q (nv,) the configuration index
 #: of a 1-DoF coordinate (-1 for rotations); gates (m+1,) chi-square threshold per number of
 #: channels; max_rejects: consecutive samples the gate may reject before it lets the next
@@ -62,7 +64,7 @@ TINY = 1e-150
 #: restart_rejects; divergence_nis; cooldown [s]; adapt_time [s] (0: off); robust_c (0: off).
 UpdateParams = namedtuple(
     "UpdateParams",
-    "r_diag zupt_var limits_on lower upper clamp_q gates max_rejects lam wm0 wc0 wi max_gap "
+    "r_diag r_rest zupt_var limits_on lower upper clamp_q gates max_rejects lam wm0 wc0 wi max_gap "
     "restart_rejects divergence_nis cooldown adapt_time robust_c",
 )
 
@@ -103,6 +105,15 @@ def cholesky_lower(A, L, n):  # pragma: no cover - compiled
         for j in range(i + 1, n):
             L[i, j] = 0.0
     return True
+
+
+@njit(cache=True, inline="always")
+def r_of(par, channel, at_rest, lam_g, lam_a):  # pragma: no cover - compiled
+    """Noise variance of one channel: the sensor's own at rest, else the motion noise
+    times its adaptive factor (gyro or accelerometer)."""
+    if at_rest:
+        return par.r_rest[channel]
+    return par.r_diag[channel] * (lam_g if channel % 6 < 3 else lam_a)
 
 
 @njit(cache=True)
@@ -576,7 +587,7 @@ def run(
             for a in range(mv):
                 for b in range(mv):
                     S[a, b] = S_mv[a, b]
-                S[a, a] += par.r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
+                S[a, a] += r_of(par, idx[a], rest[k], lam_g, lam_a)
                 y[a] = Z[k, idx[a]] - zp[a]
             if not cholesky_lower(S, Ls, mv):
                 return FAILED, k
@@ -622,7 +633,7 @@ def run(
                     for a in range(mv):
                         nu = abs(y[a]) / math.sqrt(S[a, a])
                         if nu > par.robust_c:
-                            r_a = par.r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
+                            r_a = r_of(par, idx[a], rest[k], lam_g, lam_a)
                             S[a, a] += r_a * (nu / par.robust_c - 1.0)
                             changed = True
                     if changed:
@@ -641,11 +652,11 @@ def run(
                     for a in range(mv):
                         acc_ += W[r, a] * sol[a]
                     delta[r] = acc_
-                apply_step(chain, lay, x, delta, x)
                 WW = _outer_self(W)
                 for r in range(n):
                     for c in range(n):
                         P[r, c] -= WW[r, c]
+                apply_step(chain, lay, x, delta, x)
         else:
             flags |= PREDICT_ONLY
         if rest[k]:

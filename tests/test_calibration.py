@@ -8,7 +8,7 @@ import pytest
 from conftest import rmse_deg
 
 from limbtrack.limb import ImuSite, Limb
-from limbtrack.measurement import SensorNoise
+from limbtrack.measurement import SensorNoise, still_gyro_noise
 from limbtrack.simulate import imu_readings, random_trajectory
 from limbtrack.tracker import FilterSettings, Flag, Tracker
 
@@ -57,7 +57,8 @@ def test_bias_and_mounting_error_are_estimated(name):
     bias = np.random.default_rng(3).normal(0.0, 0.02, (len(nominal.imus), 3))
     rec = imu_readings(true_limb, truth, NOISE, seed=4, gyro_bias=bias)
     start = dict(zip(nominal.joint_names, truth.theta[0]))
-    plain = Tracker(nominal, FilterSettings(noise=NOISE), initial_pose=start).track(rec)
+    plain = Tracker(nominal, FilterSettings(noise=NOISE, mounting=False), initial_pose=start)
+    plain = plain.track(rec)
     tracker = Tracker(nominal, FilterSettings(noise=NOISE, mounting=True), initial_pose=start)
     est = tracker.track(rec)
     after = 500  # the mounting is learnt over the first seconds of motion
@@ -168,12 +169,67 @@ def test_mounting_calibrated_from_a_stated_pose_and_motion(seed):
     limb, truth, rec = _mounting_case(seed)
     start = dict(zip(limb.joint_names, truth.q[0]))
     for extra in ({}, {"accel_bias": True}):
-        est = Tracker(limb, FilterSettings(mounting=True, **extra), start).track(rec)
-        err = rmse_deg(est.angle, truth.q, skip=500)
+        tracker = Tracker(limb, FilterSettings(mounting=True, **extra), start)
+        assert tracker.calibrates_mounting
+        err = rmse_deg(tracker.track(rec).angle, truth.q, skip=500)
         print(seed, extra, np.round(err, 2))
         assert err[0] <= 1.0 and err[1] <= 1.5, (extra, err)
-    nominal = rmse_deg(Tracker(limb, FilterSettings(), start).track(rec).angle, truth.q, 500)
-    assert nominal.max() > 3.0
+    off = Tracker(limb, FilterSettings(mounting=False), start)
+    assert rmse_deg(off.track(rec).angle, truth.q, 500).max() > 3.0
+
+
+def test_still_periods_give_the_gyro_noise_at_rest():
+    """Two still periods with a bias each and 1 mrad/s of noise, motion between them."""
+    rng = np.random.default_rng(3)
+    n, rate = 1500, 100.0
+    time = np.arange(n) / rate
+    gyro = np.zeros((n, 2, 3))
+    gyro[:500] = [0.01, -0.02, 0.005]  # still, biased
+    gyro[500:1000] = 0.8  # moving
+    gyro[1000:] = [0.012, -0.018, 0.004]  # still, another bias
+    noise = np.array([0.001, 0.002])
+    gyro += rng.normal(size=gyro.shape) * noise[None, :, None]
+    accel = np.zeros((n, 2, 3))
+    accel[..., 2] = 9.81
+    found, used = still_gyro_noise(gyro, accel, time, 9.81, 0.05, 0.4, 0.3)
+    assert used == 998  # both periods, less the two means
+    np.testing.assert_allclose(found, noise, rtol=0.06)
+    # too short or too little stillness: not measured
+    found, used = still_gyro_noise(gyro[:40], accel[:40], time[:40], 9.81, 0.05, 0.4, 0.3)
+    assert found is None and used == 39
+    assert still_gyro_noise(gyro[:100], accel[:100], time[:100], 9.81, 0.05, 0.4, 2.0)[0] is None
+
+
+def test_a_still_start_calibrates_the_bias_with_the_noise_measured_at_rest(elbow):
+    """Two still seconds, then motion. The gyro at rest reads its bias with the sensor's
+    own noise (1 mrad/s here), far below the motion noise (0.03 default): measured from the
+    recording, the still start pins the bias several times tighter than the motion noise."""
+    truth = random_trajectory(elbow, 30.0, 100.0, seed=11)
+    still = 200
+    truth.theta[:still] = truth.theta[still]
+    truth.dtheta[:still] = 0.0
+    truth.ddtheta[:still] = 0.0
+    bias = np.array([[0.01, -0.008, 0.006]])
+    rec = imu_readings(elbow, truth, SensorNoise(0.001, 0.02), seed=12, gyro_bias=bias)
+    learnt = Tracker(elbow, FilterSettings())
+    learnt.record = True  # keeps the per-row variances (last_out)
+    est = learnt.track(rec)
+    assert learnt.rest_gyro_samples > 150
+    assert learnt.rest_gyro_noise[0] == pytest.approx(0.003)  # 1 mrad/s, floored at 0.03/10
+    told = Tracker(elbow, FilterSettings(noise=SensorNoise(gyro_rest=0.03)))
+    told.record = True
+    ref = told.track(rec)
+    assert told.rest_gyro_samples == 0
+    L = learnt.layout
+    std = np.sqrt(learnt.last_out["var"][still - 1, L.bias]).max()
+    std_ref = np.sqrt(told.last_out["var"][still - 1, L.bias]).max()
+    err = np.abs(est.sensors["gyro_bias"][still - 1, 0] - bias[0]).max()
+    late = np.abs(est.sensors["gyro_bias"][-1, 0] - bias[0]).max()
+    late_ref = np.abs(ref.sensors["gyro_bias"][-1, 0] - bias[0]).max()
+    print("bias std after the still start [rad/s]:", std, "with the motion noise", std_ref)
+    print("bias error at the end:", late, "with the motion noise", late_ref)
+    assert err < 3 * std  # the claim holds
+    assert std_ref > 4 * std  # and is several times tighter
 
 
 def test_mounting_turn_about_an_unstated_hinge_is_not_estimated():
