@@ -62,10 +62,16 @@ import pinocchio as pin
 
 from limbtrack.errors import JointNotFound, LimbtrackError
 from limbtrack.limb import Limb
-from limbtrack.manifold import REVOLUTE
+from limbtrack.manifold import REVOLUTE, rotvec_to_matrix
 from limbtrack.measurement import SensorNoise
-from limbtrack.process import ProcessModel, StateLayout, process_params, transition
-from limbtrack.simulate import Trajectory
+from limbtrack.process import (
+    ProcessModel,
+    StateLayout,
+    predict_mean,
+    process_params,
+    transition,
+)
+from limbtrack.simulate import Trajectory, _rotations
 
 __all__ = [
     "Bound",
@@ -73,6 +79,7 @@ __all__ = [
     "assemble_factors",
     "joint_angle_bound",
     "measurement_jacobian",
+    "motion_transitions",
     "whitened_jacobians",
     "start_covariance",
 ]
@@ -82,26 +89,52 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def state_layout(limb: Limb, n_imu: int, gyro_bias: bool) -> StateLayout:
+    """The bound's state for a limb and n_imu IMUs: the tracker's
+    :class:`~limbtrack.process.StateLayout` without the optional sensor blocks
+    (``[dq, v, a (nv each), a floating root's linear acceleration (3), gyro biases]``)."""
+    return StateLayout(limb.nv, n_imu, gyro_bias, nq=limb.nq, base_accel=limb.floating)
+
+
 def _process_matrices(
     nv: int, n_imu: int, process: ProcessModel, dt: float, gyro_bias: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """F and Q of the tracker's process model over dt [s], state
-    ``[theta, dtheta, ddtheta (nv each), gyro bias (3 n_imu, if estimated)]``.
-
-    The one place the bound meets the estimator core's process model.
-    """
+    """F and Q over dt [s] of a chain of nv 1-DoF joints, state
+    ``[theta, dtheta, ddtheta (nv each), gyro bias (3 n_imu, if estimated)]`` (they do not
+    depend on the state)."""
     layout = StateLayout(nv, n_imu, gyro_bias)
-    n = layout.size
     kind = np.array([-1] + [REVOLUTE] * nv, dtype=np.int64)
     index = np.array([0, *range(nv)], dtype=np.int64)
+    return _transition(layout, (kind, index, index), process, np.zeros(layout.mean_size), dt)
+
+
+def _transition(
+    layout: StateLayout,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    process: ProcessModel,
+    x: np.ndarray,
+    dt: float,
+    pp: object | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """F and Q of the step dt [s] from the mean x: the estimator core's
+    :func:`~limbtrack.process.transition`, the one place the bound meets the process model.
+
+    Args:
+        chain: the kind codes, configuration and tangent indices (``Limb.kind_codes``,
+            ``iq``, ``iv``).
+        x: the mean before the step, shape (layout.mean_size,).
+        pp: :func:`~limbtrack.process.process_params` of (layout, process), if at hand.
+    """
+    n = layout.size
     F, Q = np.empty((n, n)), np.empty((n, n))
+    kind, iq, iv = chain
     transition(
         kind,
-        index,
-        index,
+        iq,
+        iv,
         layout.compiled(),
-        process_params(layout, process),
-        np.zeros(layout.mean_size),
+        process_params(layout, process) if pp is None else pp,
+        np.ascontiguousarray(x, dtype=float),
         float(dt),
         F,
         Q,
@@ -109,108 +142,168 @@ def _process_matrices(
     return F, Q
 
 
+def true_mean(limb: Limb, layout: StateLayout, motion: Trajectory, k: int) -> np.ndarray:
+    """The filter's mean (layout.mean_size,) at the true state of sample k of a motion:
+    ``[q, v, a, base_accel, zero biases]``."""
+    x = np.zeros(layout.mean_size)
+    nq, nv = limb.nq, limb.nv
+    x[:nq] = motion.q[k]
+    x[nq : nq + nv] = motion.v[k]
+    x[nq + nv : nq + 2 * nv] = motion.a[k]
+    if layout.base_accel and motion.base_accel is not None:
+        x[layout.mean(layout.block("base_accel"))] = motion.base_accel[k]
+    return x
+
+
 # ---------------------------------------------------------------------- Jacobians
+def tangent_columns(limb: Limb) -> tuple[np.ndarray, np.ndarray]:
+    """Where the limb's tangent sits in Pinocchio's velocity vector (model.nv,).
+
+    Returns:
+        (columns, base): for every tangent coordinate (nv,) its index in Pinocchio's v
+        (1-DoF joints and ball joints as they are, a floating root's orientation as the
+        angular part of the free-flyer), and the free-flyer's linear part (3,) (the root's
+        linear acceleration, empty without a floating root).
+    """
+    cols: list[int] = []
+    base: list[int] = []
+    for jm, info in zip(limb.model.joints[1:], limb.joints):
+        if info.kind == "floating":
+            base += range(jm.idx_v, jm.idx_v + 3)
+            cols += range(jm.idx_v + 3, jm.idx_v + 6)
+        else:
+            cols += range(jm.idx_v, jm.idx_v + info.nv)
+    return np.array(cols, dtype=int), np.array(base, dtype=int)
+
+
 def imu_jacobians(
     limb: Limb,
-    theta: np.ndarray,
-    dtheta: np.ndarray,
-    ddtheta: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
     data: pin.Data | None = None,
+    base_accel: np.ndarray | None = None,
 ) -> np.ndarray:
-    """d h / d [theta, dtheta, ddtheta] of every IMU, from Pinocchio's analytic derivatives.
+    """d h / d [dq, v, a (, base_accel)] of every IMU in the limb's tangent, from
+    Pinocchio's analytic derivatives.
 
     Per IMU (LOCAL frame; omega, v: the frame's angular and linear velocity; a: its spatial
     linear acceleration; R = R_world_imu; J_w: angular rows of the frame Jacobian):
 
         gyro  = omega                         d = d omega
         f_imu = a + omega x v - R^T g         d = da + omega x dv - v x d omega
-                                                  - [R^T g]_x J_w dtheta
+                                                  - [R^T g]_x J_w dq
 
-    (the last term: dR = R [J_w dtheta]_x, so d(R^T g) = [R^T g]_x J_w dtheta).
+    (the last term: dR = R [J_w dq]_x, so d(R^T g) = [R^T g]_x J_w dq). Pinocchio's
+    derivatives are in its own tangent (``pin.integrate``), which is the limb's
+    (``Limb.integrate``: ``q exp(d)`` for a ball joint) plus, for a floating root, the
+    translation, on which no reading depends; the root's linear velocity is 0 and its
+    spatial linear acceleration is the state's classical one (see
+    :meth:`~limbtrack.limb.Limb.pinocchio_state`), so the columns of the free-flyer's linear
+    acceleration are d h / d base_accel.
 
     Args:
         limb: the limb and its IMUs.
-        theta, dtheta, ddtheta: joint state [rad], [rad/s], [rad/s^2], shape (nv,) each.
+        q: configuration (nq,) (joint angles [rad] for a chain of 1-DoF joints).
+        v, a: tangent rates [rad/s] and accelerations [rad/s^2], shape (nv,) each.
         data: Pinocchio data to reuse (default: a new one).
+        base_accel: a floating root's linear acceleration in its own axes [m/s^2] (3,)
+            (default 0; ignored without a floating root).
 
     Returns:
-        Shape (n_imu, 6, 3 nv): rows gyr_x..z [rad/s], acc_x..z [m/s^2] per IMU.
+        Shape (n_imu, 6, 3 nv (+ 3 for a floating root)): rows gyr_x..z [rad/s],
+        acc_x..z [m/s^2] per IMU; columns dq, v, a (nv each), then base_accel.
     """
     model, nv = limb.model, limb.nv
     data = model.createData() if data is None else data
-    q = limb.configuration(theta)
-    pin.computeForwardKinematicsDerivatives(
-        model, data, q, np.asarray(dtheta, float), np.asarray(ddtheta, float)
+    q_pin, v_pin, a_pin = limb.pinocchio_state(
+        np.asarray(q, float), np.asarray(v, float), np.asarray(a, float), base_accel
     )
-    out = np.zeros((len(limb.imus), 6, 3 * nv))
+    cols, base = tangent_columns(limb)
+    pin.computeForwardKinematicsDerivatives(model, data, q_pin, v_pin, a_pin)
+    out = np.zeros((len(limb.imus), 6, 3 * nv + len(base)))
     for k, imu in enumerate(limb.imus):
         fid = imu.frame_id
         dv_dq, da_dq, da_dv, da_da = pin.getFrameAccelerationDerivatives(
             model, data, fid, pin.LOCAL
         )
-        J = da_da  # d a / d ddtheta is the frame Jacobian (LOCAL)
+        J = da_da  # d a / d ddq is the frame Jacobian (LOCAL)
         vel = pin.getFrameVelocity(model, data, fid, pin.LOCAL)
         w_x, v_x = _skew(vel.angular), _skew(vel.linear)
         R_world_imu = data.oMi[imu.parent_joint].rotation @ imu.T_joint_imu.rotation
         g_x = _skew(R_world_imu.T @ limb.gravity_world)
-        out[k, :3, :nv] = dv_dq[3:]
-        out[k, :3, nv : 2 * nv] = J[3:]
-        out[k, 3:, :nv] = da_dq[:3] + w_x @ dv_dq[:3] - v_x @ dv_dq[3:] - g_x @ J[3:]
-        out[k, 3:, nv : 2 * nv] = da_dv[:3] + w_x @ J[:3] - v_x @ J[3:]
-        out[k, 3:, 2 * nv :] = J[:3]
+        d_acc_dq = da_dq[:3] + w_x @ dv_dq[:3] - v_x @ dv_dq[3:] - g_x @ J[3:]
+        d_acc_dv = da_dv[:3] + w_x @ J[:3] - v_x @ J[3:]
+        out[k, :3, :nv] = dv_dq[3:, cols]
+        out[k, :3, nv : 2 * nv] = J[3:, cols]
+        out[k, 3:, :nv] = d_acc_dq[:, cols]
+        out[k, 3:, nv : 2 * nv] = d_acc_dv[:, cols]
+        out[k, 3:, 2 * nv : 3 * nv] = J[:3, cols]
+        out[k, 3:, 3 * nv :] = J[:3, base]  # the gyro does not see the root's acceleration
     return out
 
 
 def measurement_jacobian(
-    limb: Limb, theta: np.ndarray, dtheta: np.ndarray, ddtheta: np.ndarray
+    limb: Limb,
+    q: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    base_accel: np.ndarray | None = None,
 ) -> np.ndarray:
-    """d h / d [theta, dtheta, ddtheta] of :class:`~limbtrack.measurement.MeasurementModel`,
-    analytic (see :func:`imu_jacobians`); shape (6 n_imu, 3 nv), rows in h's order."""
-    jac = imu_jacobians(limb, theta, dtheta, ddtheta)
-    return jac.reshape(-1, 3 * limb.nv)
+    """d h / d [dq, v, a (, base_accel)] of :class:`~limbtrack.measurement.MeasurementModel`,
+    analytic (see :func:`imu_jacobians`); shape (6 n_imu, 3 nv (+ 3)), rows in h's order."""
+    jac = imu_jacobians(limb, q, v, a, base_accel=base_accel)
+    return jac.reshape(6 * len(limb.imus), -1)
 
 
 def whitened_jacobians(
     limb: Limb, motion: Trajectory, noise: SensorNoise, gyro_bias: bool = True
 ) -> np.ndarray:
-    """``R^{-1/2} H`` of every IMU at every sample of a motion.
+    """``R^{-1/2} H`` of every IMU at every sample of a motion (its true state).
 
-    Columns: ``[theta, dtheta, ddtheta (nv each), the IMU's own gyro bias (3, if estimated)]``;
-    rows: the IMU's six readings divided by their noise std (R = diag(gyro^2 x3, accel^2 x3)).
+    Columns: ``[dq, v, a (nv each), a floating root's linear acceleration (3, if floating),
+    the IMU's own gyro bias (3, if estimated)]``; rows: the IMU's six readings divided by
+    their noise std (R = diag(gyro^2 x3, accel^2 x3)).
 
     Returns:
-        Shape (N, n_imu, 6, m), m = 3 nv + 3 (3 nv without gyro bias); dimensionless per
-        unit of the state.
+        Shape (N, n_imu, 6, m), m = 3 nv (+ 3 floating) (+ 3 gyro bias); dimensionless
+        per unit of the state.
     """
     n, nv, n_imu = len(motion.time), limb.nv, len(limb.imus)
-    m = 3 * nv + (3 if gyro_bias else 0)
+    shared = 3 * nv + (3 if limb.floating else 0)
+    m = shared + (3 if gyro_bias else 0)
     scale = 1.0 / np.sqrt(noise.variances(1))[:, None]  # (6, 1)
     data = limb.model.createData()
+    base = motion.base_accel if limb.floating else None
     out = np.zeros((n, n_imu, 6, m))
     for k in range(n):
-        out[k, :, :, : 3 * nv] = imu_jacobians(
-            limb, motion.theta[k], motion.dtheta[k], motion.ddtheta[k], data
+        out[k, :, :, :shared] = imu_jacobians(
+            limb, motion.q[k], motion.v[k], motion.a[k], data, None if base is None else base[k]
         )
     if gyro_bias:
-        out[:, :, :3, 3 * nv :] = np.eye(3)
+        out[:, :, :3, shared:] = np.eye(3)
     return out * scale
 
 
-def assemble_factors(whitened: np.ndarray, imus: Sequence[int], nv: int) -> np.ndarray:
-    """The whitened Jacobian of a set of IMUs in the state ``[joints (3 nv), their biases]``.
+def assemble_factors(
+    whitened: np.ndarray, imus: Sequence[int], nv: int, base_accel: bool = False
+) -> np.ndarray:
+    """The whitened Jacobian of a set of IMUs in the state
+    ``[joints (3 nv), a floating root's acceleration (3), their biases]``.
 
     Args:
         whitened: from :func:`whitened_jacobians`, shape (..., N, n_imu, 6, m).
         imus: indices of the IMUs in the set; their gyro biases follow in this order.
-        nv: number of joints.
+        nv: tangent size of the joints.
+        base_accel: the state has a floating root's linear acceleration (``Limb.floating``).
 
     Returns:
-        Shape (..., N, 6 len(imus), n), n = 3 nv + 3 len(imus) (3 nv without biases); the
-        information of sample k is ``L_k^T L_k``.
+        Shape (..., N, 6 len(imus), n), n = 3 nv (+ 3) + 3 len(imus) (without the biases
+        3 nv (+ 3)); the information of sample k is ``L_k^T L_k``.
     """
     imus = list(imus)
     *lead, _, _, m = whitened.shape
-    nj = 3 * nv
+    nj = 3 * nv + (3 if base_accel else 0)
     bias = m > nj
     n = nj + (3 * len(imus) if bias else 0)
     out = np.zeros((*lead, 6 * len(imus), n))
@@ -303,9 +396,16 @@ def heading_variance(
     psi at its start-up prior for ever (no reading and no dynamics involve it), which adds
     ``prior_std^2 d d^T`` to the bound (conservative: theta~ keeps the prior too). None when
     the chain has no heading or every joint it involves starts known.
+
+    None too when the root is a rotation (a ball or floating root): the heading is then
+    the root's turn about gravity, ``d = R_world_root^T up`` in its tangent, and the process
+    model, whose rotations step in the child's own axes (``q exp(D)``), is invariant to it:
+    the recursion itself keeps the start's prior along it (see :func:`root_heading`).
     """
     from limbtrack import startup
 
+    if limb.joints[0].is_rotation:
+        return None
     d = heading_directions(limb, motion.theta)
     if d is None:
         return None
@@ -314,6 +414,23 @@ def heading_variance(
         return None
     std = startup.UNKNOWN_ANGLE_STD if prior_std is None else prior_std
     return std**2 * d**2
+
+
+def root_heading(limb: Limb, motion: Trajectory) -> np.ndarray | None:
+    """The heading direction of a rotation root in its tangent: ``u = R_world_root^T up``,
+    the unit rotation vector (root axes) that turns the whole limb about gravity, per sample,
+    shape (N, 3); None when the root is not a ball or floating joint.
+
+    No reading changes along u (gravity is along it), so the bound along u only keeps what
+    the start knew and loses what the gyros' noise integrates: ``u^T P u`` grows.
+    """
+    root = limb.joints[0]
+    if not root.is_rotation:
+        return None
+    M = limb.model.jointPlacements[1].rotation  # the root's placement in the world
+    up = -limb.gravity_world / np.linalg.norm(limb.gravity_world)
+    R = M @ _rotations(motion.q[:, root.idx_q : root.idx_q + 4])  # (N, 3, 3)
+    return np.einsum("nji,j->ni", R, up)
 
 
 # ---------------------------------------------------------------------- recursion
@@ -344,6 +461,19 @@ def covariance_bound(
         (variances, P_last): the diagonal of P_k, shape (B, N, n) (or (N, n)), and P at the
         last sample, shape (B, n, n) (or (n, n)).
     """
+    variances, P, _ = _recursion(P0, factors, F, Q)
+    return variances, P
+
+
+def _recursion(
+    P0: np.ndarray,
+    factors: np.ndarray,
+    F: np.ndarray,
+    Q: np.ndarray,
+    block: slice | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`covariance_bound`, and the covariance of one block of the state at every
+    sample, shape (B, N, s, s) (or (N, s, s)), when ``block`` is given."""
     single = factors.ndim == 3
     L_all = factors[None] if single else factors
     B, N, r, n = L_all.shape
@@ -353,6 +483,10 @@ def covariance_bound(
     P = np.broadcast_to(np.asarray(P0, float), (B, n, n)).copy()
     eye = np.eye(r)
     variances = np.empty((B, N, n))
+    kept = None
+    if block is not None:
+        size = len(range(n)[block])
+        kept = np.empty((B, N, size, size))
     for k in range(N):
         if k:
             Fk = F if constant else F[k - 1]
@@ -364,7 +498,11 @@ def covariance_bound(
         P = P - np.swapaxes(LP, 1, 2) @ np.linalg.solve(S, LP)
         P = 0.5 * (P + np.swapaxes(P, 1, 2))
         variances[:, k] = np.diagonal(P, axis1=1, axis2=2)
-    return (variances[0], P[0]) if single else (variances, P)
+        if kept is not None:
+            kept[:, k] = P[:, block, block]
+    if single:
+        return variances[0], P[0], None if kept is None else kept[0]
+    return variances, P, kept
 
 
 def start_covariance(
@@ -373,16 +511,22 @@ def start_covariance(
     process: ProcessModel,
     gyro_bias: bool = True,
     known: np.ndarray | None = None,
+    base_accel: bool = False,
 ) -> np.ndarray:
     """The tracker's prior at the first sample (its start-up), shape (n, n).
 
     Angles the user gives (``initial_pose``): the start-up's ``KNOWN_ANGLE_STD``; the others
-    its prior ``UNKNOWN_ANGLE_STD`` toward the reference pose (the start-up then fits them to
-    the first readings, which the bound counts as measurements). Rates: ``UNKNOWN_RATE_STD``;
-    accelerations: ``process.accel_std``; gyro biases: ``process.gyro_bias_std``.
+    (and every rotation's tangent) its prior ``UNKNOWN_ANGLE_STD`` toward the reference pose
+    (the start-up then fits them to the first readings, which the bound counts as
+    measurements). Rates: ``UNKNOWN_RATE_STD``; accelerations: ``process.accel_std``; a
+    floating root's linear acceleration: ``process.base_accel_std``; gyro biases:
+    ``process.gyro_bias_std``.
 
     Args:
-        known: boolean per joint, shape (nv,): is its starting angle given (default: none).
+        nv: tangent size of the joints.
+        known: boolean per tangent coordinate, shape (nv,): is its starting value given
+            (default: none).
+        base_accel: the state has a floating root's linear acceleration (``Limb.floating``).
     """
     from limbtrack import startup
 
@@ -392,6 +536,7 @@ def start_covariance(
             np.where(known, startup.KNOWN_ANGLE_STD, startup.UNKNOWN_ANGLE_STD) ** 2,
             np.full(nv, startup.UNKNOWN_RATE_STD**2),
             np.full(nv, process.accel_std**2),
+            np.full(3 if base_accel else 0, process.base_accel_std**2),
             np.full(3 * n_imu if gyro_bias else 0, process.gyro_bias_std**2),
         ]
     )
@@ -408,8 +553,9 @@ def _steps(time: np.ndarray) -> np.ndarray:
 def transitions(
     time: np.ndarray, nv: int, n_imu: int, process: ProcessModel, gyro_bias: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """F and Q for every step of ``time`` [s]: shapes (N - 1, n, n); a constant step gives
-    (n, n) each."""
+    """F and Q of a chain of nv 1-DoF joints for every step of ``time`` [s]: shapes
+    (N - 1, n, n); a constant step gives (n, n) each (F and Q do not depend on the state;
+    for rotations see :func:`motion_transitions`)."""
     dt = _steps(time)
     if len(dt) == 0 or np.ptp(dt) <= 1e-9 * dt.mean():
         return _process_matrices(
@@ -426,26 +572,105 @@ def transitions(
     return np.stack(Fs), np.stack(Qs)
 
 
+def motion_transitions(
+    limb: Limb, motion: Trajectory, n_imu: int, process: ProcessModel, gyro_bias: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """F and Q of the tracker's process model along a motion, F at the true state.
+
+    For a chain of 1-DoF joints F does not depend on the state (:func:`transitions`). A
+    rotation's F does: ``F_qq = R(D)^T``, ``F_qv = J_r(D) dt``, ``F_qa = J_r(D) dt^2 / 2``
+    with D the step's rotation vector from the rate and acceleration. The step from sample
+    k - 1 to k takes that F at the true state x of sample k - 1 (:func:`true_mean`), as the
+    filter takes it at its mean (:func:`~limbtrack.process.transition`, the same function),
+    then carries the tangent at the predicted mean f(x) to the tangent at the true next
+    state (:func:`tangent_transport`), where the bound's next P lives:
+
+        F_k = T_k F(x_{k-1}),   Q_k = T_k Q T_k^T.
+
+    T_k differs from the identity by the model's one-step error (about 1e-5 rad at 100 Hz
+    on smooth motion), but without it the heading of a rotation root, which no reading and
+    no step of the model can tell (both are invariant to turning the limb about gravity),
+    would leak into the observed tilt step by step and its bound would shrink.
+
+    Args:
+        limb: the limb; n_imu: IMUs whose gyro biases the state carries.
+        motion: the true motion.
+
+    Returns:
+        F, Q: shape (n, n) each for 1-DoF chains on a constant step, else (N - 1, n, n).
+    """
+    if not any(j.is_rotation for j in limb.joints):
+        return transitions(motion.time, limb.nv, n_imu, process, gyro_bias)
+    dt = _steps(motion.time)
+    layout = state_layout(limb, n_imu, gyro_bias)
+    chain = (limb.kind_codes, limb.iq, limb.iv)
+    pp = process_params(layout, process)
+    n = layout.size
+    Fs, Qs = np.empty((len(dt), n, n)), np.empty((len(dt), n, n))
+    for k, step in enumerate(dt):
+        x = true_mean(limb, layout, motion, k)
+        F, Q = _transition(layout, chain, process, x, step, pp)
+        T = tangent_transport(limb, layout, chain, pp, x, step, motion.q[k + 1])
+        Fs[k], Qs[k] = T @ F, T @ Q @ T.T
+    return Fs, Qs
+
+
+def tangent_transport(
+    limb: Limb,
+    layout: StateLayout,
+    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
+    pp: object,
+    x: np.ndarray,
+    dt: float,
+    q_next: np.ndarray,
+) -> np.ndarray:
+    """T (n, n): a tangent error at the predicted configuration f(x) (the filter's
+    :func:`~limbtrack.process.predict_mean` of x over dt [s]) written at the true next
+    configuration q_next, ``q_next = f(x) exp(w)``: ``R(w)^T`` on each rotation's block
+    (``f(x) exp(d) = q_next exp(R(w)^T d)`` to first order), the identity elsewhere."""
+    kind, iq, iv = chain
+    predicted = np.empty_like(x)
+    predict_mean(kind, iq, iv, layout.compiled(), pp, x, float(dt), predicted)
+    w = limb.difference(predicted[: limb.nq], q_next)
+    T = np.eye(layout.size)
+    R = np.empty((3, 3))
+    for joint in limb.joints:
+        if joint.is_rotation:
+            b = joint.idx_v
+            rotvec_to_matrix(w, b, R)
+            T[b : b + 3, b : b + 3] = R.T
+    return T
+
+
 @dataclass(frozen=True)
 class Bound:
     """The posterior Cramér–Rao bound along a motion.
 
     Attributes:
         time: sample times [s], shape (N,).
-        joint_names: tracked joints, state order.
+        joint_names: the tracked tangent coordinates, state order (``Limb.tangent_names``:
+            the joint names of a 1-DoF chain; ``J_x, J_y, J_z`` for a rotation, its
+            rotation vector in the child's axes).
         imu_names: the IMUs whose readings count.
-        variances: bound on the variance of every state per sample, shape (N, n): theta
-            [rad^2], dtheta, ddtheta, then gyro biases [rad^2/s^2].
+        variances: bound on the variance of every state per sample, shape (N, n): the
+            configuration's tangent [rad^2], rates, accelerations, then a floating root's
+            linear acceleration [m^2/s^4] and the gyro biases [rad^2/s^2].
+        heading_variance: for a ball or floating root, the bound along its heading about
+            gravity ``u^T P u`` (see :func:`root_heading`) [rad^2], shape (N,); else None.
+        tilt_variance: the rest of the root's orientation, ``trace(P_root) - u^T P u``: the
+            mean square of its tilt angle [rad^2], shape (N,); else None.
     """
 
     time: np.ndarray
     joint_names: list[str]
     imu_names: list[str]
     variances: np.ndarray
+    heading_variance: np.ndarray | None = None
+    tilt_variance: np.ndarray | None = None
 
     @property
     def angle_std(self) -> np.ndarray:
-        """Lower bound on each joint angle's RMS error per sample [rad], shape (N, nv)."""
+        """Lower bound on each coordinate's RMS error per sample [rad], shape (N, nv)."""
         return np.sqrt(self.variances[:, : len(self.joint_names)])
 
     @property
@@ -453,26 +678,50 @@ class Bound:
         """:attr:`angle_std` in degrees, shape (N, nv)."""
         return np.degrees(self.angle_std)
 
-    def rms_deg(self, skip_s: float = 1.0) -> np.ndarray:
-        """Steady-state bound per joint: RMS over the samples after ``skip_s`` [deg], (nv,).
-
-        Comparable with a filter's RMSE over the same samples (sqrt of the mean variance).
-        """
+    def _keep(self, skip_s: float) -> np.ndarray:
         keep = self.time >= self.time[0] + skip_s
         if not keep.any():
             keep[:] = True
+        return keep
+
+    def rms_deg(self, skip_s: float = 1.0) -> np.ndarray:
+        """Steady-state bound per coordinate: RMS over the samples after ``skip_s`` [deg],
+        (nv,).
+
+        Comparable with a filter's RMSE over the same samples (sqrt of the mean variance).
+        """
+        keep = self._keep(skip_s)
         return np.degrees(np.sqrt(self.variances[keep, : len(self.joint_names)].mean(axis=0)))
+
+    def root_rms_deg(self, skip_s: float = 1.0) -> tuple[float, float] | None:
+        """(heading, tilt) of a rotation root, RMS after ``skip_s`` [deg], or None."""
+        if self.heading_variance is None or self.tilt_variance is None:
+            return None
+        keep = self._keep(skip_s)
+        return (
+            float(np.degrees(np.sqrt(self.heading_variance[keep].mean()))),
+            float(np.degrees(np.sqrt(self.tilt_variance[keep].mean()))),
+        )
 
 
 def known_mask(limb: Limb, known_start: bool | Collection[str] | None) -> np.ndarray:
+    """Per tangent coordinate (nv,): does its starting value reach the tracker
+    (``initial_pose``: 1-DoF joints only; rotations always start from the readings)."""
+    scalar = limb.scalar_mask
     if known_start is None or known_start is False:
         return np.zeros(limb.nv, bool)
     if known_start is True:
-        return np.ones(limb.nv, bool)
+        return scalar.copy()
     for name in known_start:
         if name not in limb.joint_names:
             raise JointNotFound(name, limb.joint_names)
-    return np.array([n in known_start for n in limb.joint_names])
+        joint = limb.joints[limb.joint_names.index(name)]
+        if joint.is_rotation:
+            raise LimbtrackError(
+                f"known start given for {name!r}, a {joint.kind} joint: the tracker takes "
+                "starting angles of 1-DoF joints only (a rotation starts from the readings)"
+            )
+    return np.array([n in known_start for n in limb.tangent_joint]) & scalar
 
 
 AVERAGES = ("bound", "information")
@@ -491,14 +740,15 @@ def joint_angle_bound(
     """The posterior Cramér–Rao bound of the tracker's state along a motion.
 
     Args:
-        limb: the limb and its IMUs.
+        limb: the limb and its IMUs (any joint kinds, a ball or floating root included).
         motions: one trajectory (the bound along it) or several with the same time stamps
             (Monte-Carlo over motions of the same statistics).
         noise: sensor noise (default: :class:`SensorNoise` defaults, as the tracker's).
         process: the process model (default: :class:`ProcessModel` defaults, as the tracker's).
         gyro_bias: the state includes a gyro bias per IMU axis (the tracker's default).
         known_start: which starting angles are given to the tracker: None or False (the
-            tracker's default, start-up from the readings), True (all) or joint names.
+            tracker's default, start-up from the readings), True (all 1-DoF joints) or
+            joint names (1-DoF joints; a rotation always starts from the readings).
         average: how several motions are combined.
             ``"bound"`` (default): the recursion along each motion, then the mean of the
             variances, ``E[P_k]``. ``"information"``: Tichavský's recursion with the
@@ -509,7 +759,8 @@ def joint_angle_bound(
             IMUs, known start: hip adduction 0.02 deg averaged information, 0.44 deg the
             per-motion bound, 0.40 deg the UKF's RMSE). ``E[P_k] >= (E[J_k])^{-1}``
             (Jensen), so the default is never the lower of the two. With one motion both
-            are the same.
+            are the same. Only for 1-DoF chains: a rotation's F depends on the motion, so
+            the motions share no transition to run the averaged information through.
         initial_covariance: the prior before the first sample, shape (n, n), instead of
             the tracker's start (:func:`start_covariance`); ``known_start`` then only
             decides whether the heading keeps its start-up prior.
@@ -524,50 +775,114 @@ def joint_angle_bound(
         >>> b.rms_deg().shape
         (2,)
     """
-    rotations = [jt.name for jt in limb.joints if jt.is_rotation]
-    if rotations:
-        raise LimbtrackError(
-            f"the bound covers chains of 1-DoF joints; {', '.join(rotations)} "
-            "(a ball joint or moving root) is not supported yet: lock it (joints=) or fix the "
-            "root (base='fixed')"
-        )
     if average not in AVERAGES:
         raise LimbtrackError(f"average must be one of {', '.join(AVERAGES)}; got {average!r}")
+    rotations = [j.name for j in limb.joints if j.is_rotation]
     noise = noise or SensorNoise()
     process = process or ProcessModel()
-    motions = _check_motions(motions)
+    motions = _check_motions(motions, limb)
+    if average == "information" and rotations and len(motions) > 1:
+        raise LimbtrackError(
+            f"average='information' needs one transition for every motion, but the F of "
+            f"{', '.join(rotations)} (a ball joint or moving root) depends on the motion's "
+            "rates; use average='bound'"
+        )
     n_imu = len(limb.imus)
+    known = known_mask(limb, known_start)
     white = np.stack([whitened_jacobians(limb, m, noise, gyro_bias) for m in motions])
-    factors = assemble_factors(white, range(n_imu), limb.nv)  # (M, N, 6 n_imu, n)
+    factors = assemble_factors(white, range(n_imu), limb.nv, limb.floating)  # (M, N, r, n)
     if average == "information":
         info = np.einsum("mkri,mkrj->kij", factors, factors) / len(motions)
-        factors = information_factors(info)
-    F, Q = transitions(motions[0].time, limb.nv, n_imu, process, gyro_bias)
-    P0 = start_covariance(limb.nv, n_imu, process, gyro_bias, known_mask(limb, known_start))
+        factors = information_factors(info)[None]
+    P0 = start_covariance(limb.nv, n_imu, process, gyro_bias, known, limb.floating)
     if initial_covariance is not None:
         if np.shape(initial_covariance) != P0.shape:
             raise LimbtrackError(
                 f"initial_covariance has shape {np.shape(initial_covariance)}, expected {P0.shape}"
             )
         P0 = np.array(initial_covariance, dtype=float)
-    variances, _ = covariance_bound(P0, factors, F, Q)
-    if variances.ndim == 2:
-        variances = variances[None]
+    root = slice(0, 3) if limb.joints[0].is_rotation else None
+    variances, blocks = _bound_per_motion(
+        limb, motions, factors, P0, process, gyro_bias, n_imu, root
+    )
     if average == "information":
         variances = np.broadcast_to(variances, (len(motions), *variances.shape[1:])).copy()
-    known = known_mask(limb, known_start)
     for i, motion in enumerate(motions):
         extra = heading_variance(limb, motion, known)
         if extra is not None:
             variances[i, :, : limb.nv] += extra
-    variances = variances.mean(axis=0)
-    return Bound(motions[0].time.copy(), list(limb.joint_names), list(limb.imu_names), variances)
+    heading = tilt = None
+    if blocks is not None:
+        heading, tilt = _heading_and_tilt(limb, motions, blocks)
+    return Bound(
+        motions[0].time.copy(),
+        list(limb.tangent_names),
+        list(limb.imu_names),
+        variances.mean(axis=0),
+        heading,
+        tilt,
+    )
 
 
-def _check_motions(motions: Trajectory | Sequence[Trajectory]) -> list[Trajectory]:
-    out = [motions] if isinstance(motions, Trajectory) else list(motions)
+def _bound_per_motion(
+    limb: Limb,
+    motions: Sequence[Trajectory],
+    factors: np.ndarray,
+    P0: np.ndarray,
+    process: ProcessModel,
+    gyro_bias: bool,
+    n_imu: int,
+    block: slice | None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The recursion along each motion (factors (M, N, r, n), or (1, N, r, n) averaged) for
+    a state with the gyro biases of n_imu IMUs: variances (M or 1, N, n) and the
+    covariance of ``block``, (M or 1, N, s, s)."""
+    if not any(j.is_rotation for j in limb.joints):  # one F for every motion: batched
+        F, Q = transitions(motions[0].time, limb.nv, n_imu, process, gyro_bias)
+        variances, _, blocks = _recursion(P0, factors, F, Q, block)
+        return variances, blocks
+    out_var, out_blocks = [], []
+    for motion, L in zip(motions, factors):
+        F, Q = motion_transitions(limb, motion, n_imu, process, gyro_bias)
+        variances, _, blocks = _recursion(P0, L, F, Q, block)
+        out_var.append(variances)
+        out_blocks.append(blocks)
+    return np.stack(out_var), None if block is None else np.stack(out_blocks)
+
+
+def _heading_and_tilt(
+    limb: Limb, motions: Sequence[Trajectory], blocks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over motions of the root's heading and tilt variances [rad^2], (N,) each, from
+    its covariance per motion (M, N, 3, 3) (one averaged: (1, N, 3, 3))."""
+    heading = []
+    for i, motion in enumerate(motions):
+        u = root_heading(limb, motion)
+        P = blocks[min(i, len(blocks) - 1)]
+        heading.append(np.einsum("ni,nij,nj->n", u, P, u))
+    trace = np.trace(blocks, axis1=-2, axis2=-1)
+    h = np.mean(heading, axis=0)
+    return h, np.clip(trace.mean(axis=0) - h, 0.0, None)
+
+
+def _check_motions(
+    motions: Trajectory | Sequence[Trajectory] | None, limb: Limb | None = None
+) -> list[Trajectory]:
+    out = [motions] if isinstance(motions, Trajectory) else list(motions or [])
     if not out:
         raise LimbtrackError("no motion to evaluate the bound on")
+    if limb is not None:
+        for m in out:
+            if m.q.shape[1:] != (limb.nq,) or m.v.shape[1:] != (limb.nv,):
+                raise LimbtrackError(
+                    f"the motion has configurations of size {m.q.shape[1:]} and rates of "
+                    f"size {m.v.shape[1:]}; the limb needs nq={limb.nq}, nv={limb.nv}"
+                )
+            if limb.floating and m.base_accel is None:
+                raise LimbtrackError(
+                    "the limb's root is floating but the motion has no base_accel (the "
+                    "root's linear acceleration, which every accelerometer reads)"
+                )
     for m in out[1:]:
         if m.time.shape != out[0].time.shape or not np.allclose(m.time, out[0].time):
             raise LimbtrackError("Monte-Carlo motions must share their time stamps")

@@ -731,6 +731,13 @@ def _add_plan_options(p: argparse.ArgumentParser) -> None:
         "--gravity", default="0,0,-9.81", metavar="GX,GY,GZ", help="[m/s^2] in the root frame"
     )
     p.add_argument(
+        "--base",
+        choices=("urdf", "fixed", "ball", "floating"),
+        default="urdf",
+        help="the chain's root, as for track: as the URDF says (default), fixed, ball or "
+        "floating (a moving trunk: its heading about gravity stays unknown)",
+    )
+    p.add_argument(
         "--gyro-noise", type=_positive, metavar="RAD_S", help="gyro noise std (default 0.03)"
     )
     p.add_argument(
@@ -848,6 +855,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         if args.reference
         else None,
         "gravity": _parse_floats(args.gravity, 3, "--gravity"),
+        "base": args.base,
     }
     limb = Limb(imus=candidates, **limb_args)
     limb_args["joints"] = limb.joint_names
@@ -875,7 +883,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         gyro_bias=not args.no_gyro_bias,
     )
     print(
-        f"{limb.robot_name}: {limb.nv} joints, {len(candidates)} candidate sites; "
+        f"{limb.robot_name}: {len(limb.joints)} joints ({limb.nv} coordinates), "
+        f"{len(candidates)} candidate sites; "
         f"gyro {noise.gyro:g} rad/s, accel {noise.accel:g} m/s^2; "
         f"{'known' if args.known_start else 'unknown'} start; "
         + (

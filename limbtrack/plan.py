@@ -28,13 +28,14 @@ import numpy as np
 
 from limbtrack.bound import (
     Bound,
+    _bound_per_motion,
+    _heading_and_tilt,
     assemble_factors,
-    covariance_bound,
     heading_variance,
     joint_angle_bound,
     known_mask,
+    root_heading,
     start_covariance,
-    transitions,
     whitened_jacobians,
 )
 from limbtrack.errors import LimbtrackError
@@ -67,8 +68,9 @@ def synthetic_motions(
         rate_hz: sampling rate [Hz].
         n_motions: how many (seeds ``seed``, ``seed + 1``, ...).
         seed: first seed.
-        ranges: joint -> (low, high) [rad] the joint moves within (default: its limits, as
-            the simulator's default).
+        ranges: coordinate -> (low, high) [rad] it moves within (default: its limits, as
+            the simulator's default): a 1-DoF joint by name, a rotation's z-y-x angles by
+            ``J_z``, ``J_y``, ``J_x`` (:attr:`~limbtrack.limb.Limb.tangent_names`).
         bandwidth: highest frequency of the motion [Hz] (default: the simulator's 0.8 Hz).
 
     Returns:
@@ -76,10 +78,10 @@ def synthetic_motions(
     """
     ranges = dict(ranges or {})
     for name, (lo, hi) in ranges.items():
-        if name not in limb.joint_names:
+        if name not in limb.tangent_names:
             from limbtrack.errors import JointNotFound
 
-            raise JointNotFound(name, limb.joint_names)
+            raise JointNotFound(name, limb.tangent_names)
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise LimbtrackError(
                 f"range of {name!r} must be LO:HI with LO < HI [rad], got {lo}:{hi}"
@@ -109,33 +111,51 @@ def model_motions(
     seed: int = 0,
     start_rate_std: float = 0.5,
 ) -> list[Trajectory]:
-    """Motions drawn from the tracker's own process model: ``x' = F x + w, w ~ N(0, Q)``.
+    """Motions drawn from the tracker's own process model: ``x' = f(x) (+) w, w ~ N(0, Q)``.
 
-    The joint acceleration is the Gauss-Markov process of :mod:`limbtrack.process`, started
-    at its stationary std; angles start at the reference pose (0), rates from
+    f is the filter's own prediction (:func:`~limbtrack.process.predict_mean`, for a 1-DoF
+    chain ``x' = F x``) and Q its process noise, drawn in the tangent and retracted
+    (``q exp(w_q)`` for a rotation), as the filter's covariance assumes. Every tangent
+    coordinate's acceleration is the Gauss-Markov process of :mod:`limbtrack.process`,
+    started at its stationary std, and so is a floating root's linear acceleration; the
+    configuration starts at the reference pose (``Limb.reference``: identity rotations), rates from
     N(0, start_rate_std^2). Along these motions the bound is a lower bound of the tracker's
     mean square error without any model mismatch. The angles leave the joint limits (a
     random walk of the rate); track them with ``joint_limits=False``.
     """
-    from limbtrack.bound import _process_matrices
+    from limbtrack.bound import _transition, state_layout
+    from limbtrack.process import predict_mean, process_params
 
-    nv, dt = limb.nv, 1.0 / rate_hz
+    nq, nv, dt = limb.nq, limb.nv, 1.0 / rate_hz
     n = int(round(duration * rate_hz)) + 1
-    F, Q = _process_matrices(nv, 0, process, dt, False)
-    C = np.linalg.cholesky(Q + 1e-300 * np.eye(3 * nv))
+    layout = state_layout(limb, 0, False)
+    chain = (limb.kind_codes, limb.iq, limb.iv)
+    lay, pp = layout.compiled(), process_params(layout, process)
+    _, Q = _transition(layout, chain, process, np.zeros(layout.mean_size), dt, pp)
+    C = np.linalg.cholesky(Q + 1e-300 * np.eye(layout.size))
+    base = layout.mean(layout.block("base_accel"))
     t = np.arange(n) * dt
     out = []
     for i in range(n_motions):
         rng = np.random.default_rng(seed + i)
-        x = np.zeros((n, 3 * nv))
-        x[0, nv : 2 * nv] = rng.normal(0.0, start_rate_std, nv)
-        x[0, 2 * nv :] = rng.normal(0.0, process.accel_std, nv)
-        w = rng.standard_normal((n, 3 * nv)) @ C.T
+        x = np.zeros((n, layout.mean_size))
+        x[0, :nq] = limb.reference()
+        x[0, nq : nq + nv] = rng.normal(0.0, start_rate_std, nv)
+        x[0, nq + nv : nq + 2 * nv] = rng.normal(0.0, process.accel_std, nv)
+        x[0, base] = rng.normal(0.0, process.base_accel_std, base.stop - base.start)
+        w = rng.standard_normal((n, layout.size)) @ C.T
         for k in range(1, n):
-            x[k] = F @ x[k - 1] + w[k]
+            predict_mean(limb.kind_codes, limb.iq, limb.iv, lay, pp, x[k - 1], dt, x[k])
+            x[k, :nq] = limb.integrate(x[k, :nq], w[k, :nv])
+            x[k, nq:] += w[k, nv:]
         out.append(
             Trajectory(
-                t.copy(), list(limb.joint_names), x[:, :nv], x[:, nv : 2 * nv], x[:, 2 * nv :]
+                t.copy(),
+                list(limb.joint_names),
+                x[:, :nq],
+                x[:, nq : nq + nv],
+                x[:, nq + nv : nq + 2 * nv],
+                x[:, base] if limb.floating else None,
             )
         )
     return out
@@ -150,6 +170,14 @@ def motion_from_csv(path: str | Path, limb: Limb) -> Trajectory:
     from limbtrack.io import read_estimates_csv
 
     path = Path(path)
+    rotations = [j.name for j in limb.joints if j.is_rotation]
+    if rotations:
+        raise LimbtrackError(
+            f"a motion file for {', '.join(rotations)} (a ball joint or moving root) is not "
+            "supported yet: its rates and accelerations would come from differences of "
+            "quaternions, and a floating root's linear acceleration, which every "
+            "accelerometer reads, is not in an estimates CSV; use synthetic motions"
+        )
     if not path.is_file():
         raise LimbtrackError(f"motion file {path} does not exist")
     try:
@@ -181,6 +209,7 @@ class SetBound:
         weak: joints whose bound is above the weak threshold.
         score: RMS over joints of ``rms_deg`` (each capped at 180 deg) [deg].
         angle_std_deg: the bound per sample [deg], shape (N, nv).
+        root_deg: a ball or floating root's (heading, tilt) bound [deg], or None.
     """
 
     imus: tuple[str, ...]
@@ -188,6 +217,7 @@ class SetBound:
     weak: tuple[str, ...]
     score: float
     angle_std_deg: np.ndarray = field(repr=False)
+    root_deg: tuple[float, float] | None = None
 
     @property
     def key(self) -> tuple[int, float, int]:
@@ -205,6 +235,7 @@ class PlanResult:
     weak_deg: float
     seconds: float
     heading_joints: tuple[str, ...] = ()
+    root: str | None = None
 
     def lines(self, columns: int = 8) -> list[str]:
         """The table ``limbtrack plan`` prints: the ranked sets, then the bound per joint
@@ -225,8 +256,15 @@ class PlanResult:
                 + " keep the start's uncertainty; give the starting pose (--known-start here,"
                 " --initial to track)"
             )
+        if self.root:
+            out.append(
+                f"  heading: turning the limb about gravity changes no reading, so {self.root}'s"
+                " heading keeps the start's uncertainty (1 rad) in every set; its x, y, z rows"
+                " mix heading and tilt (both shown apart below)"
+            )
         shown = self.sets[:columns]
-        width = max(len(n) for n in [*self.joint_names, "score (RMS)"])
+        names = [*self.joint_names, "score (RMS)", f"{self.root} heading" if self.root else ""]
+        width = max(len(n) for n in names)
         out.append("bound per joint [deg] (steady-state RMS over the motion):")
         out.append(
             f"  {'joint':<{width}}"
@@ -234,6 +272,13 @@ class PlanResult:
         )
         for j, name in enumerate(self.joint_names):
             out.append(f"  {name:<{width}}" + "".join(f"{_fmt(s.rms_deg[j]):>8}" for s in shown))
+        if self.root:
+            for i, what in enumerate(("heading", "tilt")):
+                label = f"{self.root} {what}"
+                out.append(
+                    f"  {label:<{width}}"
+                    + "".join(f"{_fmt(s.root_deg[i]) if s.root_deg else '-':>8}" for s in shown)
+                )
         out.append(f"  {'score (RMS)':<{width}}" + "".join(f"{_fmt(s.score):>8}" for s in shown))
         return out
 
@@ -257,12 +302,15 @@ class _Evaluator:
         skip_s: float,
     ) -> None:
         self.limb, self.process, self.gyro_bias = limb, process, gyro_bias
+        self.motions = list(motions)
         self.white = np.stack([whitened_jacobians(limb, m, noise, gyro_bias) for m in motions])
         self.time = motions[0].time
         self.known = known_mask(limb, known_start)
         # An unknown heading (turning the chain about gravity changes no reading of any set).
         extra = [heading_variance(limb, m, self.known) for m in motions]
         self.heading = None if extra[0] is None else np.mean(extra, axis=0)  # (N, nv)
+        #: A rotation root: its heading is the recursion's own (no set sees it).
+        self.root = limb.joints[0].name if limb.joints[0].is_rotation else None
         self.weak_deg, self.skip_s = weak_deg, skip_s
         self._cache: dict[tuple[int, ...], SetBound] = {}
 
@@ -270,21 +318,34 @@ class _Evaluator:
         imus = tuple(sorted(imus))
         if imus not in self._cache:
             limb, nv = self.limb, self.limb.nv
-            factors = assemble_factors(self.white, imus, nv)
-            F, Q = transitions(self.time, nv, len(imus), self.process, self.gyro_bias)
-            P0 = start_covariance(nv, len(imus), self.process, self.gyro_bias, self.known)
-            variances, _ = covariance_bound(P0, factors, F, Q)
+            factors = assemble_factors(self.white, imus, nv, limb.floating)
+            P0 = start_covariance(
+                nv, len(imus), self.process, self.gyro_bias, self.known, limb.floating
+            )
+            block = slice(0, 3) if self.root else None
+            variances, blocks = _bound_per_motion(
+                limb, self.motions, factors, P0, self.process, self.gyro_bias, len(imus), block
+            )
+            heading = tilt = None
+            if blocks is not None:
+                heading, tilt = _heading_and_tilt(limb, self.motions, blocks)
             variances = variances.mean(axis=0)
             if self.heading is not None:
                 variances[:, :nv] += self.heading
+            names = limb.tangent_names
             bound = Bound(
-                self.time, list(limb.joint_names), [limb.imu_names[i] for i in imus], variances
+                self.time, list(names), [limb.imu_names[i] for i in imus], variances, heading, tilt
             )
             rms = bound.rms_deg(self.skip_s)
-            weak = tuple(n for n, v in zip(limb.joint_names, rms) if v > self.weak_deg)
+            weak = tuple(n for n, v in zip(names, rms) if v > self.weak_deg)
             score = float(np.sqrt(np.mean(np.minimum(rms, SCORE_CAP_DEG) ** 2)))
             self._cache[imus] = SetBound(
-                tuple(bound.imu_names), rms, weak, score, bound.angle_std_deg
+                tuple(bound.imu_names),
+                rms,
+                weak,
+                score,
+                bound.angle_std_deg,
+                bound.root_rms_deg(self.skip_s),
             )
         return self._cache[imus]
 
@@ -369,32 +430,40 @@ def plan_placement(
     heading: tuple[str, ...] = ()
     if evaluate.heading is not None:
         involved = evaluate.heading.max(axis=0) > 1e-12
-        heading = tuple(n for n, inv in zip(limb.joint_names, involved) if inv)
+        heading = tuple(n for n, inv in zip(limb.tangent_joint, involved) if inv)
+        heading = tuple(dict.fromkeys(heading))
     return PlanResult(
-        list(limb.joint_names),
+        list(limb.tangent_names),
         motions[0].time,
         sets,
         method,
         weak_deg,
         time.perf_counter() - t0,
         heading,
+        evaluate.root,
     )
 
 
 # ---------------------------------------------------------------------- filter vs bound
 @dataclass(frozen=True)
 class FilterComparison:
-    """The tracker's error against the bound, per joint, over Monte-Carlo motions.
+    """The tracker's error against the bound, per tangent coordinate, over Monte-Carlo motions.
 
     Attributes:
-        joint_names: joints.
+        joint_names: the tangent coordinates (``Limb.tangent_names``: joint names of a
+            1-DoF chain, ``J_x, J_y, J_z`` for a rotation).
         rmse_deg: the tracker's RMSE over the motions after the start [deg], shape (nv,).
         rmse_se_deg: its Monte-Carlo standard error (spread across motions) [deg], (nv,).
         bound_deg: the bound over the same samples [deg], shape (nv,).
         restarts: filter restarts summed over the motions.
         restarted: per motion, did the filter restart (diverge) on it, shape (M,).
-        error_rad: the tracker's error per motion [rad], shape (M, N, nv).
+        error_rad: the tracker's error per motion, ``q_true^-1 q_est`` in the tangent
+            (:meth:`~limbtrack.limb.Limb.difference`) [rad], shape (M, N, nv).
         bound: the :class:`~limbtrack.bound.Bound`.
+        root_rmse_deg, root_rmse_se_deg, root_bound_deg: for a ball or floating root, its
+            (heading, tilt) error: the RMS of the root error's component about gravity and
+            of the angle of the rest, with standard errors, and their bounds [deg], (2,)
+            each; None otherwise.
     """
 
     joint_names: list[str]
@@ -405,11 +474,29 @@ class FilterComparison:
     error_rad: np.ndarray = field(repr=False)
     bound: Bound = field(repr=False)
     restarted: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, bool))
+    root_rmse_deg: np.ndarray | None = None
+    root_rmse_se_deg: np.ndarray | None = None
+    root_bound_deg: np.ndarray | None = None
 
     @property
     def ratio(self) -> np.ndarray:
-        """RMSE / bound per joint."""
+        """RMSE / bound per coordinate."""
         return self.rmse_deg / self.bound_deg
+
+    @property
+    def root_ratio(self) -> np.ndarray | None:
+        """RMSE / bound of the root's (heading, tilt), or None."""
+        if self.root_rmse_deg is None or self.root_bound_deg is None:
+            return None
+        return self.root_rmse_deg / self.root_bound_deg
+
+
+def _rmse_deg(mse: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """RMSE and its Monte-Carlo standard error [deg] from per-motion mean squares [rad^2],
+    shape (M, ...)."""
+    rmse = np.sqrt(mse.mean(axis=0))
+    se_mse = mse.std(axis=0, ddof=1) / math.sqrt(len(mse)) if len(mse) > 1 else 0 * rmse
+    return np.degrees(rmse), np.degrees(se_mse / (2 * rmse))
 
 
 def filter_against_bound(
@@ -427,7 +514,10 @@ def filter_against_bound(
 
     The readings are drawn as the bound assumes: white noise ``noise``, a constant gyro
     bias per IMU axis from the tracker's prior N(0, gyro_bias_std^2), and, with a known
-    start, a starting pose given with the tracker's assumed error N(0, KNOWN_ANGLE_STD^2).
+    start, a starting pose of the 1-DoF joints given with the tracker's assumed error
+    N(0, KNOWN_ANGLE_STD^2) (rotations start from the readings). The error of a rotation
+    is ``q_true^-1 q_est`` as a rotation vector in the true child axes, the coordinates of
+    the bound; for a ball or floating root it is also split into heading and tilt.
     ``exclude_restarted`` leaves the motions on which the filter restarted (diverged) out
     of the RMSE and the bound (unless it restarted on all).
     """
@@ -436,6 +526,7 @@ def filter_against_bound(
 
     process = process or ProcessModel()
     settings = FilterSettings(noise=noise, process=process, joint_limits=joint_limits)
+    scalar = limb.scalar_mask
     errors, restarted = [], []
     for i, motion in enumerate(motions):
         rng = np.random.default_rng(seed + 1000 * i + 17)
@@ -443,12 +534,19 @@ def filter_against_bound(
         rec = imu_readings(limb, motion, noise, seed=seed + 1000 * i + 18, gyro_bias=bias)
         initial = None
         if known_start:
-            given = motion.theta[0] + rng.normal(0.0, KNOWN_ANGLE_STD, limb.nv)
-            initial = dict(zip(limb.joint_names, given))
+            given = rng.normal(0.0, KNOWN_ANGLE_STD, limb.nv)
+            initial = {
+                j.name: float(motion.q[0, j.idx_q] + given[j.idx_v])
+                for j in limb.joints
+                if not j.is_rotation
+            }
         tracker = Tracker(limb, settings, initial_pose=initial)
         est = tracker.track(rec)
         restarted.append(len(tracker.restarts))
-        errors.append(est.angle - motion.theta)
+        if scalar.all():
+            errors.append(est.q - motion.q)
+        else:
+            errors.append(np.array([limb.difference(t, e) for t, e in zip(motion.q, est.q)]))
     error, restarted_mask = np.array(errors), np.array(restarted) > 0
     ok = (
         ~restarted_mask
@@ -458,18 +556,28 @@ def filter_against_bound(
     kept = [m for m, use in zip(motions, ok) if use]
     bound = joint_angle_bound(limb, kept, noise, process, known_start=known_start)
     keep = motions[0].time >= motions[0].time[0] + skip_s
-    mse = (error[ok][:, keep] ** 2).mean(axis=1)  # (M, nv)
-    rmse = np.sqrt(mse.mean(axis=0))
-    se_mse = mse.std(axis=0, ddof=1) / math.sqrt(len(mse)) if len(mse) > 1 else 0 * rmse
+    rmse, se = _rmse_deg((error[ok][:, keep] ** 2).mean(axis=1))  # per motion (M, nv)
+    root_rmse = root_se = root_bound = None
+    if limb.joints[0].is_rotation:
+        u = np.array([root_heading(limb, m) for m in kept])  # (M, N, 3)
+        e = error[ok][..., :3]
+        heading = np.einsum("mni,mni->mn", u, e)
+        tilt2 = np.clip((e * e).sum(axis=-1) - heading**2, 0.0, None)
+        mse = np.stack([(heading[:, keep] ** 2).mean(axis=1), tilt2[:, keep].mean(axis=1)], 1)
+        root_rmse, root_se = _rmse_deg(mse)
+        root_bound = np.array(bound.root_rms_deg(skip_s))
     return FilterComparison(
-        list(limb.joint_names),
-        np.degrees(rmse),
-        np.degrees(se_mse / (2 * rmse)),
+        list(limb.tangent_names),
+        rmse,
+        se,
         bound.rms_deg(skip_s),
         int(sum(restarted)),
         error,
         bound,
         restarted_mask,
+        root_rmse,
+        root_se,
+        root_bound,
     )
 
 

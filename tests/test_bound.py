@@ -7,8 +7,10 @@ Jacobians; the tracker itself, run on simulated readings drawn as the bound assu
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -23,12 +25,17 @@ from limbtrack.bound import (
     imu_jacobians,
     joint_angle_bound,
     measurement_jacobian,
+    motion_transitions,
     start_covariance,
+    state_layout,
+    tangent_transport,
     transitions,
+    true_mean,
     whitened_jacobians,
 )
 from limbtrack.catalog import find_urdf
 from limbtrack.errors import LimbtrackError
+from limbtrack.kinematics import CompiledModel
 from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import MeasurementModel, SensorNoise
 from limbtrack.plan import (
@@ -38,7 +45,7 @@ from limbtrack.plan import (
     plan_placement,
     synthetic_motions,
 )
-from limbtrack.process import ProcessModel
+from limbtrack.process import ProcessModel, process_params, transition
 from limbtrack.simulate import random_trajectory
 
 HUMAN_ARM = [
@@ -453,8 +460,198 @@ def test_a_tighter_start_prior_never_raises_the_bound_and_plan_has_help():
     assert done.value.code == 0
 
 
-def test_rotation_joints_are_refused_with_the_remedy():
-    from limbtrack.ring import IMUS
+# ---------------------------------------------------------------------- rotations
+HIP_BALL = """<robot name="ball_leg">
+  <link name="pelvis"/>
+  <joint name="hip" type="ball"><parent link="pelvis"/><child link="thigh"/></joint>
+  <link name="thigh"/>
+  <joint name="thigh_imu_fixed" type="fixed"><parent link="thigh"/><child link="thigh_imu"/>
+    <origin xyz="0.07 0 -0.2" rpy="0 1.5708 0"/></joint>
+  <link name="thigh_imu"/>
+  <joint name="knee" type="revolute"><parent link="thigh"/><child link="shank"/>
+    <origin xyz="0 0 -0.43"/><axis xyz="0 1 0"/>
+    <limit lower="-0.1" upper="2.3" effort="1" velocity="1"/></joint>
+  <link name="shank"/>
+  <joint name="shank_imu_fixed" type="fixed"><parent link="shank"/><child link="shank_imu"/>
+    <origin xyz="0.03 0 -0.18" rpy="0 1.5708 0"/></joint>
+  <link name="shank_imu"/>
+</robot>"""
+#: The moving-base arm of tests/test_moving_base.py: a trunk IMU on the free-flyer root.
+ARM_ON_TRUNK = {"trunk": "trunk_imu", "upper": "upper_arm_imu", "wrist": "wrist_imu"}
+MOVING_NOISE = SensorNoise(0.005, 0.03)
 
-    with pytest.raises(LimbtrackError, match="seg1_free, seg2_ball .*not supported yet"):
-        joint_angle_bound(Limb("ring_chain", IMUS), None)
+
+def _rotation_limbs() -> dict[str, Limb]:
+    return {
+        "ball_hip": Limb(HIP_BALL, {"thigh": "thigh_imu", "shank": "shank_imu"}),
+        "floating_arm": Limb("arm", ARM_ON_TRUNK, base="floating"),
+    }
+
+
+ROTATION_LIMBS = _rotation_limbs()
+
+
+@pytest.mark.parametrize("name", list(ROTATION_LIMBS))
+def test_tangent_jacobian_of_the_bound_equals_finite_differences_through_integrate(name):
+    """H of the bound (Pinocchio's analytic derivatives, mapped to the limb's tangent)
+    against central differences (eps 1e-6) of the compiled observation model, the
+    configuration moved by ``limb.integrate`` and a floating root's linear acceleration
+    by itself: equal within 1e-7 of the largest entry (measured: 3e-10)."""
+    limb = ROTATION_LIMBS[name]
+    h = CompiledModel(limb)
+    nv, nb = limb.nv, 3 if limb.floating else 0
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        q = limb.random_configuration(rng)
+        v, a = rng.normal(0, 2, nv), rng.normal(0, 10, nv)
+        base = rng.normal(0, 3, 3)
+        analytic = measurement_jacobian(limb, q, v, a, base if nb else None)
+        assert analytic.shape == (6 * len(limb.imus), 3 * nv + nb)
+        eps, cols = 1e-6, []
+        for i in range(3 * nv + nb):
+            d = np.zeros(3 * nv + 3)
+            d[i] = eps
+            dq, dv, da, db = d[:nv], d[nv : 2 * nv], d[2 * nv : 3 * nv], d[3 * nv :]
+            hi = h(limb.integrate(q, dq), v + dv, a + da, base + db)
+            lo = h(limb.integrate(q, -dq), v - dv, a - da, base - db)
+            cols.append((hi - lo) / (2 * eps))
+        numeric = np.column_stack(cols)
+        assert np.abs(analytic - numeric).max() <= 1e-7 * np.abs(numeric).max(), name
+        # and the Pinocchio oracle's own tangent Jacobian (no base acceleration there)
+        oracle = MeasurementModel(limb).jacobian(q, v, a) if not nb else None
+        if oracle is not None:
+            assert np.abs(analytic - oracle).max() <= 1e-7 * np.abs(oracle).max()
+
+
+def test_the_bound_takes_process_transition_at_the_true_state():
+    """F of the bound is process.transition's F at the true state, carried to the true
+    next state's tangent (R(w)^T, w the model's one-step error: below 1e-4 rad here); a
+    1-DoF chain's F is the state-independent one of :func:`transitions`."""
+    limb = ROTATION_LIMBS["floating_arm"]
+    motion = random_trajectory(limb, 1.0, 100.0, seed=2)
+    process = ProcessModel()
+    F, Q = motion_transitions(limb, motion, 3, process, True)
+    layout = state_layout(limb, 3, True)
+    assert F.shape == (100, layout.size, layout.size)
+    assert layout.block("base_accel") == slice(24, 27)
+    pp = process_params(layout, process)
+    chain = (limb.kind_codes, limb.iq, limb.iv)
+    for k in (0, 37, 99):
+        x = true_mean(limb, layout, motion, k)
+        F_core, Q_core = np.empty_like(F[k]), np.empty_like(Q[k])
+        transition(*chain, layout.compiled(), pp, x, 0.01, F_core, Q_core)
+        T = tangent_transport(limb, layout, chain, pp, x, 0.01, motion.q[k + 1])
+        assert np.abs(F[k] - T @ F_core).max() <= 1e-14
+        assert np.abs(Q[k] - T @ Q_core @ T.T).max() <= 1e-14 * np.abs(Q_core).max()
+        assert np.abs(T - np.eye(layout.size)).max() < 1e-4
+        assert np.abs(F_core[:3, :3] - np.eye(3)).max() > 1e-4  # the root turns: F is not I
+    elbow = LIMBS["elbow"]
+    m = random_trajectory(elbow, 1.0, 100.0, seed=2)
+    F1, Q1 = motion_transitions(elbow, m, 1, process, True)
+    F0, Q0 = transitions(m.time, elbow.nv, 1, process, True)
+    assert F1.shape == (9, 9) and np.array_equal(F1, F0) and np.array_equal(Q1, Q0)
+
+
+def test_floating_root_heading_bound_never_shrinks_below_the_start_and_grows():
+    """No reading and no step of the model tell the trunk's heading about gravity: its
+    bound starts at the start-up prior (1 rad), never goes below it, and grows at least by
+    half of the integrated gyro noise (gyro^2 dt T); the tilt is found (gravity against the
+    trunk's random acceleration: below 4 deg after 10 s)."""
+    limb = ROTATION_LIMBS["floating_arm"]
+    motion = random_trajectory(limb, 10.0, 100.0, seed=0)
+    walk = MOVING_NOISE.gyro**2 * 0.01 * 10.0  # [rad^2]
+    for gyro_bias in (False, True):
+        b = joint_angle_bound(limb, motion, MOVING_NOISE, known_start=True, gyro_bias=gyro_bias)
+        h = b.heading_variance
+        assert np.all(h >= 1.0 * (1 - 1e-12)), gyro_bias
+        assert h[-1] - h[0] > 0.5 * walk, (gyro_bias, h[-1] - h[0], walk)
+        heading, tilt = b.root_rms_deg()
+        assert heading > 57.0 and tilt < 8.0
+        assert np.degrees(np.sqrt(b.tilt_variance[-1])) < 4.0
+    assert b.joint_names[:3] == ["root_joint_x", "root_joint_y", "root_joint_z"]
+    rms = dict(zip(b.joint_names, b.rms_deg()))
+    assert max(rms[n] for n in ("elbow_flexion", "forearm_pronation")) < 0.5
+    # spread over the root's x, y, z as the trunk turns: every one of them weak
+    assert min(rms[f"root_joint_{a}"] for a in "xyz") > 10.0
+
+
+def test_adding_an_imu_never_raises_any_coordinate_of_the_moving_base_arm():
+    limb = ROTATION_LIMBS["floating_arm"]
+    motion = synthetic_motions(limb, 4.0, 100.0, n_motions=1, seed=5)[0]
+    result = plan_placement(limb, motion, MOVING_NOISE, known_start=True)
+    assert "exhaustive" in result.method and len(result.sets) == 7
+    by_set = {s.imus: s for s in result.sets}
+    names = ["trunk", "upper", "wrist"]
+    for size in (2, 3):
+        for bigger in itertools.combinations(names, size):
+            for smaller in itertools.combinations(bigger, size - 1):
+                big, small = by_set[bigger], by_set[smaller]
+                below = big.angle_std_deg <= small.angle_std_deg * (1 + 1e-9)
+                assert np.all(below), (bigger, smaller)
+                assert big.root_deg[1] <= small.root_deg[1] * (1 + 1e-9)
+    assert result.sets[0].imus == ("trunk", "upper", "wrist")
+    lines = "\n".join(result.lines())
+    assert "root_joint heading" in lines and "root_joint's heading keeps" in lines
+
+
+def test_a_ball_joint_bound_is_per_coordinate_and_its_heading_is_the_prior():
+    """A ball hip on a fixed pelvis: three coordinates, the heading kept by the recursion
+    (turning the thigh about gravity changes no reading), the knee sharp."""
+    limb = ROTATION_LIMBS["ball_hip"]
+    motion = random_trajectory(limb, 6.0, 100.0, seed=3)
+    b = joint_angle_bound(limb, motion, MOVING_NOISE, known_start=True)
+    assert b.joint_names == ["hip_x", "hip_y", "hip_z", "knee"]
+    assert b.rms_deg()[3] < 0.5 and np.all(b.heading_variance >= 1 - 1e-12)
+    assert b.root_rms_deg()[1] < 2.0
+
+
+def test_model_motions_of_a_moving_base_follow_the_process_model():
+    limb = ROTATION_LIMBS["floating_arm"]
+    process = ProcessModel(accel_std=3.0, accel_time_constant=0.3)
+    (m,) = model_motions(limb, 20.0, 100.0, process, n_motions=1, seed=1)
+    assert m.q.shape == (2001, limb.nq) and m.base_accel.shape == (2001, 3)
+    root = m.q[:, :4]
+    assert np.allclose(np.linalg.norm(root, axis=1), 1.0)
+    # the rates are the steps of the configuration (q_k = q_k-1 exp(dt v + dt^2/2 a + w))
+    steps = np.array([limb.difference(a, b) for a, b in zip(m.q[:-1], m.q[1:])]) / 0.01
+    assert np.sqrt(np.mean((steps - m.v[:-1]) ** 2)) < 0.05 * np.sqrt(np.mean(m.v**2))
+    # the accelerations and the root's linear acceleration keep their stationary std
+    assert 0.6 < m.a.std() / process.accel_std < 1.4
+    assert 0.6 < m.base_accel.std() / process.base_accel_std < 1.4
+
+
+def test_what_the_bound_cannot_do_for_rotations_is_refused_by_name(tmp_path):
+    limb = ROTATION_LIMBS["floating_arm"]
+    motions = synthetic_motions(limb, 1.0, 100.0, n_motions=2, seed=0)
+    with pytest.raises(LimbtrackError, match="average='information' .*root_joint .*depends"):
+        joint_angle_bound(limb, motions, average="information")
+    with pytest.raises(LimbtrackError, match="'root_joint', a floating joint: .*1-DoF"):
+        joint_angle_bound(limb, motions, known_start=["root_joint"])
+    with pytest.raises(LimbtrackError, match="root is floating but the motion has no base_accel"):
+        joint_angle_bound(limb, replace(motions[0], base_accel=None))
+    with pytest.raises(LimbtrackError, match="nq=9, nv=8"):
+        joint_angle_bound(limb, random_trajectory(LIMBS["elbow"], 1.0, seed=0))
+    with pytest.raises(LimbtrackError, match="root_joint .*not supported yet.*synthetic motions"):
+        motion_from_csv(tmp_path / "x.csv", limb)
+
+
+def test_cli_plan_with_a_floating_base(capsys):
+    code = cli.main(
+        _plan(
+            "--base", "floating",
+            "--candidate", "trunk=trunk_imu",
+            "--candidate", "upper=upper_arm_imu",
+            "--candidate", "wrist=wrist_imu",
+            "--duration", "3", "--motions", "1",
+            "--gyro-noise", "0.005", "--accel-noise", "0.03",
+        )
+    )  # fmt: skip
+    out = capsys.readouterr().out
+    print(out)
+    assert code == 0 and "root_joint_x" in out and "root_joint heading" in out
+    ranked = [
+        line.split(None, 1)[1].split("  score")[0].strip()
+        for line in out.splitlines()
+        if line.startswith("  #")
+    ]
+    assert ranked[0] == "trunk + upper + wrist"
