@@ -10,11 +10,18 @@ error), the bound over the same samples (``average="bound"``, the default), thei
 and the textbook bound with the information averaged over motions (``E[J]``), which is
 optimistic where the heading depends on the pose.
 
+For a ball joint or moving root the rows are the tangent coordinates (``J_x, J_y, J_z``:
+the rotation vector of the error in the child's axes), then the root's heading about
+gravity (no reading tells it: its bound is the start-up prior, and the filter's error is
+whatever the start-up guessed) and its tilt; there is no E[J] column (a rotation's F
+depends on the motion, so the motions share no transition).
+
 A printed figure, not a test. Run::
 
     python benchmarks/bench_bound.py                  # 6 motions x 30 s per case
     python benchmarks/bench_bound.py --fast           # 3 x 10 s
     python benchmarks/bench_bound.py --cases elbow,leg --motions 8 --duration 20
+    python benchmarks/bench_bound.py --cases moving_base_arm --duration 40 --skip 10
 """
 
 from __future__ import annotations
@@ -60,6 +67,15 @@ def _leg() -> lt.Limb:
     return lt.Limb("leg", imus={"thigh": "thigh_imu", "shank": "shank_imu", "foot": "foot_imu"})
 
 
+def _moving_base_arm() -> lt.Limb:
+    """The shipped arm on a moving, turning trunk (tests/test_moving_base.py)."""
+    return lt.Limb(
+        "arm",
+        imus={"trunk": "trunk_imu", "upper": "upper_arm_imu", "wrist": "wrist_imu"},
+        base="floating",
+    )
+
+
 def _ur5() -> lt.Limb:
     return lt.Limb(
         "ur5",
@@ -71,24 +87,25 @@ def _ur5() -> lt.Limb:
 
 
 #: name -> (limb factory, sensor noise, known start). The elbow starts unknown (the
-#: tracker's default: gravity fixes both joints); the others from a given pose (heading).
+#: tracker's default: gravity fixes both joints); the others from a given pose (heading;
+#: the moving base's 1-DoF joints only: a rotation always starts from the readings).
 CASES: dict[str, tuple[Callable[[], lt.Limb], lt.SensorNoise, bool]] = {
     "elbow": (_elbow, ELBOW_NOISE, False),
     "human_arm": (_human_arm, NOISE, True),
     "leg": (_leg, NOISE, True),
     "ur5": (_ur5, NOISE, True),
-    # MOVING BASE: a limb on a moving trunk (free-flyer root) goes here once the estimator
-    # core supports it: add "moving_base_arm": (factory, noise, known_start) and, if the
-    # state gains the base's tangent block, adapt limbtrack.bound._process_matrices only.
+    "moving_base_arm": (_moving_base_arm, NOISE, True),
 }
 
 
-def run_case(name: str, n_motions: int, duration: float, seed: int) -> FilterComparison:
+def run_case(
+    name: str, n_motions: int, duration: float, seed: int, skip_s: float = 1.0
+) -> FilterComparison:
     make, noise, known = CASES[name]
     limb = make()
     motions = synthetic_motions(limb, duration, 100.0, n_motions=n_motions, seed=seed)
     return filter_against_bound(
-        limb, motions, noise, known_start=known, seed=seed, exclude_restarted=True
+        limb, motions, noise, known_start=known, seed=seed, skip_s=skip_s, exclude_restarted=True
     )
 
 
@@ -101,32 +118,56 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=30.0, help="seconds per motion")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--fast", action="store_true", help="3 motions x 10 s")
+    parser.add_argument(
+        "--skip", type=float, default=1.0, help="seconds left out of RMSE and bound (default 1)"
+    )
     args = parser.parse_args()
     if args.fast:
         args.motions, args.duration = 3, 10.0
     print(
         f"{args.motions} motions x {args.duration:g} s per case, 100 Hz; RMSE and bound over "
-        "t >= 1 s [deg]; +- is the Monte-Carlo standard error"
+        f"t >= {args.skip:g} s [deg]; +- is the Monte-Carlo standard error"
     )
+    w = max(len(n) for n in CASES)
     print(
-        f"{'case':<10} {'joint':<20} {'RMSE':>14} {'bound':>8} {'RMSE/bound':>11}"
+        f"{'case':<{w}} {'coordinate':<22} {'RMSE':>15} {'bound':>8} {'RMSE/bound':>11}"
         f" {'E[J] bound':>11}"
     )
     for name in args.cases.split(","):
+        name = name.strip()
         t0 = time.perf_counter()
-        c = run_case(name.strip(), args.motions, args.duration, args.seed)
-        make, noise, known = CASES[name.strip()]
+        c = run_case(name, args.motions, args.duration, args.seed, args.skip)
+        make, noise, known = CASES[name]
         limb = make()
         motions = synthetic_motions(
             limb, args.duration, 100.0, n_motions=args.motions, seed=args.seed
         )
         motions = [m for m, r in zip(motions, c.restarted) if not r] or motions
-        textbook = joint_angle_bound(limb, motions, noise, known_start=known, average="information")
-        tb = textbook.rms_deg()
-        for j, joint in enumerate(c.joint_names):
+        rotations = any(j.is_rotation for j in limb.joints)
+        tb = ["n/a"] * len(c.joint_names)  # a rotation's F depends on the motion: no E[J]
+        if not rotations:
+            textbook = joint_angle_bound(
+                limb, motions, noise, known_start=known, average="information"
+            )
+            tb = [f"{v:.3f}" for v in textbook.rms_deg(args.skip)]
+        rows = list(zip(c.joint_names, c.rmse_deg, c.rmse_se_deg, c.bound_deg, c.ratio, tb))
+        if c.root_rmse_deg is not None:
+            root = limb.joints[0].name
+            for i, what in enumerate(("heading", "tilt")):
+                rows.append(
+                    (
+                        f"{root} {what}",
+                        c.root_rmse_deg[i],
+                        c.root_rmse_se_deg[i],
+                        c.root_bound_deg[i],
+                        c.root_ratio[i],
+                        "n/a",
+                    )
+                )
+        for joint, rmse, se, bound, ratio, textbook_deg in rows:
             print(
-                f"{name:<10} {joint:<20} {c.rmse_deg[j]:>7.3f} +-{c.rmse_se_deg[j]:<5.3f}"
-                f" {c.bound_deg[j]:>8.3f} {c.ratio[j]:>11.2f} {tb[j]:>11.3f}"
+                f"{name:<{w}} {joint:<22} {rmse:>8.3f} +-{se:<5.3f}"
+                f" {bound:>8.3f} {ratio:>11.2f} {textbook_deg:>11}"
             )
         diverged = [i for i, r in enumerate(c.restarted) if r]
         note = f"; left out: motions {diverged} (the filter restarted on them)" if diverged else ""

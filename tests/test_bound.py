@@ -655,3 +655,52 @@ def test_cli_plan_with_a_floating_base(capsys):
         if line.startswith("  #")
     ]
     assert ranked[0] == "trunk + upper + wrist"
+
+
+def test_moving_base_arm_filter_against_the_bound_on_the_process_models_motion():
+    """The bound's own assumptions (motions drawn from the process model, the trunk turning
+    and accelerating as its Gauss-Markov states): every 1-DoF joint's RMSE >= bound within
+    3 Monte-Carlo standard errors and <= 1.5 x bound (measured: 0.99-1.45).
+
+    The root is reported apart. Its heading is the start-up's guess against a prior the
+    truth is not drawn from, so only the bound's side is checked (it stays at the prior).
+    Its tilt is RMSE >= bound but far above 1.5 x (measured 5.6): the start-up's tilt on a
+    start that already turns at up to 2 rad/s is off by up to 58 deg, beyond the linearised
+    bound's 8 deg, and the filter takes seconds to recover it (at 10 s: 1.4 vs 1.1 deg)."""
+    limb = ROTATION_LIMBS["floating_arm"]
+    process = ProcessModel(
+        accel_std=3.0, accel_time_constant=0.3, base_accel_std=1.0, base_accel_time_constant=0.3
+    )
+    motions = model_motions(limb, 10.0, 100.0, process, n_motions=6, seed=3)
+    c = filter_against_bound(
+        limb, motions, MOVING_NOISE, process, known_start=True, joint_limits=False
+    )
+    print("model-drawn moving-base arm: RMSE/bound", dict(zip(c.joint_names, c.ratio.round(2))))
+    print("  root (heading, tilt): RMSE", c.root_rmse_deg.round(3), "bound",
+          c.root_bound_deg.round(3), "ratio", c.root_ratio.round(2))  # fmt: skip
+    assert c.restarts == 0
+    joints = limb.scalar_mask
+    assert np.all((c.rmse_deg + 3 * c.rmse_se_deg)[joints] >= c.bound_deg[joints])
+    assert np.all(c.ratio[joints] <= 1.5)
+    assert c.root_rmse_deg[1] + 3 * c.root_rmse_se_deg[1] >= c.root_bound_deg[1]
+    assert c.root_bound_deg[0] >= 57.29
+
+
+@pytest.mark.slow
+def test_moving_base_arm_filter_against_the_bound_on_smooth_motion():
+    """Smooth random motion (the benchmark's), in the steady state (after 10 s of 40 s):
+    the 1-DoF joints within [MISMATCH_TOLERANCE, 1.5] x bound (measured 0.81-0.93), as on
+    the fixed-base limbs: the motion is gentler than the process model. The trunk's tilt is
+    not bounded (measured RMSE/bound 0.25): its true linear acceleration is a few smooth
+    sinusoids that average out over seconds, the model's a Gauss-Markov process (3 m/s^2,
+    0.1 s) whose mean over T keeps a std of sqrt(2 sigma^2 tau / T) (1.4 deg of tilt at
+    30 s), and the bound, as the filter's own std, counts on the latter."""
+    limb = ROTATION_LIMBS["floating_arm"]
+    motions = synthetic_motions(limb, 40.0, 100.0, n_motions=4, seed=0)
+    c = filter_against_bound(limb, motions, MOVING_NOISE, known_start=True, skip_s=10.0)
+    print("smooth moving-base arm: RMSE/bound", dict(zip(c.joint_names, c.ratio.round(2))))
+    print("  root (heading, tilt) RMSE/bound", c.root_ratio.round(2))
+    joints = limb.scalar_mask
+    assert c.restarts == 0
+    assert np.all(c.ratio[joints] >= MISMATCH_TOLERANCE) and np.all(c.ratio[joints] <= 1.5)
+    assert c.root_ratio[1] < 1.0  # the tilt: better than the model, as explained above
