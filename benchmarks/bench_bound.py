@@ -172,7 +172,7 @@ def main() -> None:
         diverged = [i for i, r in enumerate(c.restarted) if r]
         note = f"; left out: motions {diverged} (the filter restarted on them)" if diverged else ""
         print(
-            f"{name:<10} RMSE/bound {np.min(c.ratio):.2f}..{np.max(c.ratio):.2f} over "
+            f"{name:<{w}} RMSE/bound {np.min(c.ratio):.2f}..{np.max(c.ratio):.2f} over "
             f"{len(c.restarted) - len(diverged)} of {len(c.restarted)} motions{note}; "
             f"{time.perf_counter() - t0:.1f} s"
         )

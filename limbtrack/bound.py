@@ -1,19 +1,35 @@
 """How well can any estimator track the joints? The posterior Cramér–Rao bound.
 
-For the tracker's own state (per joint theta, dtheta, ddtheta, then a gyro bias per IMU
-axis), process model (:mod:`limbtrack.process`) and sensor noise, the posterior
+For the tracker's own state (:class:`~limbtrack.process.StateLayout`: per joint its
+configuration's tangent dq, rate and acceleration — one coordinate for a 1-DoF joint, three
+for a ball joint or a moving root — a floating root's linear acceleration, then a gyro bias
+per IMU axis), process model (:mod:`limbtrack.process`) and sensor noise, the posterior
 Cramér–Rao bound of Tichavský, Muravchik & Nehorai ("Posterior Cramér-Rao bounds for
 discrete-time nonlinear filtering", IEEE TSP 46(5), 1998) bounds the mean square error of
 every estimator, the UKF included. Their recursion is
-``J_{k+1} = D22 - D21 (J_k + D11)^{-1} D12``; with the linear-Gaussian process
-``x' = F x + w, w ~ N(0, Q)`` it reduces to
+``J_{k+1} = D22 - D21 (J_k + D11)^{-1} D12``; with the process ``x' = f(x) + w,
+w ~ N(0, Q)`` linearised at the true state, ``F_k = df/dx``, it reduces to
 
-    J_{k+1} = (Q + F J_k^{-1} F^T)^{-1} + Jbar_{k+1},
+    J_{k+1} = (Q + F_k J_k^{-1} F_k^T)^{-1} + Jbar_{k+1},
     Jbar_k  = E[H_k^T R^{-1} H_k],    H_k = d h / d x at the true state x_k,
 
 with h the generated observation model (:class:`~limbtrack.measurement.MeasurementModel`
 plus the gyro biases) and E over motions (Monte-Carlo: the mean over simulated trajectories
 of the same motion statistics, or one given trajectory).
+
+**Rotations.** Everything lives in the tangent, as the filter's covariance does (q (+) d =
+``Limb.integrate``: ``q exp(d)`` for a ball joint or a moving root, the rotation vector in
+the child's axes). H is Pinocchio's analytic derivative in its own tangent, which is the
+limb's (:func:`imu_jacobians`; a free-flyer's translation, on which no reading depends, is
+dropped and its linear acceleration is the root's). F is the estimator core's own
+:func:`~limbtrack.process.transition` at the true state — for a 1-DoF joint the paper's
+constant F, for a rotation ``F_qq = R(D)^T``, ``F_qv = J_r(D) dt`` with D the step — then
+carried from the tangent at the predicted mean to the tangent at the true next state
+(:func:`motion_transitions`). The per-joint output of a rotation is per tangent coordinate
+(``J_x, J_y, J_z``, ``Limb.tangent_names``), and for a ball or floating root also its heading
+about gravity and its tilt (:attr:`Bound.heading_variance`): no reading and no step of
+the model tell the heading, so its bound keeps the start-up prior and grows with the
+integrated gyro noise.
 
 **Which form.** limbtrack propagates the covariance-form bound ``P_k = J_k^{-1}``, with
 the information of a sample written ``Jbar_k = L_k^T L_k`` (L_k = R^{-1/2} H_k, the
@@ -44,10 +60,14 @@ its start-up prior instead (see there).
 
 **What it bounds.** The mean square error of any estimator when the motion follows the
 tracker's process model (tested: motions drawn from it, RMSE >= bound within Monte-Carlo
-error). Smooth human-like motion is gentler than the model's random acceleration, and the
-tracker then does a little better than its model and the bound predict (measured,
-``benchmarks/bench_bound.py``: RMSE/bound 0.81-1.08 per joint on the elbow, human arm, leg
-and UR5); as a prediction of the tracker's accuracy it is within 20 %.
+error, also on the moving-base arm's joints). Smooth human-like motion is gentler than the
+model's random acceleration, and the tracker then does a little better than its model and
+the bound predict (measured, ``benchmarks/bench_bound.py``: RMSE/bound 0.83-1.04 per joint
+on the elbow, human arm and leg; see the README for the UR5 and the moving-base arm); as a
+prediction of the tracker's accuracy it is within 20 % for the joints. A moving trunk's
+tilt is the exception: its true acceleration in the simulations is a few smooth sinusoids
+that average out, far gentler than the model's Gauss-Markov process, and the tracker's
+tilt error is a quarter of the bound.
 
 Units: angles [rad] inside, ``_deg`` at the edges; shapes in each docstring.
 """

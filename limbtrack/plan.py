@@ -207,7 +207,9 @@ class SetBound:
         imus: the set's IMU names.
         rms_deg: steady-state bound per joint (RMS after the start) [deg], shape (nv,).
         weak: joints whose bound is above the weak threshold.
-        score: RMS over joints of ``rms_deg`` (each capped at 180 deg) [deg].
+        score: RMS over joints of ``rms_deg`` (each capped at 180 deg) [deg]; for a ball or
+            floating root its tilt stands for its x, y, z (its heading keeps the start's
+            uncertainty whatever the set), in the score and in ``weak``.
         angle_std_deg: the bound per sample [deg], shape (N, nv).
         root_deg: a ball or floating root's (heading, tilt) bound [deg], or None.
     """
@@ -260,7 +262,7 @@ class PlanResult:
             out.append(
                 f"  heading: turning the limb about gravity changes no reading, so {self.root}'s"
                 " heading keeps the start's uncertainty (1 rad) in every set; its x, y, z rows"
-                " mix heading and tilt (both shown apart below)"
+                " mix heading and tilt (both shown apart below; weak and score count the tilt)"
             )
         shown = self.sets[:columns]
         names = [*self.joint_names, "score (RMS)", f"{self.root} heading" if self.root else ""]
@@ -337,8 +339,13 @@ class _Evaluator:
                 self.time, list(names), [limb.imu_names[i] for i in imus], variances, heading, tilt
             )
             rms = bound.rms_deg(self.skip_s)
-            weak = tuple(n for n, v in zip(names, rms) if v > self.weak_deg)
-            score = float(np.sqrt(np.mean(np.minimum(rms, SCORE_CAP_DEG) ** 2)))
+            root = bound.root_rms_deg(self.skip_s)
+            scored_names, scored = list(names), rms
+            if root is not None:  # the heading is the start's in every set: rank by the tilt
+                scored_names = [f"{self.root} tilt", *names[3:]]
+                scored = np.concatenate([[root[1]], rms[3:]])
+            weak = tuple(n for n, v in zip(scored_names, scored) if v > self.weak_deg)
+            score = float(np.sqrt(np.mean(np.minimum(scored, SCORE_CAP_DEG) ** 2)))
             self._cache[imus] = SetBound(
                 tuple(bound.imu_names),
                 rms,
