@@ -79,6 +79,7 @@ def filter_steps(tracker: lt.Tracker, rec: lt.Recording) -> tuple[float, np.ndar
         np.zeros(n, dtype=np.int64),
         np.empty(n),
         np.empty(n),
+        np.zeros((Z.shape[1], ukf.INNOVATION_SUMS)),
         False,
         np.empty((1, 1, 1)),
         np.empty((1, 1)),

@@ -209,6 +209,12 @@ class Estimates:
         misfit: per row, the factor (>= 1) the stds carry for readings that fit the model
             worse than the sensor noise says: the square root of the recent mean NIS per
             channel (1 where they fit; see ``FilterSettings.honest_std``).
+        innovation_sums: per reading channel (6 n_imu: gyro x, y, z then accelerometer x, y,
+            z per IMU), sums over the rows of its innovation, shape (6 n_imu, 4): rows
+            updated with it, sum of its normalised innovation squared, rows beyond 3 sigma,
+            sum of its squared innovation [(rad/s)^2 or (m/s^2)^2]
+            (:data:`limbtrack.ukf.INNOVATION_SUMS`; :class:`limbtrack.fit.FitAccumulator`
+            turns them into per-IMU statistics).
     """
 
     time: np.ndarray
@@ -222,6 +228,7 @@ class Estimates:
     nis: np.ndarray
     sensors: dict[str, np.ndarray] = field(default_factory=dict)
     misfit: np.ndarray | None = None
+    innovation_sums: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.time)
@@ -306,6 +313,9 @@ class Estimates:
             cat("nis"),
             {k: np.concatenate([p.sensors[k] for p in parts]) for k in first.sensors},
             None if first.misfit is None else cat("misfit"),
+            None
+            if any(p.innovation_sums is None for p in parts)
+            else np.sum([p.innovation_sums for p in parts], axis=0),
         )
 
 
@@ -637,6 +647,7 @@ class Tracker:
             "flags": np.zeros(n, dtype=np.int64),
             "nis": np.empty(n),
             "nis_mean": np.empty(n),
+            "innovation_sums": np.zeros((Z.shape[1], ukf.INNOVATION_SUMS)),
         }
         m = L.size
         if self.record:
@@ -647,6 +658,7 @@ class Tracker:
             out["flags"],
             out["nis"],
             out["nis_mean"],
+            out["innovation_sums"],
             self.record,
             out.get("P", np.empty((1, 1, 1))),
             out.get("xp", np.empty((1, 1))),
@@ -788,6 +800,7 @@ class Tracker:
             out["nis"],
             sensors,
             misfit,
+            out["innovation_sums"].copy() if "innovation_sums" in out else None,
         )
 
     def with_settings(self, **changes: object) -> Tracker:

@@ -66,11 +66,19 @@ UpdateParams = namedtuple(
     "restart_rejects divergence_nis cooldown adapt_time robust_c",
 )
 
-#: Per-sample outputs: x (N, nx) posterior mean; var (N, n) its tangent variances; flags
-#: (N,); nis (N,); nis_mean (N,) the running mean NIS per channel (about 1 s); record (bool)
-#: and, when true, P (N, n, n) posterior, xp (N, nx) and Pp (N, n, n) predicted (for the
-#: smoother).
-Outputs = namedtuple("Outputs", "x var flags nis nis_mean record P xp Pp")
+#: Outputs: x (N, nx) posterior mean; var (N, n) its tangent variances; flags (N,); nis
+#: (N,); nis_mean (N,) the running mean NIS per channel (about 1 s); innovation_sums (m,
+#: INNOVATION_SUMS) sums over the samples of each reading channel's innovation (added to, not
+#: reset: see :data:`INNOVATION_SUMS`); record (bool) and, when true, P (N, n, n) posterior,
+#: xp (N, nx) and Pp (N, n, n) predicted (for the smoother).
+Outputs = namedtuple("Outputs", "x var flags nis nis_mean innovation_sums record P xp Pp")
+#: Columns of ``Outputs.innovation_sums``, per reading channel a with innovation
+#: ``y_a = z_a - z_hat_a`` and predicted variance ``S_aa`` (sensor noise included): samples
+#: updated with it, sum of ``min(y_a^2 / S_aa, NIS_CAP)`` (its mean is 1 for a consistent
+#: filter), samples with ``|y_a| > 3 sqrt(S_aa)`` (0.27 % for Gaussian innovations), and
+#: sum of ``y_a^2`` (its mean's root is the RMS innovation in the reading's units). Taken
+#: before the gate and the Huber weights; sums, so that chunks and restarts add up.
+INNOVATION_SUMS = 4
 
 
 def sigma_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[float, ...]:
@@ -578,6 +586,14 @@ def run(
                     S[a, b] = S_mv[a, b]
                 S[a, a] += par.r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
                 y[a] = Z[k, idx[a]] - zp[a]
+                y2 = y[a] * y[a]  # the channel's innovation statistics (INNOVATION_SUMS)
+                nu2 = y2 / S[a, a]
+                ch = idx[a]
+                out.innovation_sums[ch, 0] += 1.0
+                out.innovation_sums[ch, 1] += min(nu2, NIS_CAP)
+                if nu2 > 9.0:
+                    out.innovation_sums[ch, 2] += 1.0
+                out.innovation_sums[ch, 3] += y2
             if not cholesky_lower(S, Ls, mv):
                 return FAILED, k
             # whitened innovation u = Ls^-1 y: NIS = |u|^2
