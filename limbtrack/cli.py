@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from limbtrack import __version__
-from limbtrack.errors import LimbtrackError
+from limbtrack.errors import LimbtrackError, interrupted
 
 if TYPE_CHECKING:
     from limbtrack.pipeline import InputOptions
@@ -927,35 +927,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         return COMMANDS[args.command](args)
-    except KeyboardInterrupt:
-        return _interrupt()
+    except KeyboardInterrupt as e:
+        return _interrupt(e)
     except Exception as e:
         # an interrupt inside a library (the CSV parser) may come back wrapped in its error
-        if _interrupted(e):
-            return _interrupt()
+        if interrupted(e):
+            return _interrupt(e)
         if isinstance(e, (LimbtrackError, ValueError)):  # ValueError: invalid settings
             print(f"limbtrack: error: {e}", file=sys.stderr)
+            _notes(e)
             return 1
         if isinstance(e, OSError):  # the environment: a full disk, an unwritable folder
             where = f"{e.filename}: " if e.filename else ""
             print(f"limbtrack: error: {where}{e.strerror or e}", file=sys.stderr)
+            _notes(e)
             return 1
         raise
 
 
-def _interrupted(e: BaseException | None) -> bool:
-    """True when an exception was caused by (or raised while handling) Ctrl-C."""
-    seen = set()
-    while e is not None and id(e) not in seen:
-        if isinstance(e, KeyboardInterrupt):
-            return True
-        seen.add(id(e))
-        e = e.__cause__ or e.__context__
-    return False
+def _notes(e: BaseException) -> None:
+    """What the library added to an error on its way out (PEP 678 notes: the partial fit
+    summary of a run that stopped early), one line each."""
+    for note in getattr(e, "__notes__", ()):
+        print(f"limbtrack: {note}", file=sys.stderr)
 
 
-def _interrupt() -> int:
+def _interrupt(e: BaseException) -> int:
     print("limbtrack: interrupted; rows written so far are kept", file=sys.stderr)
+    _notes(e)
     return 130
 
 

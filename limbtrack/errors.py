@@ -128,3 +128,15 @@ class FilterDivergence(LimbtrackError):
         self.sample = sample
         self.reason = reason
         super().__init__(f"the filter failed at sample {sample}: {reason}")
+
+
+def interrupted(e: BaseException | None) -> bool:
+    """True when an exception is Ctrl-C or was caused by (or raised while handling) it: a
+    library (the CSV parser) may wrap the KeyboardInterrupt in an error of its own."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False

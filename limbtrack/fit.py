@@ -28,7 +28,11 @@ Before the run (:func:`check_recording`, on the first chunk):
   exactly (0, 0, 0); such rows are made missing (NaN, flagged MISSING) with a warning.
 
 After the run (:class:`FitAccumulator` -> :class:`FitSummary`): the normalised innovation
-squared (NIS) per channel, which averages 1 for a filter whose noise and model are right.
+squared (NIS) per channel, which averages 1 for a filter whose noise and model are right,
+and per IMU and sensor (:class:`SensorFit`) the NIS of each axis alone, the fraction of
+innovations beyond 3 sigma and the RMS innovation in the reading's units, so that the
+summary names the sensor that does not fit. A run that stops early still gets its summary,
+marked partial (:attr:`FitSummary.partial`).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -365,6 +370,73 @@ def chi2_quantile(dim: int, p: float = 0.99) -> float:
     return float(2.0 * gammaincinv(0.5 * dim, p))
 
 
+#: Units of the RMS innovation per sensor.
+SENSOR_UNITS = {"gyro": "rad/s", "accel": "m/s^2"}
+
+
+@dataclass
+class SensorFit:
+    """How one sensor (3 axes) of one IMU fits the model over a run.
+
+    Per axis a with innovation ``y_a = z_a - z_hat_a`` and predicted variance ``S_aa`` (the
+    state's uncertainty mapped through the model plus the sensor noise), over the samples
+    that updated with it (:data:`limbtrack.ukf.INNOVATION_SUMS`).
+
+    Attributes:
+        samples: axis-samples updated with (up to 3 per row).
+        mean_nis_per_axis: mean of ``y_a^2 / S_aa`` (each sample counted at most
+            :data:`~limbtrack.ukf.NIS_CAP`). At most about 1 for a sensor that fits: 1 where
+            the sensor noise dominates ``S_aa``, less where the prediction's uncertainty
+            (the process model keeps it generous) does; clean simulations read 0.02-0.9.
+            Far above 1 the sensor departs from the model (a swapped or flipped axis, a
+            loose strap, noise settings too small for it).
+        axis_mean_nis: the same per axis (x, y, z); None for an axis never updated.
+        fraction_beyond_3_sigma: axis-samples with ``|y_a| > 3 sqrt(S_aa)`` (0.27 % for
+            Gaussian innovations of the predicted size; 0 on clean simulations).
+        rms_innovation: root mean square of ``y_a`` in the reading's units (:attr:`unit`).
+        unit: ``"rad/s"`` (gyro) or ``"m/s^2"`` (accelerometer).
+    """
+
+    samples: int = 0
+    mean_nis_per_axis: float = math.nan
+    axis_mean_nis: list[float] = field(default_factory=list)
+    fraction_beyond_3_sigma: float = math.nan
+    rms_innovation: float = math.nan
+    unit: str = ""
+
+    @staticmethod
+    def from_sums(sums: np.ndarray, unit: str) -> SensorFit:
+        """From the innovation sums of the sensor's 3 channels, shape (3, 4)."""
+        n = float(sums[:, 0].sum())
+        with np.errstate(invalid="ignore", divide="ignore"):
+            axes = sums[:, 1] / sums[:, 0]
+        if not n:
+            return SensorFit(0, math.nan, [math.nan] * 3, math.nan, math.nan, unit)
+        return SensorFit(
+            samples=int(n),
+            mean_nis_per_axis=float(sums[:, 1].sum() / n),
+            axis_mean_nis=[float(v) for v in axes],
+            fraction_beyond_3_sigma=float(sums[:, 2].sum() / n),
+            rms_innovation=float(math.sqrt(sums[:, 3].sum() / n)),
+            unit=unit,
+        )
+
+    def describe(self, sensor: str) -> str:
+        """``gyro NIS per axis 0.25 (x 0.42, y 0.12, z 0.21), 0.0 % beyond 3 sigma, RMS
+        0.0145 rad/s``."""
+        if not self.samples:
+            return f"{sensor} no reading"
+        axes = ", ".join(
+            f"{a} {v:.2g}" if math.isfinite(v) else f"{a} -"
+            for a, v in zip("xyz", self.axis_mean_nis)
+        )
+        return (
+            f"{sensor} NIS per axis {self.mean_nis_per_axis:.2g} ({axes}), "
+            f"{100 * self.fraction_beyond_3_sigma:.1f} % beyond 3 sigma, "
+            f"RMS {self.rms_innovation:.3g} {self.unit}"
+        )
+
+
 @dataclass
 class FitSummary:
     """How well the readings fit the model over a run.
@@ -383,6 +455,13 @@ class FitSummary:
         verdict: ``"ok"``, ``"poor"`` or ``"does not fit"`` (see :meth:`judge`).
         causes: likely causes, one sentence each, for a verdict other than ok.
         warnings: what the checks before the run said.
+        imus: per IMU name, per sensor (``"gyro"``, ``"accel"``), how it fits
+            (:class:`SensorFit`); empty when the estimates carried no innovation sums.
+        worst_imu: the IMU whose readings fit worst (highest mean NIS per axis over its
+            six channels), None without per-IMU statistics.
+        partial: the run stopped early: the summary covers the first :attr:`rows` rows
+            (those written to the estimates), not the whole recording.
+        stopped: why the run stopped early (None for a complete run).
     """
 
     rows: int = 0
@@ -398,6 +477,33 @@ class FitSummary:
     verdict: str = "ok"
     causes: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    imus: dict[str, dict[str, SensorFit]] = field(default_factory=dict)
+    worst_imu: str | None = None
+    partial: bool = False
+    stopped: str | None = None
+
+    def worst(self) -> str | None:
+        """One phrase on the worst-fitting IMU and the worse of its two sensors (``IMU
+        'fore': accel NIS per axis 3.5 (x 0.31, y 4.3, z 6), ...``); None without per-IMU
+        statistics."""
+        if self.worst_imu is None:
+            return None
+        per = self.imus[self.worst_imu]
+        sensor = max(per, key=lambda k: per[k].mean_nis_per_axis if per[k].samples else -1.0)
+        return f"IMU {self.worst_imu!r}: {per[sensor].describe(sensor)}"
+
+    def brief(self) -> str | None:
+        """One phrase for a verdict other than ok, naming the worst IMU's worse sensor
+        (``fits the model poorly: NIS per channel median 4.2, 0 restarts; worst IMU 'fore':
+        accel NIS per axis ...``); None when ok."""
+        if self.verdict == "ok":
+            return None
+        worst = self.worst()
+        return (
+            f"{FIT_WORDS[self.verdict]}: NIS per channel median "
+            f"{self.median_nis_per_channel:.1f}, {self.restarts} restarts"
+            + (f"; worst {worst}" if worst else "")
+        )
 
     def judge(self) -> None:
         """Set :attr:`verdict` and :attr:`causes`.
@@ -452,6 +558,17 @@ class FitSummary:
             f"median {self.median_nis_per_channel:.2f} (1 expected); "
             f"{100 * self.fraction_above_99:.1f} % of rows above the 99 % quantile (1 % expected)"
         ]
+        if self.partial:
+            out.append(f"  fit: partial run, the first {self.rows} rows ({self.stopped})")
+        if self.imus:
+            out.append(
+                "  fit per IMU (NIS per axis: 1 or less expected; 0.3 % beyond 3 sigma expected):"
+            )
+        for name, per in self.imus.items():
+            for sensor, sf in per.items():
+                out.append(f"    {name} {sf.describe(sensor)}")
+        if self.imus and self.verdict != "ok" and self.worst_imu is not None:
+            out.append(f"  fits worst: IMU {self.worst_imu!r}")
         if self.zero_dropout_rows:
             out.append(f"  {self.zero_dropout_rows} rows read all zeros: taken as missing")
         return out
@@ -460,19 +577,19 @@ class FitSummary:
         """The one-line warning for a verdict other than ok (None when ok)."""
         if self.verdict == "ok":
             return None
+        worst = self.worst()
         return (
             f"the recording {FIT_WORDS[self.verdict]} "
             f"(NIS per channel median {self.median_nis_per_channel:.1f}, "
             f"{100 * self.fraction_above_99:.0f} % of rows beyond the 99 % quantile, "
-            f"{self.restarts} restarts): {' '.join(self.causes)}; the angles and their "
-            "std are not to be trusted"
+            f"{self.restarts} restarts"
+            + (f"; worst {worst}" if worst else "")
+            + f"): {' '.join(self.causes)}; the angles and their std are not to be trusted"
         )
 
     def to_dict(self) -> dict:
-        return {
-            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in asdict(self).items()
-        }
+        """As JSON-ready data: nested dicts and lists, NaN as None."""
+        return _json_ready(asdict(self))
 
     def write_json(self, path: str | Path) -> Path:
         """Write as JSON, atomically (a temporary file in the same folder, then replace)."""
@@ -490,6 +607,16 @@ class FitSummary:
         return path
 
 
+def _json_ready(value: object) -> object:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    return value
+
+
 def fit_path(out: str | Path) -> Path:
     """``ESTIMATES.fit.json`` beside ``ESTIMATES.csv`` (same folder, same stem)."""
     out = Path(out)
@@ -497,9 +624,16 @@ def fit_path(out: str | Path) -> Path:
 
 
 class FitAccumulator:
-    """Running statistics of a run's innovations, chunk by chunk, in bounded memory."""
+    """Running statistics of a run's innovations, chunk by chunk, in bounded memory.
 
-    def __init__(self) -> None:
+    Args:
+        imu_names: the IMUs in the order of the readings' channels (6 per IMU), for the
+            per-IMU statistics (None: ``imu0``, ``imu1``, ...).
+    """
+
+    def __init__(self, imu_names: Sequence[str] | None = None) -> None:
+        self.imu_names = list(imu_names) if imu_names is not None else None
+        self.innovation_sums: np.ndarray | None = None
         self.rows = 0
         self.updated = 0
         self.sum_nis = 0.0
@@ -530,6 +664,11 @@ class FitAccumulator:
                 self._quantiles[int(d)] = chi2_quantile(int(d))
             sel = ok & (dim == d)
             self.above += int(np.count_nonzero(nis[sel] > self._quantiles[int(d)]))
+        if estimates.innovation_sums is not None:
+            sums = np.asarray(estimates.innovation_sums, float)
+            self.innovation_sums = (
+                sums.copy() if self.innovation_sums is None else (self.innovation_sums + sums)
+            )
         flags = np.asarray(estimates.flags)
         self.flag_rows["outlier"] += int(np.count_nonzero(flags & Flag.OUTLIER))
         self.flag_rows["predict_only"] += int(np.count_nonzero(flags & Flag.PREDICT_ONLY))
@@ -544,7 +683,44 @@ class FitAccumulator:
         hi = _EDGES[min(i, len(_EDGES) - 1)]
         return float(10 ** (0.5 * (lo + hi)))
 
-    def summary(self, restarts: int = 0, warnings: list[str] | None = None) -> FitSummary:
+    def per_imu(self) -> tuple[dict[str, dict[str, SensorFit]], str | None]:
+        """Per IMU and sensor, :class:`SensorFit`; and the IMU that fits worst."""
+        sums = self.innovation_sums
+        if sums is None:
+            return {}, None
+        n_imu = sums.shape[0] // 6
+        names = self.imu_names or [f"imu{k}" for k in range(n_imu)]
+        if len(names) != n_imu:
+            raise ValueError(f"{len(names)} IMU names for {n_imu} IMUs' innovation sums")
+        imus = {
+            name: {
+                sensor: SensorFit.from_sums(sums[6 * k + 3 * j : 6 * k + 3 * j + 3], unit)
+                for j, (sensor, unit) in enumerate(SENSOR_UNITS.items())
+            }
+            for k, name in enumerate(names)
+        }
+        score = {}
+        for k, name in enumerate(names):
+            block = sums[6 * k : 6 * k + 6]
+            if block[:, 0].sum() > 0:
+                score[name] = block[:, 1].sum() / block[:, 0].sum()
+        worst = max(score, key=score.__getitem__) if score else None
+        return imus, worst
+
+    def summary(
+        self,
+        restarts: int = 0,
+        warnings: list[str] | None = None,
+        stopped: str | None = None,
+    ) -> FitSummary:
+        """The :class:`FitSummary` of the rows added so far, judged.
+
+        Args:
+            restarts: filter restarts over those rows.
+            warnings: what the checks before the run said.
+            stopped: why the run stopped early (the summary is then marked partial).
+        """
+        imus, worst = self.per_imu()
         s = FitSummary(
             rows=self.rows,
             updated_rows=self.updated,
@@ -557,6 +733,10 @@ class FitAccumulator:
             zero_dropout_rows=self.zero_rows,
             restarts=restarts,
             warnings=list(warnings or []),
+            imus=imus,
+            worst_imu=worst,
+            partial=stopped is not None,
+            stopped=stopped,
         )
         s.judge()
         return s

@@ -4,7 +4,9 @@ The recording is read in chunks, each chunk is filtered as soon as it is read, a
 are appended to the estimates CSV and flushed, so memory stays bounded for recordings of
 any length and an interrupted run leaves a valid partial file. A bad row (a non-numeric
 cell, a time stamp going back) ends the run with an error naming it, after every row before
-it has been tracked and written. A progress bar (tqdm) shows on a terminal.
+it has been tracked and written. A run that stops early (a bad row, Ctrl-C, a failed
+write) still writes the fit summary of the rows written, marked partial, before the error
+goes on. A progress bar (tqdm) shows on a terminal.
 """
 
 from __future__ import annotations
@@ -18,8 +20,15 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from limbtrack.errors import interrupted
 from limbtrack.fit import FitAccumulator, FitSummary, check_recording, fit_path, zero_dropouts
-from limbtrack.io import EstimatesWriter, Recording, iter_recording_csv, prepare_output
+from limbtrack.io import (
+    EstimatesWriter,
+    Recording,
+    check_outputs,
+    iter_recording_csv,
+    prepare_output,
+)
 from limbtrack.tracker import Flag, Tracker
 
 
@@ -162,7 +171,10 @@ def track_file(
         smooth: Rauch-Tung-Striebel smoothing within each chunk (chunks shrink so that the
             covariances fit in :data:`SMOOTHER_BYTES`).
         fit_json: where to write the fit summary (default ``ESTIMATES.fit.json`` beside
-            ``out``, :func:`limbtrack.fit.fit_path`), atomically.
+            ``out``, :func:`limbtrack.fit.fit_path`), atomically. A run that stops early
+            (any error below, or KeyboardInterrupt) writes it too, for the rows written,
+            with ``partial`` true and ``stopped`` saying why; the error then carries a note
+            (PEP 678, Python 3.11+) naming the file.
 
     Returns:
         A :class:`TrackReport`.
@@ -171,12 +183,15 @@ def track_file(
         RecordingError: a malformed recording (every row before the bad row is tracked and
             written first), or one that cannot fit the limb's model (before anything is
             written; see :func:`limbtrack.fit.check_recording`).
-        OutputError: ``out`` is the recording (by file identity: a hard or symbolic link to
-            it counts), its folder cannot be created, or a write fails (a full disk).
+        OutputError: ``out`` or ``fit_json`` is the recording (by file identity: a hard or
+            symbolic link to it counts), its folder cannot be created, or a write fails (a
+            full disk).
     """
     from limbtrack.checks import check_units, convert_units, saturation_mask
 
+    fit_file = fit_path(out) if fit_json is None else Path(fit_json)
     prepare_output(out, [recording])
+    check_outputs([out, fit_file], [recording])  # the summary never overwrites the input
     opts = options or InputOptions()
     start = _time.perf_counter()
     tracker.reset()
@@ -194,7 +209,7 @@ def track_file(
     n_zero = int(zeros.any(axis=1).sum())
     zero_imus = set(np.array(first.imu_names)[zeros.any(axis=0)])
     warnings = check_recording(tracker, first, opts.accel_unit) if opts.check_fit else []
-    fit = FitAccumulator()
+    fit = FitAccumulator(tracker.limb.imu_names)
     bar = tqdm(
         total=_estimate_rows(Path(recording)),
         unit=" rows",
@@ -206,36 +221,44 @@ def track_file(
     t_last = t0
     from limbtrack.tracker import Estimates
 
-    with bar, EstimatesWriter(out, Estimates.column_names(tracker.limb.joints)) as writer:
-        chunk: Recording | None = first
-        while chunk is not None:
-            saturated = saturation_mask(chunk, opts.gyro_range, opts.accel_range)
-            sat_rows = saturated.any(axis=(1, 2))
-            if sat_rows.any():  # left out of the update: a clipped reading is not a reading
-                chunk.gyro[saturated[:, :, :3]] = np.nan
-                chunk.accel[saturated[:, :, 3:]] = np.nan
-            valid = np.isfinite(chunk.measurements(tracker.limb.imu_names)).sum(axis=1)
-            est = tracker.process(chunk, smooth=smooth)
-            est.flags[sat_rows] |= int(Flag.SATURATED)
-            fit.add(est, valid)
-            writer.write(est.time, est.table(), est.flags)
-            for f in Flag:
-                if f.value:
-                    counts[str(f.name)] += int(np.count_nonzero(est.flags & f.value))
-            t_last = float(est.time[-1])
-            report.rows = writer.rows
-            if on_chunk is not None:
-                on_chunk(writer.rows)
-            bar.total = max(bar.total, writer.rows)  # the total was estimated from the size
-            bar.update(len(est.time))
-            chunk = next(chunks, None)
-            if chunk is not None:
-                convert_units(chunk, opts.gyro_unit, opts.accel_unit)
-                zeros = zero_dropouts(chunk)
-                n_zero += int(zeros.any(axis=1).sum())
-                zero_imus |= set(np.array(chunk.imu_names)[zeros.any(axis=0)])
-        bar.total = writer.rows
-        bar.refresh()
+    opened = False  # the estimates file exists: a run that stops now has rows to summarise
+    try:
+        with bar, EstimatesWriter(out, Estimates.column_names(tracker.limb.joints)) as writer:
+            opened = True
+            chunk: Recording | None = first
+            while chunk is not None:
+                saturated = saturation_mask(chunk, opts.gyro_range, opts.accel_range)
+                sat_rows = saturated.any(axis=(1, 2))
+                if sat_rows.any():  # left out of the update: a clipped reading is not a reading
+                    chunk.gyro[saturated[:, :, :3]] = np.nan
+                    chunk.accel[saturated[:, :, 3:]] = np.nan
+                valid = np.isfinite(chunk.measurements(tracker.limb.imu_names)).sum(axis=1)
+                est = tracker.process(chunk, smooth=smooth)
+                est.flags[sat_rows] |= int(Flag.SATURATED)
+                writer.write(est.time, est.table(), est.flags)
+                fit.add(est, valid)  # after the write: the summary covers the rows written
+                for f in Flag:
+                    if f.value:
+                        counts[str(f.name)] += int(np.count_nonzero(est.flags & f.value))
+                t_last = float(est.time[-1])
+                report.rows = writer.rows
+                if on_chunk is not None:
+                    on_chunk(writer.rows)
+                bar.total = max(bar.total, writer.rows)  # estimated from the size
+                bar.update(len(est.time))
+                chunk = next(chunks, None)
+                if chunk is not None:
+                    convert_units(chunk, opts.gyro_unit, opts.accel_unit)
+                    zeros = zero_dropouts(chunk)
+                    n_zero += int(zeros.any(axis=1).sum())
+                    zero_imus |= set(np.array(chunk.imu_names)[zeros.any(axis=0)])
+            bar.total = writer.rows
+            bar.refresh()
+    except BaseException as e:
+        if opened:
+            fit.zero_rows = n_zero
+            _write_partial_fit(e, fit, len(tracker.restarts), warnings, fit_file)
+        raise
     report.flag_counts = counts
     report.duration = t_last - t0
     report.seconds = _time.perf_counter() - start
@@ -252,7 +275,7 @@ def track_file(
     report.fit = fit.summary(len(tracker.restarts), warnings)
     verdict = report.fit.warning()
     report.warnings = warnings + ([verdict] if verdict else [])
-    report.fit_json = report.fit.write_json(fit_path(out) if fit_json is None else fit_json)
+    report.fit_json = report.fit.write_json(fit_file)
     if tracker.state is not None:
         L, x = tracker.layout, tracker.state.x
         names = tracker.limb.imu_names
@@ -268,3 +291,36 @@ def track_file(
                 }
         report.gyro_bias = report.sensors.get("gyro_bias")
     return report
+
+
+def stop_reason(e: BaseException) -> str:
+    """Why a run stopped early, in one line (for the partial fit summary)."""
+    if interrupted(e):
+        return "interrupted (Ctrl-C)"
+    if isinstance(e, OSError):
+        where = f"{e.filename}: " if e.filename else ""
+        return f"{where}{e.strerror or e}"
+    text = str(e).splitlines()[0] if str(e) else ""
+    from limbtrack.errors import LimbtrackError
+
+    return text if isinstance(e, LimbtrackError) and text else f"{type(e).__name__}: {text}"
+
+
+def _write_partial_fit(
+    e: BaseException, fit: FitAccumulator, restarts: int, warnings: list[str], path: Path
+) -> None:
+    """Write the fit summary of the rows written before ``e`` stopped the run, marked
+    partial, and note it on ``e``; a failure to write it is noted, never raised (the error
+    that stopped the run is the one to report)."""
+    try:
+        summary = fit.summary(restarts, warnings, stopped=stop_reason(e))
+        summary.write_json(path)
+        note = (
+            f"fit summary of the {summary.rows} rows tracked before the run stopped "
+            f"(partial; {summary.verdict}): {path}"
+        )
+    except Exception as failed:  # a full disk fails this write too
+        reason = failed.strerror if isinstance(failed, OSError) else None
+        note = f"the partial fit summary could not be written to {path}: {reason or failed}"
+    if hasattr(e, "add_note"):  # Python 3.11+
+        e.add_note(note)

@@ -21,6 +21,7 @@ from limbtrack import fit
 from limbtrack.checks import check_units
 from limbtrack.errors import RecordingError
 from limbtrack.io import read_estimates_csv
+from limbtrack.limb import ImuSite
 from limbtrack.pipeline import track_file
 from limbtrack.simulate import imu_readings, random_trajectory
 from limbtrack.tracker import Flag
@@ -268,3 +269,206 @@ def test_readme_lists_every_case():
     for case in ("sign flipped", "swapped", "--accel-unit g", "deg/s", "--gravity", "zeros",
                  "noise", "fit.json"):  # fmt: skip
         assert case in section, case
+
+
+# ---------------------------------------------------------------- per IMU: which sensor
+@pytest.fixture(scope="module")
+def two_imus():
+    """The elbow with a second IMU on the forearm (tilted, off the axis), 20 s."""
+    limb = lt.Limb(
+        "elbow_forearm",
+        imus={"wrist": "wrist_imu", "fore": ImuSite("forearm", (0, 0.03, 0.1), (0.3, 0, 0))},
+    )
+    truth = random_trajectory(limb, 20.0, 100.0, seed=31)
+    return limb, imu_readings(limb, truth, NOISE, seed=32)
+
+
+def test_a_noisier_imu_is_singled_out_and_the_other_fits(two_imus, tmp_path):
+    """A loose strap: IMU 'fore' reads 5x noisier accelerometers than the filter is told.
+    Its accelerometer stands out (NIS per axis 3.5, 9 % beyond 3 sigma); 'wrist' stays near
+    1 or below (accel 0.34, 0.1 % beyond; gyro 1.2, 3 %: both IMUs' gyros see the rate
+    that the noisy accelerometer pulls, 'fore' gyro reads the same), and the RMS
+    innovations are the sensors' noise plus the prediction's error."""
+    limb, rec = two_imus
+    rec = copy(rec)
+    rec.accel[:, 1] += np.random.default_rng(3).normal(0.0, 0.25, rec.accel[:, 1].shape)
+    path = tmp_path / "rec.csv"
+    rec.to_csv(path)
+    report = track_file(lt.Tracker(limb, lt.FilterSettings(noise=NOISE)), path, tmp_path / "a.csv")
+    s = report.fit
+    assert s is not None and set(s.imus) == {"wrist", "fore"}
+    wrist, fore = s.imus["wrist"], s.imus["fore"]
+    for sensor in ("gyro", "accel"):
+        assert 0.05 < wrist[sensor].mean_nis_per_axis < 1.5, (sensor, wrist[sensor])
+        assert wrist[sensor].fraction_beyond_3_sigma < 0.05
+        assert wrist[sensor].samples == 3 * len(rec)
+    assert fore["accel"].mean_nis_per_axis > 8 * wrist["accel"].mean_nis_per_axis
+    assert fore["accel"].mean_nis_per_axis > 2 * max(wrist["gyro"].mean_nis_per_axis, 1.0)
+    assert fore["accel"].fraction_beyond_3_sigma > 20 * wrist["accel"].fraction_beyond_3_sigma
+    assert fore["accel"].fraction_beyond_3_sigma > 0.05
+    assert 0.25 < fore["accel"].rms_innovation < 0.4  # its noise, sqrt(0.05^2 + 0.25^2)
+    assert 0.05 < wrist["accel"].rms_innovation < 0.15 and wrist["accel"].unit == "m/s^2"
+    assert 0.005 < wrist["gyro"].rms_innovation < 0.05 and wrist["gyro"].unit == "rad/s"
+    assert s.worst_imu == "fore" and s.verdict == "poor"
+    assert "; worst IMU 'fore': accel NIS per axis 3" in report.warnings[-1]
+    assert "    fore accel NIS per axis" in "\n".join(report.lines())
+    assert "  fits worst: IMU 'fore'" in report.lines()
+    data = json.loads(report.fit_json.read_text())
+    assert data["worst_imu"] == "fore" and data["partial"] is False and data["stopped"] is None
+    accel = data["imus"]["fore"]["accel"]
+    assert accel["mean_nis_per_axis"] == pytest.approx(fore["accel"].mean_nis_per_axis)
+    assert len(accel["axis_mean_nis"]) == 3 and accel["unit"] == "m/s^2"
+    assert set(accel) >= {"fraction_beyond_3_sigma", "rms_innovation", "samples"}
+
+
+def test_swapped_accelerometer_axes_on_one_imu_name_that_imu(two_imus):
+    """The check before the run refuses this swap; past it (--no-fit-check), the summary
+    still says which IMU and which sensor: 'fore' accelerometer NIS per axis ~200, the
+    others ~15 (the filter is dragged, 3 restarts)."""
+    limb, rec = two_imus
+    rec = copy(rec)
+    rec.accel[:, 1, [0, 1]] = rec.accel[:, 1, [1, 0]]
+    tracker = lt.Tracker(limb)
+    est = tracker.track(rec)
+    acc = fit.FitAccumulator(limb.imu_names)
+    acc.add(est, np.isfinite(rec.measurements(limb.imu_names)).sum(axis=1))
+    s = acc.summary(len(tracker.restarts))
+    assert s.worst_imu == "fore" and s.verdict != "ok"
+    bad = s.imus["fore"]["accel"].mean_nis_per_axis
+    assert bad > 50
+    assert all(bad > 5 * s.imus["wrist"][k].mean_nis_per_axis for k in ("gyro", "accel"))
+    assert s.imus["fore"]["accel"].axis_mean_nis[1] > 100  # y reads x: the worst axis
+    assert (s.brief() or "").startswith("does not fit the model: NIS per channel median")
+    assert "worst IMU 'fore': accel NIS per axis" in (s.brief() or "")
+
+
+def test_rms_innovation_matches_the_readings_minus_the_predicted_readings(two_imus):
+    """The compiled sums against an independent computation: z - h(predicted mean), per
+    sensor, over every row (the filter's z_hat is the sigma points' mean, close to it)."""
+    limb, rec = two_imus
+    tracker = lt.Tracker(limb, lt.FilterSettings(noise=NOISE))
+    tracker.record = True
+    est = tracker.track(rec)
+    xp = tracker.last_out["xp"]
+    Z = rec.measurements(limb.imu_names)
+    y = Z[1:] - np.array([tracker.predict_measurement(x) for x in xp[1:]])
+    acc = fit.FitAccumulator(limb.imu_names)
+    acc.add(est, np.full(len(est), 12))
+    imus, _ = acc.per_imu()
+    for k, name in enumerate(limb.imu_names):
+        for j, sensor in enumerate(("gyro", "accel")):
+            cols = y[:, 6 * k + 3 * j : 6 * k + 3 * j + 3]
+            rms = float(np.sqrt(np.mean(cols**2)))
+            assert imus[name][sensor].rms_innovation == pytest.approx(rms, rel=0.05), (name, sensor)
+
+
+# ---------------------------------------------------------------- early stop: partial summary
+def _partial(path):
+    data = json.loads(path.read_text())
+    assert data["partial"] is True, data
+    return data
+
+
+def test_a_bad_row_mid_file_leaves_a_partial_summary(elbow_case, elbow_tracker, tmp_path):
+    rec = copy(elbow_case[0])
+    rec.time[1500] = rec.time[1499]  # data row 1501 goes back in time
+    path = tmp_path / "bad.csv"
+    rec.to_csv(path)
+    with pytest.raises(RecordingError, match="data row 1501") as info:
+        track_file(elbow_tracker, path, tmp_path / "a.csv", chunk_rows=1000)
+    data = _partial(tmp_path / "a.fit.json")
+    written = len(read_estimates_csv(tmp_path / "a.csv")["time"])
+    assert data["rows"] == data["updated_rows"] == 1500 == written
+    assert "time stamps must increase strictly; data row 1501" in data["stopped"]
+    assert data["verdict"] == "ok" and data["imus"]["wrist"]["gyro"]["samples"] == 3 * 1500
+    if sys.version_info >= (3, 11):
+        note, summary = info.value.__notes__[0], tmp_path / "a.fit.json"
+        assert note.endswith(f"1500 rows tracked before the run stopped (partial; ok): {summary}")
+    res = cli_track(path, tmp_path / "b.csv")
+    assert res.returncode == 1 and "Traceback" not in res.stderr, res.stderr
+    assert "limbtrack: error: " in res.stderr and "data row 1501" in res.stderr
+    assert _partial(tmp_path / "b.fit.json")["rows"] == 1500
+    if sys.version_info >= (3, 11):
+        assert "limbtrack: fit summary of the 1500 rows tracked before the run" in res.stderr
+
+
+def test_an_interrupt_leaves_a_partial_summary(elbow_case, tmp_path, monkeypatch, capsys):
+    """Ctrl-C during the third chunk: the two chunks written are summarised, in the API
+    and through the command line (exit 130, no traceback)."""
+    from limbtrack import cli, pipeline
+
+    rec = elbow_case[0]
+    path = tmp_path / "rec.csv"
+    rec.to_csv(path)
+    real = lt.Tracker.process
+    calls = []
+
+    def interrupted_third(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) % 10 == 3:
+            raise KeyboardInterrupt
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(lt.Tracker, "process", interrupted_third)
+    with pytest.raises(KeyboardInterrupt):
+        track_file(lt.Tracker(lt.Limb("elbow_forearm", imus={"wrist": "wrist_imu"})), path,
+                   tmp_path / "a.csv", chunk_rows=500)  # fmt: skip
+    data = _partial(tmp_path / "a.fit.json")
+    assert data["rows"] == 1000 == len(read_estimates_csv(tmp_path / "a.csv")["time"])
+    assert data["stopped"] == "interrupted (Ctrl-C)"
+    # the command line: the same, chunks of 500 rows
+    calls.clear()
+    chunked = pipeline.iter_recording_csv
+    monkeypatch.setattr(
+        pipeline, "iter_recording_csv", lambda p, names, rows, rate: chunked(p, names, 500, rate)
+    )
+    code = cli.main(["track", str(path), "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu",
+                     "--out", str(tmp_path / "b.csv")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 130 and "interrupted; rows written so far are kept" in err, err
+    assert _partial(tmp_path / "b.fit.json")["rows"] == 1000
+    if sys.version_info >= (3, 11):
+        assert "limbtrack: fit summary of the 1000 rows tracked before the run stopped" in err
+
+
+def test_a_failed_write_leaves_a_partial_summary(elbow_case, elbow_tracker, tmp_path, monkeypatch):
+    """A full disk on the second chunk of estimates: the summary covers the rows written;
+    when the summary cannot be written either, the write error is still the one raised."""
+    from limbtrack.errors import OutputError
+    from limbtrack.io import EstimatesWriter
+
+    path = tmp_path / "rec.csv"
+    elbow_case[0].to_csv(path)
+    real = EstimatesWriter.write
+
+    def full_after_one(self, *args):
+        if self.rows:
+            raise OutputError(f"cannot write estimates to {self.path}: No space left on device")
+        return real(self, *args)
+
+    monkeypatch.setattr(EstimatesWriter, "write", full_after_one)
+    with pytest.raises(OutputError, match="No space left"):
+        track_file(elbow_tracker, path, tmp_path / "a.csv", chunk_rows=700)
+    data = _partial(tmp_path / "a.fit.json")
+    assert data["rows"] == 700 and "No space left on device" in data["stopped"]
+
+    def no_space(self, p):
+        raise OSError(28, "No space left on device", str(p))
+
+    monkeypatch.setattr(fit.FitSummary, "write_json", no_space)
+    with pytest.raises(OutputError, match="No space left") as info:
+        track_file(elbow_tracker, path, tmp_path / "b.csv", chunk_rows=700)
+    assert not (tmp_path / "b.fit.json").exists()
+    if sys.version_info >= (3, 11):
+        assert "the partial fit summary could not be written to" in info.value.__notes__[0]
+
+
+def test_the_summary_never_overwrites_the_recording(elbow_case, elbow_tracker, tmp_path):
+    from limbtrack.errors import OutputError
+
+    path = tmp_path / "angles.fit.json"  # a recording named like the summary of angles.csv
+    elbow_case[0].to_csv(path)
+    before = path.read_bytes()
+    with pytest.raises(OutputError, match="is the recording itself"):
+        track_file(elbow_tracker, path, tmp_path / "angles.csv")
+    assert path.read_bytes() == before and not (tmp_path / "angles.csv").exists()
