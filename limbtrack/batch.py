@@ -182,6 +182,13 @@ class BatchResult:
         realtime_factor: recording duration over ``seconds`` (0 for a failed job).
         duration: recording duration tracked [s] (0 for a failed job).
         traceback: the traceback of an unexpected exception (not a LimbtrackError), else None.
+        fit_verdict: the fit summary's verdict (``"ok"``, ``"poor"``, ``"does not fit"``;
+            :class:`~limbtrack.fit.FitSummary`) of a tracked job, else None.
+        worst_imu: the IMU that fits worst (:attr:`~limbtrack.fit.FitSummary.worst_imu`).
+        fit_brief: one phrase on a verdict other than ok (:meth:`~limbtrack.fit.FitSummary.
+            brief`), else None.
+        fit_json: the job's fit summary, ``OUT.fit.json`` beside its output (a job that
+            stops early writes a partial one there too).
     """
 
     job: BatchJob
@@ -192,6 +199,10 @@ class BatchResult:
     realtime_factor: float
     duration: float = 0.0
     traceback: str | None = field(default=None, repr=False)
+    fit_verdict: str | None = None
+    worst_imu: str | None = None
+    fit_brief: str | None = None
+    fit_json: Path | None = None
 
 
 def run_job(job: BatchJob) -> BatchResult:
@@ -245,16 +256,30 @@ def run_job(job: BatchJob) -> BatchResult:
         )
     seconds = _time.perf_counter() - start
     rtf = report.duration / seconds if seconds > 0 else math.inf
-    return BatchResult(job, True, None, report.rows, seconds, rtf, report.duration)
+    fit = report.fit
+    return BatchResult(
+        job,
+        True,
+        None,
+        report.rows,
+        seconds,
+        rtf,
+        report.duration,
+        fit_verdict=None if fit is None else fit.verdict,
+        worst_imu=None if fit is None else fit.worst_imu,
+        fit_brief=None if fit is None else fit.brief(),
+        fit_json=report.fit_json,
+    )
 
 
 def _job_line(result: BatchResult, done: int, total: int) -> str:
     name = Path(result.job.recording).name
     if result.ok:
+        misfit = f"; fit {result.fit_verdict}" if result.fit_verdict not in (None, "ok") else ""
         return (
             f"[{done}/{total}] ok {name}: {result.rows} rows, "
             f"{result.duration:.1f} s in {result.seconds:.1f} s "
-            f"({result.realtime_factor:.0f}x real time)"
+            f"({result.realtime_factor:.0f}x real time){misfit}"
         )
     return f"[{done}/{total}] FAILED {name}: {result.error}"
 

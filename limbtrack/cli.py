@@ -567,11 +567,20 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         jobs, scheduler=args.scheduler, n_workers=args.workers, progress=args.progress
     )
     failed = 0
+    verdicts = {"ok": 0, "poor": 0, "does not fit": 0}
     for res in results:
         if res.ok:
             print(
                 f"{res.job.recording}: {res.rows} rows -> {res.job.out} ({res.realtime_factor:.0f}x real time)"
             )
+            if res.fit_verdict is not None:
+                verdicts[res.fit_verdict] = verdicts.get(res.fit_verdict, 0) + 1
+            if res.fit_brief is not None:
+                print(
+                    f"limbtrack: warning: {res.job.recording}: {res.fit_brief}; the angles and "
+                    f"their std are not to be trusted (fit summary: {res.fit_json})",
+                    file=sys.stderr,
+                )
         else:
             failed += 1
             error = str(res.error)
@@ -581,7 +590,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
                 else f"{res.job.recording}: {error}"
             )
             print(f"limbtrack: error: {named}", file=sys.stderr)
-    print(f"{len(results) - failed} of {len(results)} recordings tracked")
+    counts = ", ".join(f"{n} {verdict}" for verdict, n in verdicts.items())
+    print(f"{len(results) - failed} of {len(results)} recordings tracked; fit: {counts}")
     return 1 if failed else 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import builtins
+import json
 import pickle
 
 import numpy as np
@@ -65,8 +66,11 @@ def test_local_cluster_tracks_good_recordings_and_reports_the_broken_one(recordi
     bad = results[1]
     assert not bad.ok and bad.rows == 300 and bad.realtime_factor == 0.0
     assert "time stamps must increase strictly; data row 301" in bad.error
-    # every row before the bad one is tracked and written
+    # every row before the bad one is tracked and written, and summarised as a partial run
     assert len(read_estimates_csv(folder / "out" / "broken.csv")["time"]) == 300
+    partial = json.loads((folder / "out" / "broken.fit.json").read_text())
+    assert partial["partial"] is True and partial["rows"] == 300
+    assert "data row 301" in partial["stopped"] and bad.fit_verdict is None
     for result, (_, truth) in zip([results[0], results[2]], good, strict=True):
         assert result.ok and result.error is None, result.error
         assert result.rows == len(truth.time)
@@ -289,3 +293,49 @@ def test_run_job_with_a_rate_for_a_recording_without_time(recordings, tmp_path):
     assert np.allclose(read_estimates_csv(tmp_path / "o.csv")["time"], good[0][1].time, atol=1e-6)
     res = run_job(_job(tmp_path / "nt.csv", tmp_path / "o2.csv"))
     assert not res.ok and "no 'time' column: give --rate HZ" in res.error
+
+
+@pytest.fixture(scope="module")
+def noisy(recordings, elbow):
+    """An 8 s recording whose accelerometer reads 6x noisier than NOISE says: poor fit."""
+    folder, _, _ = recordings
+    truth = random_trajectory(elbow, 8.0, 100.0, seed=27, start={"elbow_flexion": 0.7})
+    rec = imu_readings(elbow, truth, NOISE, seed=28)
+    rec.accel += np.random.default_rng(29).normal(0.0, 0.3, rec.accel.shape)
+    path = folder / "noisy.csv"
+    rec.to_csv(path)
+    return path
+
+
+def test_run_job_reports_the_fit_and_writes_its_summary(recordings, noisy, tmp_path):
+    _, good, _ = recordings
+    ok = run_job(_job(good[0][0], tmp_path / "good.csv"))
+    assert ok.ok and ok.fit_verdict == "ok" and ok.fit_brief is None
+    assert ok.fit_json == tmp_path / "good.fit.json" and ok.worst_imu == "wrist"
+    poor = run_job(_job(noisy, tmp_path / "noisy.csv"))
+    assert poor.ok and poor.fit_verdict == "poor" and poor.worst_imu == "wrist"
+    assert poor.fit_brief.startswith("fits the model poorly: NIS per channel median")
+    assert "worst IMU 'wrist': accel NIS per axis" in poor.fit_brief
+    data = json.loads((tmp_path / "noisy.fit.json").read_text())
+    assert data["verdict"] == "poor" and data["rows"] == poor.rows
+    assert data["imus"]["wrist"]["accel"]["rms_innovation"] > 0.3  # the noise added
+
+
+def test_cli_batch_prints_each_poor_fit_and_counts_the_verdicts(recordings, noisy, tmp_path):
+    _, good, _ = recordings
+    out = tmp_path / "out"
+    res = _cli_batch(
+        good[0][0], noisy, "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu",
+        "--gyro-noise", NOISE.gyro, "--accel-noise", NOISE.accel, "--workers", 2,
+        "--out-dir", out,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    warnings = [line for line in res.stderr.splitlines() if line.startswith("limbtrack: warning:")]
+    assert len(warnings) == 1, res.stderr  # the good recording fits: no line for it
+    assert warnings[0].startswith(f"limbtrack: warning: {noisy}: fits the model poorly: ")
+    assert "worst IMU 'wrist': accel NIS per axis" in warnings[0]
+    assert f"(fit summary: {out / 'noisy_angles.fit.json'})" in warnings[0]
+    assert "ok noisy.csv: 801 rows" in res.stderr and "; fit poor" in res.stderr  # progress
+    assert "2 of 2 recordings tracked; fit: 1 ok, 1 poor, 0 does not fit" in res.stdout
+    verdicts = {p.name: json.loads(p.read_text())["verdict"] for p in out.glob("*.fit.json")}
+    assert verdicts == {"good_21_angles.fit.json": "ok", "noisy_angles.fit.json": "poor"}
