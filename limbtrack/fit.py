@@ -589,7 +589,7 @@ class FitSummary:
 
     def to_dict(self) -> dict:
         """As JSON-ready data: nested dicts and lists, NaN as None."""
-        return _json_ready(asdict(self))
+        return {k: _json_ready(v) for k, v in asdict(self).items()}
 
     def write_json(self, path: str | Path) -> Path:
         """Write as JSON, atomically (a temporary file in the same folder, then replace)."""

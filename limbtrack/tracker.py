@@ -297,6 +297,7 @@ class Estimates:
     def concatenate(parts: list[Estimates]) -> Estimates:
         """Join estimates of consecutive chunks."""
         first = parts[0]
+        sums = [p.innovation_sums for p in parts if p.innovation_sums is not None]
 
         def cat(name: str) -> np.ndarray:
             return np.concatenate([getattr(p, name) for p in parts])
@@ -313,9 +314,7 @@ class Estimates:
             cat("nis"),
             {k: np.concatenate([p.sensors[k] for p in parts]) for k in first.sensors},
             None if first.misfit is None else cat("misfit"),
-            None
-            if any(p.innovation_sums is None for p in parts)
-            else np.sum([p.innovation_sums for p in parts], axis=0),
+            np.sum(sums, axis=0) if len(sums) == len(parts) else None,
         )
 
 
