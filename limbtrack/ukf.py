@@ -327,6 +327,16 @@ def predict_readings(chain, lay, par, xs, R_ji, t_ji, dR, scr, z):  # pragma: no
     add_biases(lay, xs, z)
 
 
+@njit(cache=True, inline="always")
+def _returning(isums, out, code, k):  # pragma: no cover - compiled
+    """Add the run's innovation sums to the outputs' and return (code, k)."""
+    total = out.innovation_sums
+    for r in range(isums.shape[0]):
+        for c in range(isums.shape[1]):
+            total[r, c] += isums[r, c]
+    return code, k
+
+
 @njit(cache=True)
 def run(
     x,
@@ -393,6 +403,7 @@ def run(
     unit_a = np.zeros(nv)
     unit_b = np.zeros(3)
     col_buf = np.empty(m)
+    isums = np.zeros((m, INNOVATION_SUMS))  # local (no aliasing: faster), added on return
     sqrt_scale = math.sqrt(n + par.lam)
     last_dt = -1.0
     rotations = False
@@ -417,7 +428,7 @@ def run(
         if have_prev:
             dt = time[k] - t_prev
             if dt > par.max_gap:
-                return RESTART, k
+                return _returning(isums, out, RESTART, k)
             monitor[2] += dt
             # F and Q depend on dt alone for 1-DoF joints (and on the mean for rotations):
             # an unchanged step reuses them
@@ -468,7 +479,7 @@ def run(
         if mv > 0:
             # L L^T = (n + lambda) P: the factor of P, scaled
             if not _factor(P, L, n, sqrt_scale):
-                return FAILED, k
+                return _returning(isums, out, FAILED, k)
             # the mean's readings and orientations; the linear tail's derivative there
             for i in range(nx):
                 xs[i] = x[i]
@@ -586,16 +597,16 @@ def run(
                     S[a, b] = S_mv[a, b]
                 S[a, a] += par.r_diag[idx[a]] * (lam_g if idx[a] % 6 < 3 else lam_a)
                 y[a] = Z[k, idx[a]] - zp[a]
-                y2 = y[a] * y[a]  # the channel's innovation statistics (INNOVATION_SUMS)
+            for a in range(mv):  # each channel's innovation statistics (INNOVATION_SUMS)
+                y2 = y[a] * y[a]
                 nu2 = y2 / S[a, a]
                 ch = idx[a]
-                out.innovation_sums[ch, 0] += 1.0
-                out.innovation_sums[ch, 1] += min(nu2, NIS_CAP)
-                if nu2 > 9.0:
-                    out.innovation_sums[ch, 2] += 1.0
-                out.innovation_sums[ch, 3] += y2
+                isums[ch, 0] += 1.0
+                isums[ch, 1] += min(nu2, NIS_CAP)
+                isums[ch, 2] += 1.0 if nu2 > 9.0 else 0.0
+                isums[ch, 3] += y2
             if not cholesky_lower(S, Ls, mv):
-                return FAILED, k
+                return _returning(isums, out, FAILED, k)
             # whitened innovation u = Ls^-1 y: NIS = |u|^2
             _lower_inverse(Ls, Li, mv)
             nis = 0.0
@@ -643,7 +654,7 @@ def run(
                             changed = True
                     if changed:
                         if not cholesky_lower(S, Ls, mv):
-                            return FAILED, k
+                            return _returning(isums, out, FAILED, k)
                         _lower_inverse(Ls, Li, mv)
                         for a in range(mv):
                             acc_ = 0.0
@@ -715,8 +726,8 @@ def run(
         if monitor[0] >= par.restart_rejects or (
             monitor[1] > par.divergence_nis and monitor[2] > par.cooldown
         ):
-            return RESTART, k + 1
-    return DONE, time.shape[0]
+            return _returning(isums, out, RESTART, k + 1)
+    return _returning(isums, out, DONE, time.shape[0])
 
 
 @njit(cache=True)
