@@ -68,11 +68,19 @@ UpdateParams = namedtuple(
     "restart_rejects divergence_nis cooldown adapt_time robust_c",
 )
 
-#: Per-sample outputs: x (N, nx) posterior mean; var (N, n) its tangent variances; flags
-#: (N,); nis (N,); nis_mean (N,) the running mean NIS per channel (about 1 s); record (bool)
-#: and, when true, P (N, n, n) posterior, xp (N, nx) and Pp (N, n, n) predicted (for the
-#: smoother).
-Outputs = namedtuple("Outputs", "x var flags nis nis_mean record P xp Pp")
+#: Outputs: x (N, nx) posterior mean; var (N, n) its tangent variances; flags (N,); nis
+#: (N,); nis_mean (N,) the running mean NIS per channel (about 1 s); innovation_sums (m,
+#: INNOVATION_SUMS) sums over the samples of each reading channel's innovation (added to, not
+#: reset: see :data:`INNOVATION_SUMS`); record (bool) and, when true, P (N, n, n) posterior,
+#: xp (N, nx) and Pp (N, n, n) predicted (for the smoother).
+Outputs = namedtuple("Outputs", "x var flags nis nis_mean innovation_sums record P xp Pp")
+#: Columns of ``Outputs.innovation_sums``, per reading channel a with innovation
+#: ``y_a = z_a - z_hat_a`` and predicted variance ``S_aa`` (sensor noise included): samples
+#: updated with it, sum of ``min(y_a^2 / S_aa, NIS_CAP)`` (its mean is 1 for a consistent
+#: filter), samples with ``|y_a| > 3 sqrt(S_aa)`` (0.27 % for Gaussian innovations), and
+#: sum of ``y_a^2`` (its mean's root is the RMS innovation in the reading's units). Taken
+#: before the gate and the Huber weights; sums, so that chunks and restarts add up.
+INNOVATION_SUMS = 4
 
 
 def sigma_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[float, ...]:
@@ -330,6 +338,16 @@ def predict_readings(chain, lay, par, xs, R_ji, t_ji, dR, scr, z):  # pragma: no
     add_biases(lay, xs, z)
 
 
+@njit(cache=True, inline="always")
+def _returning(isums, out, code, k):  # pragma: no cover - compiled
+    """Add the run's innovation sums to the outputs' and return (code, k)."""
+    total = out.innovation_sums
+    for r in range(isums.shape[0]):
+        for c in range(isums.shape[1]):
+            total[r, c] += isums[r, c]
+    return code, k
+
+
 @njit(cache=True)
 def run(
     x,
@@ -396,6 +414,7 @@ def run(
     unit_a = np.zeros(nv)
     unit_b = np.zeros(3)
     col_buf = np.empty(m)
+    isums = np.zeros((m, INNOVATION_SUMS))  # local (no aliasing: faster), added on return
     sqrt_scale = math.sqrt(n + par.lam)
     last_dt = -1.0
     rotations = False
@@ -420,7 +439,7 @@ def run(
         if have_prev:
             dt = time[k] - t_prev
             if dt > par.max_gap:
-                return RESTART, k
+                return _returning(isums, out, RESTART, k)
             monitor[2] += dt
             # F and Q depend on dt alone for 1-DoF joints (and on the mean for rotations):
             # an unchanged step reuses them
@@ -471,7 +490,7 @@ def run(
         if mv > 0:
             # L L^T = (n + lambda) P: the factor of P, scaled
             if not _factor(P, L, n, sqrt_scale):
-                return FAILED, k
+                return _returning(isums, out, FAILED, k)
             # the mean's readings and orientations; the linear tail's derivative there
             for i in range(nx):
                 xs[i] = x[i]
@@ -589,8 +608,16 @@ def run(
                     S[a, b] = S_mv[a, b]
                 S[a, a] += r_of(par, idx[a], rest[k], lam_g, lam_a)
                 y[a] = Z[k, idx[a]] - zp[a]
+            for a in range(mv):  # each channel's innovation statistics (INNOVATION_SUMS)
+                y2 = y[a] * y[a]
+                nu2 = y2 / S[a, a]
+                ch = idx[a]
+                isums[ch, 0] += 1.0
+                isums[ch, 1] += min(nu2, NIS_CAP)
+                isums[ch, 2] += 1.0 if nu2 > 9.0 else 0.0
+                isums[ch, 3] += y2
             if not cholesky_lower(S, Ls, mv):
-                return FAILED, k
+                return _returning(isums, out, FAILED, k)
             # whitened innovation u = Ls^-1 y: NIS = |u|^2
             _lower_inverse(Ls, Li, mv)
             nis = 0.0
@@ -638,7 +665,7 @@ def run(
                             changed = True
                     if changed:
                         if not cholesky_lower(S, Ls, mv):
-                            return FAILED, k
+                            return _returning(isums, out, FAILED, k)
                         _lower_inverse(Ls, Li, mv)
                         for a in range(mv):
                             acc_ = 0.0
@@ -710,8 +737,8 @@ def run(
         if monitor[0] >= par.restart_rejects or (
             monitor[1] > par.divergence_nis and monitor[2] > par.cooldown
         ):
-            return RESTART, k + 1
-    return DONE, time.shape[0]
+            return _returning(isums, out, RESTART, k + 1)
+    return _returning(isums, out, DONE, time.shape[0])
 
 
 @njit(cache=True)
