@@ -462,6 +462,9 @@ class FitSummary:
         partial: the run stopped early: the summary covers the first :attr:`rows` rows
             (those written to the estimates), not the whole recording.
         stopped: why the run stopped early (None for a complete run).
+        settings_used: what the filter ran with where the defaults depend on the
+            recording (the noise, the gyro noise at rest measured from still periods,
+            whether the mounting was calibrated; see ``pipeline.settings_used``).
     """
 
     rows: int = 0
@@ -481,6 +484,7 @@ class FitSummary:
     worst_imu: str | None = None
     partial: bool = False
     stopped: str | None = None
+    settings_used: dict = field(default_factory=dict)
 
     def worst(self) -> str | None:
         """One phrase on the worst-fitting IMU and the worse of its two sensors (``IMU

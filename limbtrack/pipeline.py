@@ -310,6 +310,7 @@ def track_file(
         )
     report.settings_used = settings_used(tracker)
     report.fit = fit.summary(len(tracker.restarts), warnings)
+    report.fit.settings_used = report.settings_used
     verdict = report.fit.warning()
     report.warnings = warnings + ([verdict] if verdict else [])
     report.fit_json = report.fit.write_json(fit_file)

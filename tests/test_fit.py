@@ -87,6 +87,35 @@ def test_clean_recording_fits_and_summary_is_written_beside_the_estimates(
     ]
 
 
+def test_summary_says_what_noise_was_used_and_the_gyro_noise_measured_at_rest(elbow_case, tmp_path):
+    """The recording starts still for 2 s; the gyro at rest reads 0.002 rad/s of noise."""
+    rec, _ = elbow_case
+    rec = copy(rec)
+    rng = np.random.default_rng(5)
+    still = 200
+    rec.gyro[:still] = 0.004 + 0.002 * rng.normal(size=rec.gyro[:still].shape)
+    up = rec.accel[still - 1]
+    rec.accel[:still] = 9.81 * up / np.linalg.norm(up, axis=-1, keepdims=True)
+    rec.accel[:still] += 0.01 * rng.normal(size=rec.accel[:still].shape)
+    path = tmp_path / "rec.csv"
+    rec.to_csv(path)
+    res = cli_track(path, tmp_path / "angles.csv")
+    assert res.returncode == 0, res.stderr
+    line = next(x for x in res.stdout.splitlines() if x.startswith("  noise:"))
+    assert "gyro 0.03 rad/s, accel 0.3 m/s^2 in motion" in line, line
+    used = json.loads((tmp_path / "angles.fit.json").read_text())["settings_used"]
+    assert used["gyro_noise"] == 0.03 and used["accel_noise"] == 0.3
+    assert 150 < used["still_samples"] < still
+    assert used["gyro_noise_at_rest"]["wrist"] == pytest.approx(0.003)  # floor: 0.03 / 10
+    assert used["mounting_calibrated"] is False
+    assert "(measured over" in line and "0.0030" in line
+    # told the noise at rest: it is used as given, below the floor too
+    rec_t = lt.Tracker(lt.Limb("elbow_forearm", {"wrist": "wrist_imu"}),
+                       lt.FilterSettings(noise=lt.SensorNoise(gyro_rest=0.001)))  # fmt: skip
+    rec_t.track(rec)
+    assert rec_t.rest_gyro_noise[0] == 0.001 and rec_t.rest_gyro_samples == 0
+
+
 def test_summary_over_chunks_equals_one_chunk_and_median_matches(
     elbow_case, elbow_tracker, tmp_path
 ):
