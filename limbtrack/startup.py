@@ -36,6 +36,14 @@ MIN_INITIAL_STD = 0.02
 UNKNOWN_RATE_STD = 3.0
 #: Floor on the initial rate std [rad/s].
 MIN_INITIAL_RATE_STD = 0.2
+#: A rate direction is blind to the gyros when its singular value is below this ratio
+#: of the largest (parallel hinges: only the sum of their rates shows).
+BLIND_RATE_RATIO = 1e-6
+#: Starting rates tried along each blind direction, about the gyros' solution [rad/s].
+BLIND_RATE_STEPS = (-4.0, -2.0, 2.0, 4.0)
+#: Another start-up solution within this much of the best sum of squared, whitened
+#: residuals (chi-square(1) at 99 %) is as plausible: the std is widened to cover it.
+AMBIGUOUS_COST = 6.63
 
 
 @dataclass(frozen=True)
@@ -158,14 +166,22 @@ def initial_state(
         return np.concatenate(r)
 
     # Gyro readings are linear in the rates: solve them for a candidate pose.
-    def rates(q: np.ndarray) -> np.ndarray:
+    def rates_and_blind(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rates the mean gyro reading gives, and the rate directions (unit rows)
+        no gyro sees (parallel hinges: only their sum shows)."""
         J = np.column_stack([h(q, np.eye(nv)[i], zeros)[gyro_idx] for i in range(nv)])
         J -= h(q, zeros, zeros)[gyro_idx][:, None]
         w = mean_weight[gyro_idx]
         A = np.vstack([J * w[:, None], np.eye(nv) / UNKNOWN_RATE_STD])
         b = np.concatenate([z_mean[gyro_idx] * w, zeros])
         sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-        return sol
+        _, sv, Vt = np.linalg.svd(J, full_matrices=True)
+        sv = np.concatenate([sv, np.zeros(nv - len(sv))])
+        blind = Vt[sv < BLIND_RATE_RATIO * max(sv.max(), 1e-12)]
+        return sol, blind
+
+    def rates(q: np.ndarray) -> np.ndarray:
+        return rates_and_blind(q)[0]
 
     if free.any():
         rng = np.random.default_rng(seed)
@@ -199,9 +215,32 @@ def initial_state(
         x0 = np.concatenate([np.zeros(n_free), rates(c), zeros, np.zeros(nb)])
         x0 = np.clip(x0, np.minimum(lower + 1e-9, 0), np.maximum(upper - 1e-9, 0))
         fit = least_squares(lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac")
-        results.append((fit, c))
-    res, c = min(results, key=lambda rc: rc[0].cost)
+        results.append((fit, c, lower, upper))
+    res, c, lower, upper = min(results, key=lambda rc: rc[0].cost)
+    # Rates along directions no gyro sees are fixed only through the accelerometers'
+    # centripetal and tangential terms, which are quadratic in them: try the other side.
+    v0, blind = rates_and_blind(c)
+    others = []
+    for n_dir in blind:
+        for step in BLIND_RATE_STEPS:
+            x0 = res.x.copy()
+            x0[n_free : n_free + nv] = v0 + step * n_dir
+            x0 = np.clip(x0, np.minimum(lower + 1e-9, 0), np.maximum(upper - 1e-9, 0))
+            fit = least_squares(
+                lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac"
+            )
+            others.append(fit)
+    if others:
+        alt = min(others, key=lambda f: f.cost)
+        if alt.cost < res.cost:
+            res, alt = alt, res
+        others = [f for f in others + [alt] if f is not res]
     q, v, a, base = unpack(c, res.x)
+    # what fits as well (within a chi-square(1) 99 % margin) and differs: the std covers it
+    spread = np.zeros(len(res.x))
+    for f in others:
+        if f.cost - res.cost < 0.5 * AMBIGUOUS_COST and np.abs(f.x - res.x).max() > 1e-3:
+            spread = np.maximum(spread, (f.x - res.x) ** 2)
     try:
         cov = np.linalg.inv(res.jac.T @ res.jac)
         var = np.clip(np.diag(cov), 0, None)
@@ -209,6 +248,7 @@ def initial_state(
         var = np.concatenate(
             [np.full(n_free, MAX_INITIAL_STD**2), np.full(nv + nv + nb, UNKNOWN_RATE_STD**2)]
         )
+    var = var + spread
     q_std = np.full(nv, KNOWN_ANGLE_STD)
     # The fit is local and approximate: never claim less than MIN_INITIAL_STD.
     q_std[free] = np.clip(np.sqrt(var[:n_free]), MIN_INITIAL_STD, MAX_INITIAL_STD)

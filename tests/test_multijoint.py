@@ -81,6 +81,34 @@ def test_known_start_tracks_every_joint_below_one_degree(name, seed):
     assert not tracker.restarts
 
 
+def test_parallel_hinges_moving_at_the_start_are_told_apart():
+    """UR5 shoulder lift and elbow are parallel: the gyros see only the sum of their rates,
+    the accelerometers the split, quadratically (two solutions). A motion that starts
+    fast, with large gyro biases: the start-up tries both sides and the tracker follows
+    (before the rate multi-start: lift and elbow 34 deg RMSE, error 114 times the std)."""
+    from limbtrack.plan import synthetic_motions
+    from limbtrack.startup import KNOWN_ANGLE_STD
+
+    limb = CASES["ur5_6_joints"][0]()
+    motion = synthetic_motions(limb, 10.0, 100.0, n_motions=6, seed=0)[5]
+    rng = np.random.default_rng(5017)
+    bias = rng.normal(0.0, 0.05, (len(limb.imus), 3))
+    rec = imu_readings(limb, motion, NOISE, seed=5018, gyro_bias=bias)
+    start = motion.q[0] + rng.normal(0.0, KNOWN_ANGLE_STD, limb.nv)
+    tracker = Tracker(limb, FilterSettings(noise=NOISE), dict(zip(limb.joint_names, start)))
+    L = tracker.layout
+    x0 = tracker.initial(rec).x
+    rate_error = x0[L.mean(L.v)] - motion.dtheta[0]
+    print("start rates", motion.dtheta[0].round(2), "error", rate_error.round(2))
+    assert abs(motion.dtheta[0, 1] - motion.dtheta[0, 2]) > 2.0  # lift and elbow differ
+    assert np.abs(rate_error).max() < 0.5
+    est = tracker.track(rec)
+    err = np.abs(est.angle - motion.q)[50:]
+    print("RMSE", rmse_deg(est.angle, motion.q, skip=50).round(2))
+    assert np.all(rmse_deg(est.angle, motion.q, skip=50) < 1.0)
+    assert (err / est.angle_std[50:]).max() < 6.0
+
+
 def test_several_imus_enter_one_update():
     """Dropping the foot IMU loses the ankle: its readings were used in the same update."""
     limb = leg()
