@@ -7,6 +7,7 @@ matrix rebuilt from them.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -302,7 +303,10 @@ def test_a_bad_row_in_the_recording_still_gives_complete_files(tmp_path, elbow, 
     # every row before the bad one is kept (250), not only whole chunks
     assert table.getTableMetaDataAsString("nRows") == "250" and table.getNumRows() == 250
     assert osim.TimeSeriesTableQuaternion(str(tmp_path / "o.sto")).getNumRows() == 250
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mot", "o.sto", "rec.csv"]
+    # nothing else but the fit summary of the rows tracked, marked partial
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.fit.json", "a.mot", "o.sto", "rec.csv"]
+    fit = json.loads((tmp_path / "a.fit.json").read_text())
+    assert fit["partial"] is True and fit["rows"] == 250 and "251" in fit["stopped"]
 
 
 def test_a_bad_first_chunk_writes_no_file(tmp_path):
