@@ -401,6 +401,12 @@ class Tracker:
         self.unknown_heading = np.array(
             [bool(unstated) and name in heading for name in limb.tangent_joint], dtype=bool
         )
+        # The joints of a heading no reading fixes hold the truth only up to a turn about
+        # gravity, which the start-up picks: their limits would cut that turned copy of the
+        # motion off, and the error would leak into the joints that are seen (measured, the
+        # 7-joint arm from an unknown start: elbow 36 deg off with limits, 0.1 deg without).
+        self._lower[self.unknown_heading] = -np.inf
+        self._upper[self.unknown_heading] = np.inf
         self.state: TrackerState | None = None
         self.samples_done = 0
         n = L.size

@@ -109,6 +109,28 @@ def test_parallel_hinges_moving_at_the_start_are_told_apart():
     assert (err / est.angle_std[50:]).max() < 6.0
 
 
+@pytest.mark.parametrize("seed", [0, 2])
+def test_an_unknown_heading_does_not_leak_into_the_joints_that_are_seen(seed):
+    """The 7-joint arm from an unknown start: its shoulder triple holds a heading no reading
+    fixes, and the start-up picks one. The motion turned about gravity is what the filter
+    then follows; the shoulder's joint limits must not cut it off (they did: elbow 36 deg
+    and forearm 28 deg off, with a std of 2-4 deg)."""
+    limb = Limb("arm", imus={"upper": "upper_arm_imu", "wrist": "wrist_imu", "hand": "hand_imu"})
+    truth = random_trajectory(limb, 20.0, 100.0, seed=100 + seed)
+    bias = np.random.default_rng(seed).normal(0, 0.01, (len(limb.imus), 3))
+    rec = imu_readings(limb, truth, NOISE, seed=200 + seed, gyro_bias=bias)
+    tracker = Tracker(limb, FilterSettings())
+    heading = tracker.unknown_heading
+    assert list(np.array(limb.joint_names)[heading]) == [
+        "shoulder_flexion", "shoulder_abduction", "shoulder_rotation"
+    ]  # fmt: skip
+    est = tracker.track(rec)
+    seen = rmse_deg(est.angle, truth.theta, skip=100)[~heading]
+    print("seen joints RMSE", seen.round(2))
+    assert np.all(seen < 1.0)
+    assert np.all(np.degrees(est.angle_std[:, heading]) >= 57.0)  # and the heading says so
+
+
 def test_several_imus_enter_one_update():
     """Dropping the foot IMU loses the ankle: its readings were used in the same update."""
     limb = leg()
