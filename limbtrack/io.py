@@ -6,7 +6,9 @@ NAME_acc_z`` [m/s^2], in the IMU's own axes. Other columns are ignored. Empty ce
 ``nan`` are missing samples: the tracker predicts through them and flags the row. Without a
 ``time`` column, a sampling rate gives the time (``rate_hz``). The reader takes files as
 ordinary tools write them — a UTF-8 byte-order mark, ``#`` comment lines, bytes that are not
-UTF-8 in ignored columns, empty rows before the readings — see :func:`iter_recording_csv`.
+UTF-8 in ignored columns, empty rows before the readings, cells separated by ``;`` with
+decimal commas (Excel where the comma is the decimal separator) or by tabs — see
+:func:`iter_recording_csv`.
 
 The estimates CSV has ``time`` [s], one column per 1-DoF joint named as in the URDF [rad]
 (or [m] for a prismatic joint) and, per ball joint or moving root ``J``, its orientation as
@@ -124,7 +126,7 @@ class Recording:
 _NA_CELLS = ["na", "Na", "NAN", "Nan", "Null"]
 #: The first character of a line that may be a comment or an empty row (the fast path skips
 #: every other line without looking further).
-_MAYBE_SPECIAL = frozenset("#, \t\r\n")
+_MAYBE_SPECIAL = frozenset("#,; \t\r\n")
 #: Largest sampling rate accepted for a recording without time stamps [Hz].
 MAX_RATE_HZ = 1e6
 
@@ -156,12 +158,22 @@ def _kind(line: str) -> str:
         return "data"
     if line.lstrip(" \t").startswith("#"):
         return "comment"
-    return "empty" if not line.strip(" \t\r\n,") else "data"
+    return "empty" if not line.strip(" \t\r\n,;") else "data"
 
 
-def _header(f: TextIO, path: str) -> tuple[list[str], int]:
-    """The column names and the file line (1-based) of the header: the first line that is
-    neither a comment nor empty."""
+def _delimiter(header_line: str) -> str:
+    """The cell separator of a CSV, from its header: ``,``; or ``;`` (the CSV of Excel
+    where the decimal separator is a comma) or a tab when the header holds no comma."""
+    if "," in header_line:
+        return ","
+    if ";" in header_line:
+        return ";"
+    return "\t" if "\t" in header_line else ","
+
+
+def _header(f: TextIO, path: str) -> tuple[list[str], int, str]:
+    """The column names, the file line (1-based) of the header (the first line that is
+    neither a comment nor empty) and the cell separator (:func:`_delimiter`)."""
     number = 0
     for line in f:
         number += 1
@@ -172,7 +184,8 @@ def _header(f: TextIO, path: str) -> tuple[list[str], int]:
                 f"{path} looks like UTF-16 text without a byte-order mark; "
                 "save it as CSV UTF-8 (or plain CSV)"
             )
-        return [c.strip() for c in next(csv.reader([line]))], number
+        sep = _delimiter(line)
+        return [c.strip() for c in next(csv.reader([line], delimiter=sep))], number, sep
     if number == 0:
         raise RecordingError(f"{path} is empty; expected a header row with a 'time' column")
     raise RecordingError(
@@ -248,9 +261,12 @@ class _DataLines:
         return int(self._jump_lines[k] + row - self._jump_rows[k])
 
 
-def _numbers(frame: pd.DataFrame) -> tuple[np.ndarray, int | None, int]:
+def _numbers(
+    frame: pd.DataFrame, decimal_comma: bool = False
+) -> tuple[np.ndarray, int | None, int]:
     """The chunk as floats, and the first row and column (positions) of a cell that is not a
-    number (None if every cell is a number or missing)."""
+    number (None if every cell is a number or missing). With ``decimal_comma`` a column
+    read as text has its decimal commas made points first."""
     import pandas as pd
 
     table = np.empty(frame.shape)
@@ -260,7 +276,8 @@ def _numbers(frame: pd.DataFrame) -> tuple[np.ndarray, int | None, int]:
         if column.dtype.kind in "fiu":
             table[:, c] = column.to_numpy(dtype=float)
             continue
-        values = pd.to_numeric(column, errors="coerce")
+        text = column.str.replace(",", ".", regex=False) if decimal_comma else column
+        values = pd.to_numeric(text, errors="coerce")
         table[:, c] = values.to_numpy(dtype=float, na_value=np.nan)
         bad = np.flatnonzero(values.isna().to_numpy() & column.notna().to_numpy())
         if bad.size and (bad_row is None or bad[0] < bad_row):
@@ -329,7 +346,7 @@ def _read_chunks(
 ) -> Iterator[Recording]:
     import pandas as pd  # here, not at the top: 0.25 s that every other command would pay
 
-    header, header_line = _header(f, path)
+    header, header_line, sep = _header(f, path)
     imu_cols = [c for n in imu_names for c in imu_columns(n)]
     missing = [c for c in imu_cols if c not in header]
     if missing:
@@ -352,7 +369,8 @@ def _read_chunks(
     lines = _DataLines(f, header_line, keep_gaps=not has_time)
     reader = pd.read_csv(
         lines,
-        sep=",",
+        sep=sep,
+        decimal="," if sep == ";" else ".",  # a cell with a point is still read (_numbers)
         header=None,
         names=list(range(len(header))),
         usecols=cols,
@@ -367,7 +385,7 @@ def _read_chunks(
     row0 = 0
     started = False
     for frame in reader:
-        raw, bad_row, bad_col = _numbers(frame)
+        raw, bad_row, bad_col = _numbers(frame, decimal_comma=sep == ";")
         table = np.empty_like(raw)
         table[:, order] = raw
         n = len(table)

@@ -141,6 +141,32 @@ def test_excel_bom_comments_and_leading_empty_rows(tmp_path):
         read_recording_csv(tmp_path / "b.csv", ["w"])
 
 
+@pytest.mark.parametrize(
+    "sep, decimal",
+    [(";", ","), (";", "."), ("\t", "."), (", ", ".")],
+    ids=["excel-de", "semicolon", "tab", "comma-space"],
+)
+def test_other_separators_and_decimal_commas(tmp_path, sep, decimal):
+    """Excel where the comma is the decimal separator writes ';' between cells and '1,5'
+    for 1.5; other tools write tabs. Read the same as the plain CSV, empty rows included."""
+    rows = [[0.0, 0.01, -0.02, 0.5, 1.25, 9.5], [0.01, 0.02, -0.03, 0.5, 1.5, 9.75]]
+    lines = [sep.join(HEADER), sep.join([""] * 7)]
+    for k, r in enumerate(rows):
+        cells = [f"{0.01 * k:g}"] + [f"{v:g}" for v in r]
+        lines.append(sep.join(c.replace(".", decimal) for c in cells))
+    (tmp_path / "r.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    rec = read_recording_csv(tmp_path / "r.csv", ["w"])
+    np.testing.assert_allclose(rec.time, [0.0, 0.01])
+    np.testing.assert_allclose(rec.gyro[:, 0], np.array(rows)[:, :3])
+    np.testing.assert_allclose(rec.accel[:, 0], np.array(rows)[:, 3:])
+    # a cell that is not a number is still named
+    (tmp_path / "b.csv").write_text(
+        "\n".join(lines[:3] + [lines[3].replace("9" + decimal + "75", "x")]) + "\n"
+    )
+    with pytest.raises(RecordingError, match=r"data row 2, column 7: 'x' is not a number"):
+        read_recording_csv(tmp_path / "b.csv", ["w"])
+
+
 def test_hash_inside_a_line_is_data_not_a_comment(tmp_path):
     p = tmp_path / "r.csv"
     p.write_text("note," + ",".join(HEADER) + "\ntrial #3,0,1,2,3,4,5,6\n#3,0.01,1,2,3,4,5,7\n")
