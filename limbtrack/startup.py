@@ -11,6 +11,8 @@ held at the given values.
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -36,14 +38,20 @@ MIN_INITIAL_STD = 0.02
 UNKNOWN_RATE_STD = 3.0
 #: Floor on the initial rate std [rad/s].
 MIN_INITIAL_RATE_STD = 0.2
-#: A rate direction is blind to the gyros when its singular value is below this ratio
-#: of the largest (parallel hinges: only the sum of their rates shows).
-BLIND_RATE_RATIO = 1e-6
-#: Starting rates tried along each blind direction, about the gyros' solution [rad/s].
+#: A rate direction is blind to the gyros when 1 rad/s along it moves the mean gyro reading
+#: of the start-up samples by less than 3 of its stds (noise and bias prior): parallel
+#: hinges, whose rates only show as a sum, or two wrist axes nearly in line.
+#: At most this many of them are searched (the blindest).
+MAX_BLIND_DIRECTIONS = 2
+#: Starting rates tried along one blind direction, about the gyros' solution [rad/s];
+#: for two, every combination of the grid's steps.
 BLIND_RATE_STEPS = (-4.0, -2.0, 2.0, 4.0)
+BLIND_RATE_GRID = (-3.0, 0.0, 3.0)
 #: Another start-up solution within this much of the best sum of squared, whitened
 #: residuals (chi-square(1) at 99 %) is as plausible: the std is widened to cover it.
 AMBIGUOUS_COST = 6.63
+#: ... or within this factor of the best cost (the start-up's model is approximate).
+AMBIGUOUS_COST_RATIO = 2.0
 
 
 @dataclass(frozen=True)
@@ -123,6 +131,7 @@ def initial_state(
     gyro_idx = np.concatenate([np.arange(6 * k, 6 * k + 3) for k in range(n_imu)])
     variances = noise.variances(n_imu)
     variances[gyro_idx] += gyro_bias_std**2
+    gyro_std = math.sqrt(noise.gyro**2 + gyro_bias_std**2)  # [rad/s]
     weight = np.where(valid, 1.0 / np.sqrt(variances), 0.0)  # (M, m)
     count = valid.sum(axis=0)
     z_mean = np.where(count > 0, Z.sum(axis=0) / np.maximum(count, 1), 0.0)
@@ -177,8 +186,9 @@ def initial_state(
         sol, *_ = np.linalg.lstsq(A, b, rcond=None)
         _, sv, Vt = np.linalg.svd(J, full_matrices=True)
         sv = np.concatenate([sv, np.zeros(nv - len(sv))])
-        blind = Vt[sv < BLIND_RATE_RATIO * max(sv.max(), 1e-12)]
-        return sol, blind
+        # a rate of 1 rad/s along it moves the mean gyro reading less than 3 of its stds
+        blind = np.flatnonzero(sv < 3.0 * gyro_std / math.sqrt(max(len(Z), 1)))
+        return sol, Vt[blind[::-1][:MAX_BLIND_DIRECTIONS]]  # the blindest first
 
     def rates(q: np.ndarray) -> np.ndarray:
         return rates_and_blind(q)[0]
@@ -220,26 +230,30 @@ def initial_state(
     # Rates along directions no gyro sees are fixed only through the accelerometers'
     # centripetal and tangential terms, which are quadratic in them: try the other side.
     v0, blind = rates_and_blind(c)
+    steps = BLIND_RATE_STEPS if len(blind) == 1 else BLIND_RATE_GRID
     others = []
-    for n_dir in blind:
-        for step in BLIND_RATE_STEPS:
-            x0 = res.x.copy()
-            x0[n_free : n_free + nv] = v0 + step * n_dir
-            x0 = np.clip(x0, np.minimum(lower + 1e-9, 0), np.maximum(upper - 1e-9, 0))
-            fit = least_squares(
-                lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac"
-            )
-            others.append(fit)
+    for combo in itertools.product(steps, repeat=len(blind)):
+        if not any(combo):
+            continue
+        x0 = res.x.copy()
+        x0[n_free : n_free + nv] = v0 + np.asarray(combo) @ blind
+        x0 = np.clip(x0, np.minimum(lower + 1e-9, 0), np.maximum(upper - 1e-9, 0))
+        fit = least_squares(lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac")
+        others.append(fit)
     if others:
         alt = min(others, key=lambda f: f.cost)
         if alt.cost < res.cost:
             res, alt = alt, res
         others = [f for f in others + [alt] if f is not res]
     q, v, a, base = unpack(c, res.x)
-    # what fits as well (within a chi-square(1) 99 % margin) and differs: the std covers it
+    # what fits about as well and differs: the std covers it. A few samples, a constant
+    # acceleration and gyros whose bias is unknown tell the sides of a blind direction
+    # apart less surely than the costs say (UR5: the near-true side cost 86 against 68,
+    # and the filter, started confidently on the other, stayed 3 deg off at 13 std).
     spread = np.zeros(len(res.x))
+    margin = max(0.5 * AMBIGUOUS_COST, (AMBIGUOUS_COST_RATIO - 1.0) * res.cost)
     for f in others:
-        if f.cost - res.cost < 0.5 * AMBIGUOUS_COST and np.abs(f.x - res.x).max() > 1e-3:
+        if f.cost - res.cost < margin and np.abs(f.x - res.x).max() > 1e-3:
             spread = np.maximum(spread, (f.x - res.x) ** 2)
     try:
         cov = np.linalg.inv(res.jac.T @ res.jac)

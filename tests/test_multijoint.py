@@ -79,6 +79,10 @@ def test_known_start_tracks_every_joint_below_one_degree(name, seed):
     print(name, seed, dict(zip(limb.joint_names, rmse.round(3))))
     assert np.all(rmse < 1.0), dict(zip(limb.joint_names, rmse))
     assert not tracker.restarts
+    # and the std covers the error: at most 6 std anywhere after 0.5 s (measured 3.0-4.1;
+    # UR5 seed 2 was 12.7 while the start-up claimed rates it could not tell apart)
+    z = np.abs(est.angle - truth.theta)[50:] / est.angle_std[50:]
+    assert z.max() < 6.0, z.max()
 
 
 def test_parallel_hinges_moving_at_the_start_are_told_apart():
