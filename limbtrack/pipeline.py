@@ -21,7 +21,14 @@ import numpy as np
 from tqdm import tqdm
 
 from limbtrack.errors import interrupted
-from limbtrack.fit import FitAccumulator, FitSummary, check_recording, fit_path, zero_dropouts
+from limbtrack.fit import (
+    FitAccumulator,
+    FitSummary,
+    check_recording,
+    fit_path,
+    mounting_drift,
+    zero_dropouts,
+)
 from limbtrack.io import (
     EstimatesWriter,
     Recording,
@@ -308,6 +315,7 @@ def track_file(
             "channels (a dropout written as zeros; no accelerometer reads 0, 0, 0): taken as "
             "missing and flagged MISSING"
         )
+    warnings += mounting_drift(tracker)
     report.settings_used = settings_used(tracker)
     report.fit = fit.summary(len(tracker.restarts), warnings)
     report.fit.settings_used = report.settings_used

@@ -178,6 +178,33 @@ def test_mounting_calibrated_from_a_stated_pose_and_motion(seed):
     assert rmse_deg(off.track(rec).angle, truth.q, 500).max() > 3.0
 
 
+def test_a_mounting_calibrated_far_from_its_site_is_reported(elbow):
+    """A site 5 deg off ends within its prior: no warning. One 30 deg off (beyond 3 prior
+    stds) is calibrated, and the warning names the IMU and how far it went."""
+    import pinocchio as pin
+
+    from limbtrack.fit import mounting_drift
+    from limbtrack.limb import ImuSite
+
+    T = elbow.imus[0].T_joint_imu
+    for off_deg, warned in ((5.0, False), (30.0, True)):
+        R = T.rotation @ pin.rpy.rpyToMatrix(np.radians(off_deg), 0.0, 0.0)
+        site = ImuSite("forearm", tuple(T.translation), tuple(pin.rpy.matrixToRpy(R)))
+        actual = Limb("elbow_forearm", {"wrist": site})
+        truth = random_trajectory(actual, 60.0, 100.0, seed=21)
+        rec = imu_readings(actual, truth, NOISE, seed=22)
+        tracker = Tracker(elbow, FilterSettings(noise=NOISE, mounting=True),
+                          dict(zip(elbow.joint_names, truth.q[0])))  # fmt: skip
+        tracker.track(rec)
+        lines = mounting_drift(tracker)
+        L = tracker.layout
+        turn = np.linalg.norm(tracker.state.x[L.mean(L.block("mount_rotation"))])
+        print(off_deg, "deg off, calibrated to", np.degrees(turn), lines)
+        assert bool(lines) is warned
+        if warned:
+            assert "IMU 'wrist'" in lines[0] and "prior 5 deg" in lines[0]
+
+
 def test_still_periods_give_the_gyro_noise_at_rest():
     """Two still periods with a bias each and 1 mrad/s of noise, motion between them."""
     rng = np.random.default_rng(3)
