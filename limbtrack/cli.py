@@ -105,6 +105,16 @@ def _noise(value: float | None, option: str, default: float) -> float:
     return value
 
 
+def _add_base_option(p: argparse.ArgumentParser, moving: str) -> None:
+    """``--base``: the chain's root; ``moving`` says what ball and floating mean here."""
+    p.add_argument(
+        "--base",
+        choices=("urdf", "fixed", "ball", "floating"),
+        default="urdf",
+        help=f"the chain's root: as the URDF says (default), fixed, {moving}",
+    )
+
+
 def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     """Options of the limb, the filter and the input, shared by track and batch."""
     p.add_argument(
@@ -159,12 +169,10 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--initial", metavar="J=RAD,...", help="known joint angles at the first sample [rad]"
     )
-    p.add_argument(
-        "--base",
-        choices=("urdf", "fixed", "ball", "floating"),
-        default="urdf",
-        help="the chain's root: as the URDF says (default), fixed, ball (orientation only) or "
-        "floating (orientation and linear acceleration; position is not estimated)",
+    _add_base_option(
+        p,
+        "ball (orientation only) or floating (orientation and linear acceleration; position "
+        "is not estimated)",
     )
     p.add_argument("--no-gyro-bias", action="store_true", help="do not estimate gyro biases")
     p.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
@@ -740,12 +748,8 @@ def _add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--gravity", default="0,0,-9.81", metavar="GX,GY,GZ", help="[m/s^2] in the root frame"
     )
-    p.add_argument(
-        "--base",
-        choices=("urdf", "fixed", "ball", "floating"),
-        default="urdf",
-        help="the chain's root, as for track: as the URDF says (default), fixed, ball or "
-        "floating (a moving trunk: its heading about gravity stays unknown)",
+    _add_base_option(
+        p, "ball or floating (a moving trunk: its heading about gravity stays unknown)"
     )
     p.add_argument(
         "--gyro-noise", type=_positive, metavar="RAD_S", help="gyro noise std (default 0.03)"

@@ -73,6 +73,21 @@ MIN_STILL_SAMPLES = 50
 MAX_REST_TRUST = 10.0
 
 
+def quiet_rows(
+    gyro: np.ndarray, accel: np.ndarray, gravity: float, rest_gyro: float, rest_accel: float
+) -> np.ndarray:
+    """Rows (N,) where every IMU is quiet: gyro norm below ``rest_gyro`` [rad/s] and
+    accelerometer norm within ``rest_accel`` [m/s^2] of ``gravity`` (NaN: not quiet).
+
+    Args:
+        gyro, accel: readings, shape (N, n_imu, 3) [rad/s], [m/s^2].
+    """
+    with np.errstate(invalid="ignore"):
+        quiet = (np.linalg.norm(gyro, axis=2) < rest_gyro).all(axis=1)
+        quiet &= (np.abs(np.linalg.norm(accel, axis=2) - gravity) < rest_accel).all(axis=1)
+    return quiet
+
+
 def still_gyro_noise(
     gyro: np.ndarray,
     accel: np.ndarray,
@@ -84,9 +99,8 @@ def still_gyro_noise(
 ) -> tuple[np.ndarray | None, int]:
     """Each IMU's gyro noise [rad/s] at rest, measured from the recording's still periods.
 
-    A still period is a run of at least ``rest_duration`` [s] in which every IMU's gyro
-    norm is below ``rest_gyro`` [rad/s] and its accelerometer norm within ``rest_accel``
-    [m/s^2] of ``gravity``; the noise is the spread of the gyro about each period's own
+    A still period is a run of at least ``rest_duration`` [s] of :func:`quiet_rows`; the
+    noise is the spread of the gyro about each period's own
     mean (the bias), pooled over the three axes.
 
     Args:
@@ -98,10 +112,7 @@ def still_gyro_noise(
         :data:`MIN_STILL_SAMPLES`, number of still samples used).
     """
     n = len(time)
-    with np.errstate(invalid="ignore"):
-        quiet = (np.linalg.norm(gyro, axis=2) < rest_gyro).all(axis=1)
-        quiet &= (np.abs(np.linalg.norm(accel, axis=2) - gravity) < rest_accel).all(axis=1)
-    quiet &= np.isfinite(gyro).all(axis=(1, 2))
+    quiet = quiet_rows(gyro, accel, gravity, rest_gyro, rest_accel)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], quiet.astype(np.int8), [0]])))
     sq = np.zeros(gyro.shape[1])
     count = 0

@@ -190,9 +190,6 @@ def initial_state(
         blind = np.flatnonzero(sv < 3.0 * gyro_std / math.sqrt(max(len(Z), 1)))
         return sol, Vt[blind[::-1][:MAX_BLIND_DIRECTIONS]]  # the blindest first
 
-    def rates(q: np.ndarray) -> np.ndarray:
-        return rates_and_blind(q)[0]
-
     if free.any():
         rng = np.random.default_rng(seed)
         cands = [ref]
@@ -222,29 +219,27 @@ def initial_state(
                 lower[k], upper[k] = lo[i] - qi, hi[i] - qi
         lower = np.concatenate([lower, np.full(2 * nv + nb, -np.inf)])
         upper = np.concatenate([upper, np.full(2 * nv + nb, np.inf)])
-        x0 = np.concatenate([np.zeros(n_free), rates(c), zeros, np.zeros(nb)])
+        v0, blind = rates_and_blind(c)
+        x0 = np.concatenate([np.zeros(n_free), v0, zeros, np.zeros(nb)])
         x0 = np.clip(x0, np.minimum(lower + 1e-9, 0), np.maximum(upper - 1e-9, 0))
         fit = least_squares(lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac")
-        results.append((fit, c, lower, upper))
-    res, c, lower, upper = min(results, key=lambda rc: rc[0].cost)
+        results.append((fit, c, lower, upper, v0, blind))
+    res, c, lower, upper, v0, blind = min(results, key=lambda rc: rc[0].cost)
     # Rates along directions no gyro sees are fixed only through the accelerometers'
     # centripetal and tangential terms, which are quadratic in them: try the other side.
-    v0, blind = rates_and_blind(c)
+    fits = [res]
     steps = BLIND_RATE_STEPS if len(blind) == 1 else BLIND_RATE_GRID
-    others = []
     for combo in itertools.product(steps, repeat=len(blind)):
         if not any(combo):
             continue
         x0 = res.x.copy()
         x0[n_free : n_free + nv] = v0 + np.asarray(combo) @ blind
         x0 = np.clip(x0, np.minimum(lower + 1e-9, 0), np.maximum(upper - 1e-9, 0))
-        fit = least_squares(lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac")
-        others.append(fit)
-    if others:
-        alt = min(others, key=lambda f: f.cost)
-        if alt.cost < res.cost:
-            res, alt = alt, res
-        others = [f for f in others + [alt] if f is not res]
+        fits.append(
+            least_squares(lambda p, c=c: residual(c, p), x0, bounds=(lower, upper), x_scale="jac")
+        )
+    res = min(fits, key=lambda f: f.cost)
+    others = [f for f in fits if f is not res]
     q, v, a, base = unpack(c, res.x)
     # what fits about as well and differs: the std covers it. A few samples, a constant
     # acceleration and gyros whose bias is unknown tell the sides of a blind direction

@@ -29,6 +29,7 @@ from limbtrack.measurement import (
     MAX_REST_TRUST,
     MeasurementModel,
     SensorNoise,
+    quiet_rows,
     still_gyro_noise,
 )
 from limbtrack.process import ProcessModel, StateLayout, process_params
@@ -594,9 +595,7 @@ class Tracker:
             return
         gyro = R[:, :, :3].mean(axis=0)
         g = float(np.linalg.norm(self.limb.gravity_world))
-        quiet = (np.linalg.norm(R[:, :, :3], axis=2) < s.rest_gyro).all()
-        quiet &= (np.abs(np.linalg.norm(R[:, :, 3:], axis=2) - g) < s.rest_accel).all()
-        if not quiet:
+        if not quiet_rows(R[:, :, :3], R[:, :, 3:], g, s.rest_gyro, s.rest_accel).all():
             return
         b = L.bias
         x[L.mean(b)] = gyro.reshape(-1)
@@ -780,9 +779,7 @@ class Tracker:
         if L.gyro_bias:
             gyro = gyro - x[L.mean(L.bias)].reshape(1, n_imu, 3)
         g = float(np.linalg.norm(self.limb.gravity_world))
-        with np.errstate(invalid="ignore"):
-            quiet = (np.linalg.norm(gyro, axis=2) < s.rest_gyro).all(axis=1)
-            quiet &= (np.abs(np.linalg.norm(R[:, :, 3:], axis=2) - g) < s.rest_accel).all(axis=1)
+        quiet = quiet_rows(gyro, R[:, :, 3:], g, s.rest_gyro, s.rest_accel)
         dt = np.diff(time, prepend=time[0] if t_prev is None else t_prev)
         rest = np.zeros(n, dtype=np.bool_)
         run = float(monitor[3])

@@ -64,3 +64,22 @@ def write_motion_csv(path: Path, limb: Limb, trajectory, std: np.ndarray | None 
             np.zeros(len(trajectory.time), dtype=int),
         )
     return path
+
+
+#: A leg whose hip is one ball joint (URDF type="ball") and a knee hinge, an IMU on
+#: each segment: tests/test_moving_base.py and tests/test_bound.py.
+HIP_BALL = """<robot name="ball_leg">
+  <link name="pelvis"/>
+  <joint name="hip" type="ball"><parent link="pelvis"/><child link="thigh"/></joint>
+  <link name="thigh"/>
+  <joint name="thigh_imu_fixed" type="fixed"><parent link="thigh"/><child link="thigh_imu"/>
+    <origin xyz="0.07 0 -0.2" rpy="0 1.5708 0"/></joint>
+  <link name="thigh_imu"/>
+  <joint name="knee" type="revolute"><parent link="thigh"/><child link="shank"/>
+    <origin xyz="0 0 -0.43"/><axis xyz="0 1 0"/>
+    <limit lower="-0.1" upper="2.3" effort="1" velocity="1"/></joint>
+  <link name="shank"/>
+  <joint name="shank_imu_fixed" type="fixed"><parent link="shank"/><child link="shank_imu"/>
+    <origin xyz="0.03 0 -0.18" rpy="0 1.5708 0"/></joint>
+  <link name="shank_imu"/>
+</robot>"""

@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import ROOT, write_motion_csv
+from conftest import HIP_BALL, ROOT, write_motion_csv
 from scipy.linalg import solve_discrete_are
 
 from limbtrack import cli
@@ -461,21 +461,7 @@ def test_a_tighter_start_prior_never_raises_the_bound_and_plan_has_help():
 
 
 # ---------------------------------------------------------------------- rotations
-HIP_BALL = """<robot name="ball_leg">
-  <link name="pelvis"/>
-  <joint name="hip" type="ball"><parent link="pelvis"/><child link="thigh"/></joint>
-  <link name="thigh"/>
-  <joint name="thigh_imu_fixed" type="fixed"><parent link="thigh"/><child link="thigh_imu"/>
-    <origin xyz="0.07 0 -0.2" rpy="0 1.5708 0"/></joint>
-  <link name="thigh_imu"/>
-  <joint name="knee" type="revolute"><parent link="thigh"/><child link="shank"/>
-    <origin xyz="0 0 -0.43"/><axis xyz="0 1 0"/>
-    <limit lower="-0.1" upper="2.3" effort="1" velocity="1"/></joint>
-  <link name="shank"/>
-  <joint name="shank_imu_fixed" type="fixed"><parent link="shank"/><child link="shank_imu"/>
-    <origin xyz="0.03 0 -0.18" rpy="0 1.5708 0"/></joint>
-  <link name="shank_imu"/>
-</robot>"""
+
 #: The moving-base arm of tests/test_moving_base.py: a trunk IMU on the free-flyer root.
 ARM_ON_TRUNK = {"trunk": "trunk_imu", "upper": "upper_arm_imu", "wrist": "wrist_imu"}
 MOVING_NOISE = SensorNoise(0.005, 0.03)

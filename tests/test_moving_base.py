@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import HIP_BALL
 
 from limbtrack.errors import LimbtrackError, UnsupportedJoint
 from limbtrack.io import read_estimates_csv
@@ -52,23 +53,6 @@ def test_arm_on_a_moving_turning_trunk(seed):
     assert np.sqrt(np.mean(err_acc**2)) < 0.5  # [m/s^2], amplitude about 3
     # only the trunk's heading is unobservable
     assert [d.joints for d in tracker.observability.absolute_unobservable] == [["root_joint"]]
-
-
-HIP_BALL = """<robot name="ball_leg">
-  <link name="pelvis"/>
-  <joint name="hip" type="ball"><parent link="pelvis"/><child link="thigh"/></joint>
-  <link name="thigh"/>
-  <joint name="thigh_imu_fixed" type="fixed"><parent link="thigh"/><child link="thigh_imu"/>
-    <origin xyz="0.07 0 -0.2" rpy="0 1.5708 0"/></joint>
-  <link name="thigh_imu"/>
-  <joint name="knee" type="revolute"><parent link="thigh"/><child link="shank"/>
-    <origin xyz="0 0 -0.43"/><axis xyz="0 1 0"/>
-    <limit lower="-0.1" upper="2.3" effort="1" velocity="1"/></joint>
-  <link name="shank"/>
-  <joint name="shank_imu_fixed" type="fixed"><parent link="shank"/><child link="shank_imu"/>
-    <origin xyz="0.03 0 -0.18" rpy="0 1.5708 0"/></joint>
-  <link name="shank_imu"/>
-</robot>"""
 
 
 def test_a_hip_as_one_ball_joint_has_no_gimbal_lock():
