@@ -78,8 +78,11 @@ class ProcessModel:
         mount_walk, mount_offset_walk: random-walk densities of the mounting (near constant;
             strapped sensors slip a little) [rad/sqrt(s)], [m/sqrt(s)].
         base_accel_std, base_accel_time_constant: stationary std [m/s^2] and correlation
-            time [s] of a floating root's linear acceleration (a trunk or pelvis carried by
-            a walking person: a few m/s^2, changing within a tenth of a second).
+            time [s] of a floating root's linear acceleration, changing within a tenth of
+            a second. 1 m/s^2: every m/s^2 allowed here is one the accelerometer's tilt
+            can hide in, and a root's tilt then rests on the gyros alone (real BROAD IMU,
+            a rigid body turned by hand: tilt RMSE 3.8 deg with 3 m/s^2, 2.2 with 1; the
+            RING chain's hinges and the simulated trunk at 3 m/s^2 track as well).
         within_step_noise: Q from the continuous-time acceleration model over the step (True)
             or the paper's noise on the acceleration only (False).
     """
@@ -94,7 +97,7 @@ class ProcessModel:
     mount_offset_std: float = 0.03
     mount_walk: float = 1e-5
     mount_offset_walk: float = 1e-5
-    base_accel_std: float = 3.0
+    base_accel_std: float = 1.0
     base_accel_time_constant: float = 0.1
     within_step_noise: bool = True
 

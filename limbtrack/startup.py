@@ -81,7 +81,7 @@ def initial_state(
     times: np.ndarray | None = None,
     gyro_bias_std: float = 0.0,
     accel_std: float = 15.0,
-    base_accel_std: float = 3.0,
+    base_accel_std: float = 1.0,
     n_candidates: int = 400,
     seed: int = 0,
 ) -> StartState:
