@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from limbtrack import __version__
-from limbtrack.errors import LimbtrackError, interrupted
+from limbtrack.errors import LimbtrackError, interrupted, noting_interrupts
 
 if TYPE_CHECKING:
     from limbtrack.pipeline import InputOptions
@@ -949,7 +949,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         _merge_negative_values(list(sys.argv[1:] if argv is None else argv))
     )
     try:
-        return COMMANDS[args.command](args)
+        with noting_interrupts():
+            return COMMANDS[args.command](args)
     except KeyboardInterrupt as e:
         return _interrupt(e)
     except Exception as e:

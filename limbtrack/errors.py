@@ -8,7 +8,10 @@ prints that line on stderr and exits non-zero, without a traceback.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator, Sequence
 
 
 def _listing(names: Sequence[str], limit: int = 40) -> str:
@@ -130,9 +133,43 @@ class FilterDivergence(LimbtrackError):
         super().__init__(f"the filter failed at sample {sample}: {reason}")
 
 
+_SIGINT_SEEN = threading.Event()
+
+
+@contextlib.contextmanager
+def noting_interrupts() -> Iterator[None]:
+    """Remember a Ctrl-C while the block runs, then raise KeyboardInterrupt as usual.
+
+    A C library can swallow the KeyboardInterrupt raised in a callback and raise its own
+    error with no link to it (pandas' CSV tokenizer: "Calling read(nbytes) on source
+    failed"); :func:`interrupted` then still knows the run was interrupted. Installed only
+    from the main thread and only over Python's default handler."""
+    install = (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    )
+    if not install:
+        yield
+        return
+
+    def note(signum: int, frame: object) -> None:
+        _SIGINT_SEEN.set()
+        raise KeyboardInterrupt
+
+    _SIGINT_SEEN.clear()
+    signal.signal(signal.SIGINT, note)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def interrupted(e: BaseException | None) -> bool:
-    """True when an exception is Ctrl-C or was caused by (or raised while handling) it: a
-    library (the CSV parser) may wrap the KeyboardInterrupt in an error of its own."""
+    """True when an exception is Ctrl-C or was caused by (or raised while handling) it, or
+    when a Ctrl-C came inside :func:`noting_interrupts`: a library (the CSV parser) may
+    wrap the KeyboardInterrupt in an error of its own, or drop it."""
+    if _SIGINT_SEEN.is_set():
+        return True
     seen = set()
     while e is not None and id(e) not in seen:
         if isinstance(e, KeyboardInterrupt):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -318,3 +319,33 @@ def test_an_interrupt_wrapped_by_a_library_is_still_an_interrupt(monkeypatch, ca
     monkeypatch.setitem(cli.COMMANDS, "models", parse_interrupted)
     assert cli.main(["models"]) == 130
     assert "interrupted; rows written so far are kept" in capsys.readouterr().err
+
+
+def test_an_interrupt_a_library_swallows_is_still_an_interrupt(monkeypatch, capsys):
+    """What CI saw: a real SIGINT inside pandas' C tokenizer came back as a ParserError with
+    no link to the KeyboardInterrupt ("Calling read(nbytes) on source failed")."""
+    import os
+    import signal
+
+    from limbtrack import cli
+
+    def parse_swallowed(args):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)  # the handler runs here
+        except KeyboardInterrupt:
+            pass
+        raise ValueError("Error tokenizing data. C error: Calling read(nbytes) on source failed")
+
+    monkeypatch.setitem(cli.COMMANDS, "models", parse_swallowed)
+    assert cli.main(["models"]) == 130
+    assert "interrupted; rows written so far are kept" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+    # the next run starts clean: a plain error is an error again
+    def plain_error(args):
+        raise ValueError("not an interrupt")
+
+    monkeypatch.setitem(cli.COMMANDS, "models", plain_error)
+    assert cli.main(["models"]) == 1
+    assert "limbtrack: error: not an interrupt" in capsys.readouterr().err
