@@ -188,10 +188,22 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="Rauch-Tung-Striebel smoothing (offline: each estimate also uses later samples)",
     )
-    p.add_argument(
+    mount = p.add_mutually_exclusive_group()
+    mount.add_argument(
         "--calibrate-mounting",
-        action="store_true",
-        help="estimate each IMU's mounting rotation and offset on its segment (best with --initial)",
+        action="store_const",
+        dest="mounting",
+        const=True,
+        default="auto",
+        help="estimate each IMU's mounting rotation and offset throughout the recording "
+        "(default: with --initial, calibrated from the first 120 s and held when it fits)",
+    )
+    mount.add_argument(
+        "--no-calibrate-mounting",
+        action="store_const",
+        dest="mounting",
+        const=False,
+        help="take the IMU sites as given, even with --initial",
     )
     p.add_argument("--accel-bias", action="store_true", help="also estimate accelerometer biases")
     p.add_argument(
@@ -467,7 +479,7 @@ def _settings(args: argparse.Namespace) -> FilterSettings:
         noise=noise,
         gyro_bias=not args.no_gyro_bias,
         accel_bias=args.accel_bias,
-        mounting=args.calibrate_mounting,
+        mounting=args.mounting,
         zupt=not args.no_zupt,
         joint_limits=not args.no_joint_limits,
         limit_margin=args.limit_margin,

@@ -216,10 +216,6 @@ def start_residuals(
     return np.array(out)
 
 
-#: A calibrated mounting that ends this many prior stds from the stated site is reported.
-MOUNTING_DRIFT_STDS = 3.0
-
-
 def mounting_drift(tracker: Tracker) -> list[str]:
     """Warnings for calibrated mountings that ended far from the stated sites.
 
@@ -230,27 +226,23 @@ def mounting_drift(tracker: Tracker) -> list[str]:
     turns of 25-38 deg and offsets of 0.6 m against priors of 5 deg and 3 cm). The angles
     then carry that error, and the sites as given may be the better guess.
     """
+    from limbtrack.calibration import far_from_site
+
     L, state = tracker.layout, tracker.state
     if state is None or not L.mounting:
         return []
     pm = tracker.settings.process
     rot = state.x[L.mean(L.block("mount_rotation"))].reshape(-1, 3)
     off = state.x[L.mean(L.block("mount_offset"))].reshape(-1, 3)
-    out = []
-    for k, name in enumerate(tracker.limb.imu_names):
-        turn = float(np.linalg.norm(rot[k]))
-        shift = float(np.abs(off[k]).max())
-        if turn > MOUNTING_DRIFT_STDS * pm.mount_std or shift > (
-            MOUNTING_DRIFT_STDS * pm.mount_offset_std
-        ):
-            out.append(
-                f"IMU {name!r}: the calibrated mounting ended {np.degrees(turn):.0f} deg and "
-                f"{1000 * shift:.0f} mm from its site (prior {np.degrees(pm.mount_std):.0f} deg, "
-                f"{1000 * pm.mount_offset_std:.0f} mm): the mounting is absorbing a misfit "
-                "(soft tissue, a joint that is not a hinge, impacts, or a site far off); "
-                "compare with the sites as given (without --calibrate-mounting)"
-            )
-    return out
+    turned, moved = far_from_site(tracker.limb.imu_names, rot, off, pm)
+    if not turned and not moved:
+        return []
+    return [
+        f"the calibrated mounting ended far from its site ({', '.join(turned + moved)}; prior "
+        f"{np.degrees(pm.mount_std):.0f} deg, {1000 * pm.mount_offset_std:.0f} mm): the "
+        "mounting is absorbing a misfit (soft tissue, a joint that is not a hinge, impacts, "
+        "or a site far off); compare with the sites as given (without --calibrate-mounting)"
+    ]
 
 
 def check_recording(

@@ -23,11 +23,12 @@ m/s^2 by default; many human models are y-up and want (0, -9.81, 0).
 
 from __future__ import annotations
 
+import copy
 import math
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -609,6 +610,31 @@ class Limb:
         (a floating root at the origin)."""
         pin.framesForwardKinematics(self.model, self.data, self.configuration(q))
         return [self.data.oMf[imu.frame_id].copy() for imu in self.imus]
+
+    def remounted(self, placements: Mapping[str, pin.SE3]) -> Limb:
+        """The same limb with some IMUs placed anew on their segments.
+
+        Args:
+            placements: IMU name -> its placement in its parent joint's frame
+                (``T_joint_imu``, as :attr:`ImuInfo.T_joint_imu`); IMUs not named keep theirs.
+
+        Returns:
+            A copy sharing nothing mutable with this limb (model, data, IMU list).
+        """
+        unknown = set(placements) - set(self.imu_names)
+        if unknown:
+            raise LimbtrackError(
+                f"no IMU named {', '.join(sorted(unknown))}; IMUs: {', '.join(self.imu_names)}"
+            )
+        new = copy.copy(self)
+        new.model = self.model.copy()
+        new.imus = []
+        for imu in self.imus:
+            T = placements.get(imu.name, imu.T_joint_imu).copy()
+            new.model.frames[imu.frame_id].placement = T
+            new.imus.append(replace(imu, T_joint_imu=T))
+        new.data = new.model.createData()
+        return new
 
     def __repr__(self) -> str:
         return (

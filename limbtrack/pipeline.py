@@ -62,7 +62,10 @@ class TrackReport:
         settings_used: what the filter ran with where the defaults depend on the
             recording: ``gyro_noise`` [rad/s], ``accel_noise`` [m/s^2], ``gyro_noise_at_rest``
             per IMU [rad/s] and ``still_samples`` it was measured from (0: not measured),
-            ``mounting_calibrated`` (bool).
+            ``mounting_calibrated`` (bool: estimated throughout, or calibrated at the start
+            and held) and ``mounting`` (``"given"``, ``"estimated throughout"`` or the
+            start calibration's record,
+            :meth:`~limbtrack.calibration.MountingCalibration.as_dict`).
     """
 
     rows: int = 0
@@ -123,9 +126,7 @@ class TrackReport:
                 f"  noise: gyro {used['gyro_noise']:g} rad/s, accel {used['accel_noise']:g} "
                 f"m/s^2 in motion; gyro at rest {rest} rad/s ({where})"
             )
-            out.append(
-                "  mounting: " + ("calibrated" if used["mounting_calibrated"] else "taken as given")
-            )
+            out.append(f"  mounting: {used['mounting_line']}")
         if self.fit is not None:
             out += self.fit.lines()
         if self.fit_json is not None:
@@ -145,7 +146,33 @@ def settings_used(tracker: Tracker) -> dict:
         "accel_noise": noise.accel,
         "gyro_noise_at_rest": {n: float(v) for n, v in zip(tracker.limb.imu_names, rest)},
         "still_samples": int(tracker.rest_gyro_samples),
-        "mounting_calibrated": tracker.calibrates_mounting,
+        **_mounting_used(tracker),
+    }
+
+
+def _mounting_used(tracker: Tracker) -> dict:
+    cal = tracker.mounting_calibration
+    if tracker.calibrates_mounting:
+        return {
+            "mounting_calibrated": True,
+            "mounting": "estimated throughout",
+            "mounting_line": "estimated throughout (--calibrate-mounting)",
+        }
+    if cal is None:
+        why = (
+            "no starting pose stated (--initial)"
+            if tracker.settings.mounting == "auto"
+            else "--no-calibrate-mounting"
+        )
+        return {
+            "mounting_calibrated": False,
+            "mounting": "given",
+            "mounting_line": f"taken as given ({why})",
+        }
+    return {
+        "mounting_calibrated": cal.kept,
+        "mounting": cal.as_dict(),
+        "mounting_line": cal.describe(),
     }
 
 
@@ -316,6 +343,8 @@ def track_file(
             "missing and flagged MISSING"
         )
     warnings += mounting_drift(tracker)
+    if tracker.mounting_calibration is not None:
+        warnings += tracker.mounting_calibration.warnings
     report.settings_used = settings_used(tracker)
     report.fit = fit.summary(len(tracker.restarts), warnings)
     report.fit.settings_used = report.settings_used

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.special import gammaincinv
 
 from limbtrack import ukf
+from limbtrack.calibration import MountingCalibration, calibrate_mounting
 from limbtrack.errors import FilterDivergence, JointNotFound, LimbtrackError
 from limbtrack.io import Recording
 from limbtrack.kinematics import CompiledModel, scratch
@@ -70,12 +71,16 @@ class FilterSettings:
         process: process model tuning (:class:`~limbtrack.process.ProcessModel`).
         gyro_bias: estimate a gyro bias per IMU axis (random walk).
         accel_bias: estimate an accelerometer bias per IMU axis (random walk).
-        mounting: estimate each IMU's mounting rotation and offset on its segment (near
-            constant states with the priors of :class:`~limbtrack.process.ProcessModel`).
-            Best with the starting pose stated (``initial_pose``): without it a turn of
-            an IMU about its own hinge reads as that joint's angle. Off by default: on
-            a simulated UR5 (six joints, two of them parallel, two IMUs) with a stated
-            start it let the filter diverge, and it costs about 2.5 times the time.
+        mounting: where each IMU sits on its segment (:mod:`limbtrack.calibration`).
+            ``"auto"``: with a starting pose stated (``initial_pose``), calibrate each
+            IMU's mounting rotation and offset from the first
+            :data:`~limbtrack.calibration.CALIBRATION_WINDOW` seconds, keep it when it
+            holds (significant, fitting the readings better, plausible) and track the
+            recording with it fixed; without a stated pose, the sites as given (a turn of
+            an IMU about its own hinge would read as that joint's angle). ``True``:
+            estimate the mounting throughout, as near constant states with the priors of
+            :class:`~limbtrack.process.ProcessModel` (about 2.5 times the time).
+            ``False``: the sites as given.
         zupt: zero-velocity updates while the limb is at rest (every IMU's gyro, less its
             bias estimate, below ``rest_gyro`` [rad/s] and accelerometer magnitude within
             ``rest_accel`` [m/s^2] of g, for ``rest_duration`` [s]).
@@ -113,7 +118,7 @@ class FilterSettings:
     process: ProcessModel = field(default_factory=ProcessModel)
     gyro_bias: bool = True
     accel_bias: bool = False
-    mounting: bool = False
+    mounting: bool | str = "auto"
     zupt: bool = True
     rest_gyro: float = 0.05
     rest_accel: float = 0.4
@@ -136,6 +141,8 @@ class FilterSettings:
     noise_adapt_time: float = 2.0
 
     def __post_init__(self) -> None:
+        if self.mounting not in (True, False, "auto"):
+            raise ValueError(f"mounting must be 'auto', True or False, got {self.mounting!r}")
         if not (self.limit_margin >= 0 and math.isfinite(self.limit_margin)):
             raise ValueError(f"limit_margin must be >= 0 [rad], got {self.limit_margin}")
         if not 0 < self.sigma_alpha <= 1:
@@ -352,8 +359,13 @@ class Tracker:
         self.limb = limb
         self.settings = s = settings or FilterSettings()
         self.h = MeasurementModel(limb)
-        #: Whether the mounting is being calibrated (``settings.mounting``).
-        self.calibrates_mounting = bool(s.mounting)
+        #: Whether the mounting is estimated throughout (``settings.mounting`` True).
+        self.calibrates_mounting = s.mounting is True
+        #: The sites as given; :attr:`limb` is remounted when a calibration is kept.
+        self.given_limb = limb
+        #: The mounting calibrated at the start of the recording (``mounting="auto"`` with
+        #: a stated pose; :mod:`limbtrack.calibration`), or None.
+        self.mounting_calibration: MountingCalibration | None = None
         self.layout = L = StateLayout(
             limb.nv,
             len(limb.imus),
@@ -612,16 +624,35 @@ class Tracker:
 
     # ------------------------------------------------------------------ running
     def reset(self) -> None:
-        """Forget the state: the next :meth:`process` starts afresh."""
+        """Forget the state and any calibrated mounting: the next :meth:`process` starts
+        afresh."""
         self.state = None
         self.samples_done = 0
         self.restarts = []
+        if self.limb is not self.given_limb:
+            self._use_limb(self.given_limb)
+        self.mounting_calibration = None
+
+    def _use_limb(self, limb: Limb) -> None:
+        """Track ``limb`` (the same joints and IMUs, placed anew) from now on."""
+        self.limb = limb
+        self.h = MeasurementModel(limb)
+        self.model = CompiledModel(limb)
+        self._scratch = scratch(self.model.chain)
+
+    @property
+    def calibrates_at_start(self) -> bool:
+        """The mounting is calibrated from the start of a recording before it is tracked
+        (``mounting="auto"`` with a stated starting pose)."""
+        return self.settings.mounting == "auto" and bool(self.initial_pose)
 
     def process(self, recording: Recording, smooth: bool = False) -> Estimates:
         """Filter the next chunk of a recording (stateful: chunks continue each other).
 
         Restarts (after a long gap, a run of rejected samples, or divergence) are flagged
-        :attr:`Flag.REINITIALIZED` and listed in :attr:`restarts`.
+        :attr:`Flag.REINITIALIZED` and listed in :attr:`restarts`. The first chunk after a
+        :meth:`reset` first calibrates the mounting when :attr:`calibrates_at_start`
+        (:attr:`mounting_calibration`).
 
         Args:
             recording: the next samples.
@@ -629,6 +660,11 @@ class Tracker:
                 the chunk's later samples too; the filter itself continues unchanged).
                 Memory grows as rows x states^2 for the chunk.
         """
+        if self.samples_done == 0 and self.state is None and self.calibrates_at_start:
+            cal = calibrate_mounting(self, recording)
+            self.mounting_calibration = cal
+            if cal.kept:
+                self._use_limb(self.given_limb.remounted(cal.placements(self.given_limb)))
         record_before = self.record
         self.record = record_before or smooth
         try:
@@ -847,4 +883,4 @@ class Tracker:
 
     def with_settings(self, **changes: object) -> Tracker:
         """A new tracker for the same limb with some settings changed."""
-        return Tracker(self.limb, replace(self.settings, **changes), self.initial_pose)  # type: ignore[arg-type]
+        return Tracker(self.given_limb, replace(self.settings, **changes), self.initial_pose)  # type: ignore[arg-type]

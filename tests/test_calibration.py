@@ -162,20 +162,87 @@ def _mounting_case(seed: int):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
-def test_mounting_calibrated_from_a_stated_pose_and_motion(seed):
-    """The documented workflow for sensors placed by hand: --calibrate-mounting with the
-    starting pose stated (--initial). Elbow <= 1 deg, forearm <= 1.5 deg, with or without
-    accelerometer biases estimated too; the nominal mounting alone is 5 deg off."""
+def test_mounting_calibrated_from_a_stated_pose_and_motion_by_default(seed):
+    """The IMU 5 deg off about each axis and 2 cm away, gyro bias up to 0.02 rad/s, the
+    starting pose stated and no other flag: the default calibrates the mounting from the
+    first 120 s, keeps it and tracks with it held. Elbow <= 1 deg, forearm <= 1.5 deg,
+    with or without accelerometer biases estimated too (measured 0.09-0.21 / 0.06-0.09
+    deg); the sites as given are 5 deg off; estimating the mounting throughout
+    (--calibrate-mounting) still meets the bounds."""
     limb, truth, rec = _mounting_case(seed)
     start = dict(zip(limb.joint_names, truth.q[0]))
-    for extra in ({}, {"accel_bias": True}):
-        tracker = Tracker(limb, FilterSettings(mounting=True, **extra), start)
-        assert tracker.calibrates_mounting
+    for extra in ({}, {"accel_bias": True}, {"mounting": True}):
+        tracker = Tracker(limb, FilterSettings(**extra), start)
         err = rmse_deg(tracker.track(rec).angle, truth.q, skip=500)
-        print(seed, extra, np.round(err, 2))
+        cal = tracker.mounting_calibration
+        print(seed, extra, np.round(err, 2), cal and cal.describe())
         assert err[0] <= 1.0 and err[1] <= 1.5, (extra, err)
+        if extra.get("mounting") is True:
+            assert tracker.calibrates_mounting and cal is None
+        else:
+            assert cal.kept and "fits the readings better" in cal.reason
+            # the 5 deg about each axis is a turn of 8.7 deg; the calibration finds it
+            assert 7.7 < np.degrees(np.linalg.norm(cal.rotation[0])) < 9.7
+            assert tracker.limb is not limb and tracker.given_limb is limb
     off = Tracker(limb, FilterSettings(mounting=False), start)
     assert rmse_deg(off.track(rec).angle, truth.q, 500).max() > 3.0
+    assert off.mounting_calibration is None
+
+
+def test_exact_sites_are_kept_as_given(elbow):
+    """An IMU where the URDF puts it: the calibration finds nothing significant, and the
+    angles are those of the sites as given, bit for bit (a mounting frozen from noise made
+    a simulated UR5's wrist 25 std wrong)."""
+    truth = random_trajectory(elbow, 30.0, 100.0, seed=31)
+    rec = imu_readings(elbow, truth, NOISE, seed=32, gyro_bias=np.full((1, 3), 0.01))
+    start = dict(zip(elbow.joint_names, truth.q[0]))
+    auto = Tracker(elbow, FilterSettings(noise=NOISE), start)
+    est = auto.track(rec)
+    cal = auto.mounting_calibration
+    print(cal.reason)
+    assert not cal.kept and "no significant mounting error" in cal.reason
+    assert auto.limb is elbow
+    given = Tracker(elbow, FilterSettings(noise=NOISE, mounting=False), start).track(rec)
+    np.testing.assert_array_equal(est.angle, given.angle)
+    # without a stated pose there is nothing to calibrate from
+    assert Tracker(elbow, FilterSettings(noise=NOISE)).calibrates_at_start is False
+
+
+def test_a_mounting_that_absorbs_a_misfit_is_not_kept(elbow):
+    """A site 30 deg off: the calibration turns the IMU beyond 3 prior stds (15 deg), as
+    soft tissue does on a real knee, and is not kept; the reason names the IMU."""
+    import pinocchio as pin
+
+    T = elbow.imus[0].T_joint_imu
+    R = T.rotation @ pin.rpy.rpyToMatrix(np.radians(30.0), 0.0, 0.0)
+    actual = Limb("elbow_forearm", {"wrist": ImuSite("forearm", tuple(T.translation),
+                                                     tuple(pin.rpy.matrixToRpy(R)))})  # fmt: skip
+    truth = random_trajectory(actual, 60.0, 100.0, seed=21)
+    rec = imu_readings(actual, truth, NOISE, seed=22)
+    tracker = Tracker(elbow, FilterSettings(noise=NOISE), dict(zip(elbow.joint_names, truth.q[0])))
+    tracker.track(rec)
+    cal = tracker.mounting_calibration
+    print(cal.describe())
+    assert not cal.kept and tracker.limb is elbow
+    assert "turned IMU 'wrist'" in cal.reason and "beyond 3 prior stds (15 deg)" in cal.reason
+
+
+def test_a_remounted_limb_reads_as_one_built_with_that_site(elbow):
+    """Limb.remounted puts the IMU where an ImuSite with the same placement would."""
+    from limbtrack.errors import LimbtrackError
+    from limbtrack.measurement import MeasurementModel
+
+    true_limb, mount = mis_mounted(elbow, seed=7)
+    rot, off, _ = mount["wrist"]
+    T = elbow.imus[0].T_joint_imu
+    moved = elbow.remounted({"wrist": pin.SE3(T.rotation @ pin.exp3(rot), T.translation + off)})
+    assert elbow.imus[0].T_joint_imu.isApprox(T)  # the original is untouched
+    q, dq, ddq = np.array([0.7, -0.4]), np.array([1.1, 0.3]), np.array([-2.0, 4.0])
+    np.testing.assert_allclose(
+        MeasurementModel(moved)(q, dq, ddq), MeasurementModel(true_limb)(q, dq, ddq), atol=1e-12
+    )
+    with pytest.raises(LimbtrackError, match="no IMU named ankle; IMUs: wrist"):
+        elbow.remounted({"ankle": T})
 
 
 def test_a_mounting_calibrated_far_from_its_site_is_reported(elbow):
@@ -272,3 +339,48 @@ def test_mounting_turn_about_an_unstated_hinge_is_not_estimated():
     other = np.cross(axis, [1.0, 0.0, 0.0])
     other /= np.linalg.norm(other)
     assert np.isclose(other @ free @ other, std**2)
+
+
+def test_the_cli_calibrates_from_a_stated_pose_and_says_so(tmp_path):
+    """`limbtrack track --initial ...` with no mounting flag: the summary and fit.json say
+    the mounting was calibrated and held; --no-calibrate-mounting takes the sites as given;
+    the two mounting flags together are refused by name."""
+    import json
+    import subprocess
+    import sys
+
+    from limbtrack.io import read_estimates_csv
+
+    limb, truth, rec = _mounting_case(0)
+    rec.slice(0, 6001).to_csv(tmp_path / "rec.csv")  # 60 s
+    start = ",".join(f"{j}={float(v)!r}" for j, v in zip(limb.joint_names, truth.q[0]))
+
+    def track(out, *flags):
+        return subprocess.run(
+            [sys.executable, "-m", "limbtrack", "track", str(tmp_path / "rec.csv"), "--urdf",
+             "elbow_forearm", "--imu", "wrist=wrist_imu", "--initial", start, *flags,
+             "--out", str(tmp_path / out)],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+
+    res = track("auto.csv")
+    assert res.returncode == 0, res.stderr
+    line = next(x for x in res.stdout.splitlines() if x.startswith("  mounting:"))
+    assert "calibrated over the first 60 s and held (wrist 8." in line, line
+    used = json.loads((tmp_path / "auto.fit.json").read_text())["settings_used"]
+    assert used["mounting_calibrated"] is True and used["mounting"]["kept"] is True
+    assert 7.7 < np.linalg.norm(used["mounting"]["rotation_deg"]["wrist"]) < 9.7
+    est = read_estimates_csv(tmp_path / "auto.csv")
+    angles = np.column_stack([est[j] for j in limb.joint_names])
+    assert rmse_deg(angles, truth.q[:6001], skip=500).max() < 1.0
+
+    res = track("given.csv", "--no-calibrate-mounting")
+    assert res.returncode == 0, res.stderr
+    assert "  mounting: taken as given (--no-calibrate-mounting)" in res.stdout
+    est = read_estimates_csv(tmp_path / "given.csv")
+    angles = np.column_stack([est[j] for j in limb.joint_names])
+    assert rmse_deg(angles, truth.q[:6001], skip=500).max() > 3.0
+
+    res = track("both.csv", "--calibrate-mounting", "--no-calibrate-mounting")
+    assert res.returncode == 2 and "not allowed with argument" in res.stderr
+    assert not (tmp_path / "both.csv").exists()

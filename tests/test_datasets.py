@@ -328,10 +328,12 @@ def test_tracking_with_in_filter_mounting_calibration(trial):
     assert np.all(np.degrees(np.linalg.norm(mount, axis=1)) < 3.0)
 
 
-# Through the CLI with the documented workflow for sensors placed by hand
-# (--calibrate-mounting with the starting pose stated), defaults otherwise, the nominal
-# mounting as IMU sites. Measured: wrist_1 1.24 deg (circle-100), 0.55 deg (circle-250).
-CLI_WORKFLOW_BOUND_DEG = {"circle-100": 1.6, "circle-250": 0.9}
+# Through the CLI with the documented workflow for sensors placed by hand: the starting
+# pose stated (--initial), the defaults otherwise, the nominal mounting as IMU sites. The
+# default then calibrates the mounting from the start and holds it. Measured: wrist_1
+# 0.74 deg (circle-100), 0.48 deg (circle-250); with the mounting estimated throughout
+# (--calibrate-mounting) 1.24 / 0.55, with the sites as given 1.52 / 1.07.
+CLI_WORKFLOW_BOUND_DEG = {"circle-100": 0.9, "circle-250": 0.6}
 
 
 @pytest.mark.slow
@@ -352,11 +354,12 @@ def test_cli_with_the_documented_workflow(trial, tmp_path):
     initial = ",".join(f"{j}={START_POSE[j]}" for j in joints)
     res = subprocess.run(
         [sys.executable, "-m", "limbtrack", "track", str(tmp_path / "rec.csv"), "--urdf", "ur5",
-         "--joints", ",".join(joints), *imus, "--initial", initial, "--calibrate-mounting",
+         "--joints", ",".join(joints), *imus, "--initial", initial,
          "--out", str(tmp_path / "est.csv")],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
+    assert "  mounting: calibrated over the first" in res.stdout, res.stdout
     est = read_estimates_csv(tmp_path / "est.csv")
     limb = openaxes_limb("nominal")
     truth = trial.truth_for(limb)[:, limb.joint_names.index("wrist_1_joint")]

@@ -176,12 +176,16 @@ def test_xsens_mounting_assumptions_hold(xsens):
 def test_xsens_knee_tracks_plausibly(xsens, knee):
     """Hip (3) + knee from thigh and shank IMUs: no restart, plausible angles, consistent rate.
 
-    Measured: no restart, knee -14.7..53.6 deg (the minimum at an impact at 11.1 s), range
-    68 deg, 37.9 deg in the hold (planar estimate from the tilts: 51 - 11 = 40 deg), rate
-    correlation 0.924.
+    Measured: the mounting calibration not kept, no restart, knee -14.7..53.6 deg (the
+    minimum at an impact at 11.1 s), range 68 deg, 37.9 deg in the hold (planar estimate
+    from the tilts: 51 - 11 = 40 deg), rate correlation 0.924.
     """
     sites, tracker, est = knee
     assert tracker.restarts == []
+    # the stated standing start lets the default calibrate the mounting; on the skin it
+    # soaks up soft tissue (turns of 39 and 41 deg), and is not kept
+    cal = tracker.mounting_calibration
+    assert not cal.kept and "turned IMU 'thigh'" in cal.reason, cal.reason
     assert np.all(np.isfinite(est.angle)) and np.all(np.isfinite(est.angle_std))
     knee_deg = np.degrees(est.angle[:, est.joint_names.index("knee_flexion")])
     assert np.mean((knee_deg > -15) & (knee_deg < 150)) >= 0.99  # joint limits are off

@@ -1,0 +1,269 @@
+"""Where each IMU sits on its segment: the mounting, calibrated from a stated pose and motion.
+
+A sensor strapped on by hand sits a few degrees and centimetres from the site the model
+gives it, and every reading then departs from the model: a 5 deg, 2 cm error costs the
+paper's elbow/forearm 4-6 deg of RMSE. The readings of a moving limb that starts in a known
+pose say where the sensor is, so by default (:attr:`FilterSettings.mounting` ``"auto"``)
+the tracker calibrates the mounting before it tracks, whenever a starting pose is stated
+(``initial_pose``, ``--initial``):
+
+1. **Calibrate.** The first :data:`CALIBRATION_WINDOW` seconds are filtered twice: with the
+   sites as given, and with each IMU's mounting rotation and offset as states of the
+   filter (priors ``ProcessModel.mount_std`` and ``mount_offset_std``).
+2. **Judge.** The calibrated mounting is kept only when it holds (:func:`judge`):
+
+   * *significant*: it moved from the sites by more than its own uncertainty says chance
+     would (Wald test, chi-square quantile :data:`SIGNIFICANCE` with the free mounting
+     directions as degrees of freedom). On simulated limbs with exact sites the statistic
+     is about its degrees of freedom (7.9-28 for 12 or 18), and a mounting frozen from such
+     noise made the UR5's wrist confidently wrong (0.75 deg at 25 std);
+   * *explanatory*: it fits the readings better, the window's mean NIS at most
+     :data:`NIS_GAIN` of the sites' as given (measured: 0.31 against 10.7-17.0 for a 5 deg,
+     2 cm error; 2.7 against 4.7 on the real OpenAXES UR5; 3.29 against 3.34 for exact
+     sites on a simulated UR5);
+   * *plausible*: no IMU turned beyond :data:`FAR_STDS` prior stds (15 deg). A real Xsens
+     knee on the skin calibrated to turns of 39-58 deg and offsets of 0.6-0.75 m: the
+     mounting was soaking up soft tissue, and the knee tracked with it was worse (its rate
+     correlation with the gyros 0.85 -> 0.67, a -33 deg minimum), so it is refused.
+
+     An offset beyond its prior is kept, with a warning: on the OpenAXES UR5 the IMUs'
+     offsets calibrate to 0.06-0.4 m (approximate lever arms and a tilted base) and wrist 1
+     against its encoder improves from 1.52 / 1.07 deg to 0.74 / 0.48 deg with them.
+3. **Hold.** The whole recording is then tracked with the kept mounting fixed, as if the
+   sites had been given right (:meth:`Limb.remounted`): a mounting that keeps adapting
+   goes on soaking up whatever the model lacks (the same UR5 wrist: 1.24 / 0.55 deg with the
+   mounting estimated throughout, against 0.74 / 0.48 held).
+
+``mounting=True`` (``--calibrate-mounting``) estimates the mounting throughout instead;
+``False`` (``--no-calibrate-mounting``) takes the sites as given. Without a stated pose
+``"auto"`` takes them as given: a turn of an IMU about its segment's hinge would read as
+that joint's angle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+from scipy.special import gammaincinv
+
+from limbtrack.errors import FilterDivergence
+
+if TYPE_CHECKING:
+    from limbtrack.io import Recording
+    from limbtrack.limb import Limb
+    from limbtrack.process import ProcessModel
+    from limbtrack.tracker import Estimates, Tracker
+
+#: Seconds at the start of a recording that the mounting is calibrated from [s].
+CALIBRATION_WINDOW = 120.0
+#: Chi-square probability of the Wald test that the mounting moved from the sites.
+SIGNIFICANCE = 0.999
+#: The calibrated window's mean NIS must be at most this fraction of the sites' as given.
+NIS_GAIN = 0.9
+#: Prior stds beyond which a calibrated mounting is far from its site.
+FAR_STDS = 3.0
+
+
+def far_from_site(
+    names: list[str], rotation: np.ndarray, offset: np.ndarray, process: ProcessModel
+) -> tuple[list[str], list[str]]:
+    """The IMUs whose mounting is beyond :data:`FAR_STDS` prior stds from its site.
+
+    Args:
+        names: the IMUs' names.
+        rotation: each IMU's mounting rotation vector [rad], shape (n_imu, 3).
+        offset: each IMU's mounting offset [m], shape (n_imu, 3).
+        process: the priors (``mount_std`` [rad], ``mount_offset_std`` [m]).
+
+    Returns:
+        Those turned too far and those moved too far, each as a phrase ("IMU 'wrist'
+        38 deg", "IMU 'wrist' 650 mm"; the largest offset along one axis).
+    """
+    turned, moved = [], []
+    for name, rot, off in zip(names, rotation, offset, strict=True):
+        turn, shift = float(np.linalg.norm(rot)), float(np.abs(off).max())
+        if turn > FAR_STDS * process.mount_std:
+            turned.append(f"IMU {name!r} {np.degrees(turn):.0f} deg")
+        if shift > FAR_STDS * process.mount_offset_std:
+            moved.append(f"IMU {name!r} {1000 * shift:.0f} mm")
+    return turned, moved
+
+
+@dataclass
+class MountingCalibration:
+    """A mounting calibrated from the start of a recording, and whether it is kept.
+
+    Attributes:
+        imu_names: the IMUs, in the limb's order.
+        rotation: each IMU's rotation from its site, a rotation vector in its own axes
+            [rad], shape (n_imu, 3).
+        offset: each IMU's move from its site, in its parent joint's frame [m], (n_imu, 3).
+        window: the seconds calibrated from [s].
+        wald: the Wald statistic of the move (chi-square, ``dof`` degrees of freedom).
+        wald_limit: its :data:`SIGNIFICANCE` quantile.
+        dof: the free mounting directions.
+        nis_given, nis_calibrated: the window's mean NIS with the sites as given and with
+            the mounting calibrated.
+        kept: the calibration holds and the recording is tracked with it.
+        reason: why it was kept or not, one clause.
+        warnings: what the user should know about a kept calibration (offsets far from the
+            sites).
+    """
+
+    imu_names: list[str]
+    rotation: np.ndarray
+    offset: np.ndarray
+    window: float
+    wald: float = 0.0
+    wald_limit: float = 0.0
+    dof: int = 0
+    nis_given: float = float("nan")
+    nis_calibrated: float = float("nan")
+    kept: bool = False
+    reason: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+    def placements(self, limb: Limb) -> dict[str, pin.SE3]:
+        """Each IMU's calibrated placement in its parent joint's frame (for
+        :meth:`Limb.remounted`): the site's rotation turned by :attr:`rotation` in the
+        IMU's axes, its position moved by :attr:`offset`."""
+        out = {}
+        for k, imu in enumerate(limb.imus):
+            T = imu.T_joint_imu
+            out[imu.name] = pin.SE3(
+                T.rotation @ pin.exp3(self.rotation[k]), T.translation + self.offset[k]
+            )
+        return out
+
+    def describe(self) -> str:
+        """One line for the track summary."""
+        moves = ", ".join(
+            f"{n} {np.degrees(np.linalg.norm(r)):.1f} deg {1000 * np.linalg.norm(o):.0f} mm"
+            for n, r, o in zip(self.imu_names, self.rotation, self.offset, strict=True)
+        )
+        if self.kept:
+            return f"calibrated over the first {self.window:.0f} s and held ({moves})"
+        return f"taken as given: calibration over the first {self.window:.0f} s {self.reason}"
+
+    def as_dict(self) -> dict:
+        """A JSON-ready record (for ``fit.json``)."""
+        return {
+            "kept": self.kept,
+            "reason": self.reason,
+            "window_s": self.window,
+            "rotation_deg": {
+                n: [float(v) for v in np.degrees(r)]
+                for n, r in zip(self.imu_names, self.rotation, strict=True)
+            },
+            "offset_mm": {
+                n: [float(v) for v in 1000 * o]
+                for n, o in zip(self.imu_names, self.offset, strict=True)
+            },
+            "wald": self.wald,
+            "wald_limit": self.wald_limit,
+            "nis_given": self.nis_given,
+            "nis_calibrated": self.nis_calibrated,
+        }
+
+
+def _mean_nis(est: Estimates) -> float:
+    nis = est.nis[np.isfinite(est.nis)]
+    return float(nis.mean()) if nis.size else float("nan")
+
+
+def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibration:
+    """Calibrate the mounting of ``tracker``'s IMUs from the start of ``recording`` and
+    judge whether it holds (steps 1-2 of the module's description).
+
+    Args:
+        tracker: a tracker whose limb has the sites as given and whose starting pose is
+            stated; it is not changed.
+        recording: the recording (or its first chunk), from its first sample.
+
+    Returns:
+        The calibration, :attr:`~MountingCalibration.kept` or not, with the reason.
+    """
+    t = recording.time
+    n = max(2, int(np.searchsorted(t, t[0] + CALIBRATION_WINDOW, side="right")))
+    window = recording.slice(0, min(n, len(recording)))
+    names = tracker.limb.imu_names
+    none = np.zeros((len(names), 3))
+    seconds = float(window.time[-1] - window.time[0])
+    given = tracker.with_settings(mounting=False)
+    free = tracker.with_settings(mounting=True)
+    try:
+        est_given = given.track(window)
+        est_free = free.track(window)
+    except FilterDivergence as e:
+        return MountingCalibration(names, none, none, seconds, reason=f"failed ({e})")
+    L, state = free.layout, free.state
+    assert state is not None
+    rot_idx, off_idx = L.block("mount_rotation"), L.block("mount_offset")
+    rotation = state.x[L.mean(rot_idx)].reshape(-1, 3)
+    offset = state.x[L.mean(off_idx)].reshape(-1, 3)
+    cal = MountingCalibration(names, rotation.copy(), offset.copy(), seconds)
+    cal.nis_given, cal.nis_calibrated = _mean_nis(est_given), _mean_nis(est_free)
+    # the Wald statistic over the directions the prior leaves free (a turn about an
+    # unstated hinge is held at zero and is no evidence either way)
+    pm = tracker.settings.process
+    basis = []
+    for k, prior in enumerate(free.mount_rotation_prior()):
+        w, v = np.linalg.eigh(prior)
+        for j in np.flatnonzero(w > 0.25 * pm.mount_std**2):
+            e = np.zeros(L.size)
+            e[rot_idx.start + 3 * k : rot_idx.start + 3 * k + 3] = v[:, j]
+            basis.append(e)
+    for i in range(off_idx.start, off_idx.stop):
+        e = np.zeros(L.size)
+        e[i] = 1.0
+        basis.append(e)
+    B = np.array(basis)
+    d = B[:, L.mean(rot_idx)] @ rotation.reshape(-1) + B[:, L.mean(off_idx)] @ offset.reshape(-1)
+    cal.dof = len(B)
+    cal.wald = float(d @ np.linalg.solve(B @ state.P @ B.T, d))
+    cal.wald_limit = float(2.0 * gammaincinv(cal.dof / 2.0, SIGNIFICANCE))
+    judge(cal, free.restarts, pm)
+    return cal
+
+
+def judge(cal: MountingCalibration, restarts: list, process: ProcessModel) -> None:
+    """Decide whether a calibration is kept (sets ``kept``, ``reason``, ``warnings``)."""
+    turned, moved = far_from_site(cal.imu_names, cal.rotation, cal.offset, process)
+    if turned:
+        cal.reason = (
+            f"turned {', '.join(turned)}: beyond "
+            f"{FAR_STDS:.0f} prior stds ({np.degrees(FAR_STDS * process.mount_std):.0f} deg), "
+            "so the mounting was absorbing a misfit (soft tissue, a joint that is not a "
+            "hinge, a wrong frame) and the sites as given are the better guess"
+        )
+        cal.warnings.append(
+            f"the mounting calibrated from the stated pose {cal.reason}; if the sensors "
+            "are rigidly mounted, check each IMU's site and axes (--imu)"
+        )
+    elif restarts:
+        cal.reason = f"restarted the filter ({restarts[0][1]})"
+    elif not cal.wald > cal.wald_limit:
+        cal.reason = (
+            f"found no significant mounting error (Wald {cal.wald:.0f} <= {cal.wald_limit:.0f})"
+        )
+    elif not cal.nis_calibrated <= NIS_GAIN * cal.nis_given:
+        cal.reason = (
+            f"did not fit the readings better (mean NIS {cal.nis_calibrated:.2f} against "
+            f"{cal.nis_given:.2f} with the sites as given)"
+        )
+    else:
+        cal.kept = True
+        cal.reason = (
+            f"fits the readings better (mean NIS {cal.nis_calibrated:.2f} against "
+            f"{cal.nis_given:.2f}; Wald {cal.wald:.0f} > {cal.wald_limit:.0f})"
+        )
+        for phrase in moved:
+            cal.warnings.append(
+                f"the calibrated mounting moved {phrase} from its site, beyond "
+                f"{FAR_STDS:.0f} prior stds ({1000 * FAR_STDS * process.mount_offset_std:.0f} "
+                "mm): the site's position, the model's lever arm or the accelerometers' "
+                "error was absorbed there; held because it fits the readings better"
+            )
