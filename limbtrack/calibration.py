@@ -14,13 +14,16 @@ the tracker calibrates the mounting before it tracks, whenever a starting pose i
 
    * *significant*: it moved from the sites by more than its own uncertainty says chance
      would (Wald test, chi-square quantile :data:`SIGNIFICANCE` with the free mounting
-     directions as degrees of freedom). On simulated limbs with exact sites the statistic
-     is about its degrees of freedom (7.9-28 for 12 or 18), and a mounting frozen from such
-     noise made the UR5's wrist confidently wrong (0.75 deg at 25 std);
-   * *explanatory*: it fits the readings better, the window's mean NIS at most
-     :data:`NIS_GAIN` of the sites' as given (measured: 0.31 against 10.7-17.0 for a 5 deg,
-     2 cm error; 2.7 against 4.7 on the real OpenAXES UR5; 3.29 against 3.34 for exact
-     sites on a simulated UR5);
+     directions as degrees of freedom: 67 for 12). On simulated limbs with exact sites the
+     statistic is about its degrees of freedom (7.9-28 for 12 or 18), and a mounting
+     frozen from such noise made the UR5's wrist confidently wrong (0.75 deg at 25 std);
+     a real mounting error stands far above (OpenAXES UR5: 3400-5000; 5 deg and 2 cm on
+     the elbow: 1e5). The filter's covariance is only approximate on real data, hence a
+     quantile far out in the tail, as the innovation gate's;
+   * *explanatory*: it fits the readings better, the window's mean NIS below the sites'
+     as given (measured: 0.31 against 10.7-17.0 for a 5 deg, 2 cm error; 2.7 against 4.7
+     on the real OpenAXES UR5 with the default noise, 1.59 against 1.65 with the noise
+     tuned for it);
    * *plausible*: no IMU turned beyond :data:`FAR_STDS` prior stds (15 deg). A real Xsens
      knee on the skin calibrated to turns of 39-58 deg and offsets of 0.6-0.75 m: the
      mounting was soaking up soft tissue, and the knee tracked with it was worse (its rate
@@ -60,9 +63,7 @@ if TYPE_CHECKING:
 #: Seconds at the start of a recording that the mounting is calibrated from [s].
 CALIBRATION_WINDOW = 120.0
 #: Chi-square probability of the Wald test that the mounting moved from the sites.
-SIGNIFICANCE = 0.999
-#: The calibrated window's mean NIS must be at most this fraction of the sites' as given.
-NIS_GAIN = 0.9
+SIGNIFICANCE = 1 - 1e-9
 #: Prior stds beyond which a calibrated mounting is far from its site.
 FAR_STDS = 3.0
 
@@ -249,7 +250,7 @@ def judge(cal: MountingCalibration, restarts: list, process: ProcessModel) -> No
         cal.reason = (
             f"found no significant mounting error (Wald {cal.wald:.0f} <= {cal.wald_limit:.0f})"
         )
-    elif not cal.nis_calibrated <= NIS_GAIN * cal.nis_given:
+    elif not cal.nis_calibrated < cal.nis_given:
         cal.reason = (
             f"did not fit the readings better (mean NIS {cal.nis_calibrated:.2f} against "
             f"{cal.nis_given:.2f} with the sites as given)"
