@@ -167,7 +167,10 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
         "(refused for a recording that has one)",
     )
     p.add_argument(
-        "--initial", metavar="J=RAD,...", help="known joint angles at the first sample [rad]"
+        "--initial",
+        metavar="J=RAD,...",
+        help="known joint angles at the first sample [rad]; with them the IMUs' mounting is "
+        "calibrated from the first 120 s and held when it fits (see --no-calibrate-mounting)",
     )
     _add_base_option(
         p,
