@@ -37,6 +37,13 @@ the tracker calibrates the mounting before it tracks, whenever a starting pose i
    goes on soaking up whatever the model lacks (the same UR5 wrist: 1.24 / 0.55 deg with the
    mounting estimated throughout, against 0.74 / 0.48 held).
 
+The stated pose is trusted (``startup.KNOWN_ANGLE_STD``, 0.6 deg): a turn of an IMU about
+its own hinge's axis is told from that joint's angle by the stated starting angle alone.
+A starting angle stated 5 deg off therefore reads as a 5 deg turn of the IMU, and the
+joint stays 5 deg off (no reading can tell the two apart); such turns beyond
+:data:`ABOUT_HINGE_NOTE` are reported, and stating only the joints that are known leaves
+them out.
+
 ``mounting=True`` (``--calibrate-mounting``) estimates the mounting throughout instead;
 ``False`` (``--no-calibrate-mounting``) takes the sites as given. Without a stated pose
 ``"auto"`` takes them as given: a turn of an IMU about its segment's hinge would read as
@@ -227,7 +234,37 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
     cal.wald = float(d @ np.linalg.solve(B @ state.P @ B.T, d))
     cal.wald_limit = float(2.0 * gammaincinv(cal.dof / 2.0, SIGNIFICANCE))
     judge(cal, free.restarts, pm)
+    if cal.kept:
+        cal.warnings += _read_against_the_pose(tracker, cal.rotation)
     return cal
+
+
+#: A calibrated turn about an IMU's own hinge beyond this is reported [rad].
+ABOUT_HINGE_NOTE = np.radians(2.0)
+
+
+def _read_against_the_pose(tracker: Tracker, rotation: np.ndarray) -> list[str]:
+    """Warnings for calibrated turns of an IMU about its own hinge's axis: only the stated
+    starting angle tells such a turn from that joint's angle, so a starting angle off by
+    that much would leave the joint off by it for the whole recording (measured: a
+    forearm pronation stated 5 deg off is then tracked 5.2 deg off at 49 std; 0.18 deg
+    without the calibration)."""
+    out = []
+    limb = tracker.given_limb
+    for k, imu in enumerate(limb.imus):
+        joint = limb.joints[imu.parent_joint - 1]
+        if joint.kind not in ("revolute", "continuous") or joint.name not in tracker.initial_pose:
+            continue
+        axis = imu.T_joint_imu.rotation.T @ tracker.model.chain.axis[imu.parent_joint]
+        turn = float(rotation[k] @ axis)
+        if abs(turn) > ABOUT_HINGE_NOTE:
+            out.append(
+                f"IMU {imu.name!r} calibrated {np.degrees(turn):+.1f} deg about the axis of "
+                f"{joint.name!r}, which only the stated starting angle tells from that joint's "
+                "angle: if that angle was not known to within a degree, state only the joints "
+                "you know (--initial) or pass --no-calibrate-mounting"
+            )
+    return out
 
 
 def judge(cal: MountingCalibration, restarts: list, process: ProcessModel) -> None:

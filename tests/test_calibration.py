@@ -384,3 +384,26 @@ def test_the_cli_calibrates_from_a_stated_pose_and_says_so(tmp_path):
     res = track("both.csv", "--calibrate-mounting", "--no-calibrate-mounting")
     assert res.returncode == 2 and "not allowed with argument" in res.stderr
     assert not (tmp_path / "both.csv").exists()
+
+
+def test_a_turn_about_the_imus_own_hinge_is_reported_and_avoidable(elbow):
+    """A turn of the IMU about its own hinge (forearm pronation) is told from that joint's
+    angle by the stated starting angle alone. Stated 5 deg off, the calibration takes the
+    difference as mounting and the pronation stays 5 deg off: that cannot be told from a
+    real 5 deg turn, so the summary says so, naming the IMU and the joint. Stating only the
+    joint that is known (the elbow) leaves that turn out, and the pronation is right."""
+    truth = random_trajectory(elbow, 60.0, 100.0, seed=3)
+    rec = imu_readings(elbow, truth, SensorNoise(), seed=4)
+    wrong = dict(zip(elbow.joint_names, truth.q[0] + np.radians([0.0, 5.0])))
+    tracker = Tracker(elbow, FilterSettings(), wrong)
+    err = rmse_deg(tracker.track(rec).angle, truth.q, 500)
+    cal = tracker.mounting_calibration
+    print("pronation stated 5 deg off:", err.round(2), cal.warnings)
+    assert cal.kept and err[1] > 4.0  # the trade-off itself, as measured (5.2 deg)
+    (note,) = cal.warnings
+    assert "IMU 'wrist' calibrated -5." in note and "'forearm_pronation'" in note
+    assert "state only the joints you know" in note
+    known = Tracker(elbow, FilterSettings(), {"elbow_flexion": float(truth.q[0, 0])})
+    err = rmse_deg(known.track(rec).angle, truth.q, 500)
+    print("only the elbow stated:", err.round(2), known.mounting_calibration.describe())
+    assert err.max() < 1.0
