@@ -20,10 +20,16 @@ the tracker calibrates the mounting before it tracks, whenever a starting pose i
      a real mounting error stands far above (OpenAXES UR5: 3400-5000; 5 deg and 2 cm on
      the elbow: 1e5). The filter's covariance is only approximate on real data, hence a
      quantile far out in the tail, as the innovation gate's;
-   * *explanatory*: it fits the readings better, the window's mean NIS below the sites'
-     as given (measured: 0.31 against 10.7-17.0 for a 5 deg, 2 cm error; 2.7 against 4.7
-     on the real OpenAXES UR5 with the default noise, 1.59 against 1.65 with the noise
-     tuned for it);
+   * *explanatory*: it fits the readings better, the window's NIS summed over its samples
+     lower than with the sites as given by more than the same quantile (a likelihood
+     ratio, the log-determinants left out). Measured: mean NIS 0.31 against 10.7-17.0 for
+     a 5 deg, 2 cm error over 12,000 samples; 2.7 against 4.7 on the real OpenAXES UR5
+     (5,858 samples), 1.59 against 1.65 with the noise tuned for it (3,759); a simulated
+     UR5 with exact sites, large gyro biases and a 10 s recording, 3.33 against 3.36 over
+     1,001 samples (30, short of 67), where the Wald statistic alone (71) would have
+     frozen a spurious 2.9 deg turn and left its wrist 3 deg off;
+   * *material*: some IMU turned more than :data:`MIN_TURN` (2 deg) or moved more than
+     :data:`MIN_SHIFT` (1 cm);
    * *plausible*: no IMU turned beyond :data:`FAR_STDS` prior stds (15 deg). A real Xsens
      knee on the skin calibrated to turns of 39-58 deg and offsets of 0.6-0.75 m: the
      mounting was soaking up soft tissue, and the knee tracked with it was worse (its rate
@@ -73,6 +79,13 @@ CALIBRATION_WINDOW = 120.0
 SIGNIFICANCE = 1 - 1e-9
 #: Prior stds beyond which a calibrated mounting is far from its site.
 FAR_STDS = 3.0
+#: A calibration is held only when some IMU turned more than MIN_TURN [rad] or moved more
+#: than MIN_SHIFT [m] along an axis: smaller corrections are within what a short or
+#: stressed window gets wrong (a simulated arm on a trunk turning at 2 rad/s from the start,
+#: exact sites, 10 s: 0.8 and 1.6 deg turns that passed the other tests and left the
+#: forearm 1.6 deg off), and within what the filter's noise absorbs anyway.
+MIN_TURN = np.radians(2.0)
+MIN_SHIFT = 0.01
 
 
 def far_from_site(
@@ -110,11 +123,12 @@ class MountingCalibration:
             [rad], shape (n_imu, 3).
         offset: each IMU's move from its site, in its parent joint's frame [m], (n_imu, 3).
         window: the seconds calibrated from [s].
+        samples: the samples calibrated from.
         wald: the Wald statistic of the move (chi-square, ``dof`` degrees of freedom).
         wald_limit: its :data:`SIGNIFICANCE` quantile.
         dof: the free mounting directions.
         nis_given, nis_calibrated: the window's mean NIS with the sites as given and with
-            the mounting calibrated.
+            the calibrated mounting held.
         kept: the calibration holds and the recording is tracked with it.
         reason: why it was kept or not, one clause.
         warnings: what the user should know about a kept calibration (offsets far from the
@@ -125,6 +139,7 @@ class MountingCalibration:
     rotation: np.ndarray
     offset: np.ndarray
     window: float
+    samples: int = 0
     wald: float = 0.0
     wald_limit: float = 0.0
     dof: int = 0
@@ -204,7 +219,7 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
     free = tracker.with_settings(mounting=True)
     try:
         est_given = given.track(window)
-        est_free = free.track(window)
+        free.track(window)
     except FilterDivergence as e:
         return MountingCalibration(names, none, none, seconds, reason=f"failed ({e})")
     L, state = free.layout, free.state
@@ -212,8 +227,16 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
     rot_idx, off_idx = L.block("mount_rotation"), L.block("mount_offset")
     rotation = state.x[L.mean(rot_idx)].reshape(-1, 3)
     offset = state.x[L.mean(off_idx)].reshape(-1, 3)
-    cal = MountingCalibration(names, rotation.copy(), offset.copy(), seconds)
-    cal.nis_given, cal.nis_calibrated = _mean_nis(est_given), _mean_nis(est_free)
+    cal = MountingCalibration(names, rotation.copy(), offset.copy(), seconds, len(window))
+    # the fit compared with the mounting held, as it would be tracked: the same states as
+    # with the sites as given (the pass with the mounting as states has more uncertainty in
+    # its predictions and so a smaller NIS for the same fit)
+    held = given.given_limb.remounted(cal.placements(given.given_limb))
+    try:
+        est_held = type(tracker)(held, given.settings, tracker.initial_pose).track(window)
+    except FilterDivergence as e:
+        return MountingCalibration(names, none, none, seconds, reason=f"failed ({e})")
+    cal.nis_given, cal.nis_calibrated = _mean_nis(est_given), _mean_nis(est_held)
     # the Wald statistic over the directions the prior leaves free (a turn about an
     # unstated hinge is held at zero and is no evidence either way)
     pm = tracker.settings.process
@@ -287,10 +310,20 @@ def judge(cal: MountingCalibration, restarts: list, process: ProcessModel) -> No
         cal.reason = (
             f"found no significant mounting error (Wald {cal.wald:.0f} <= {cal.wald_limit:.0f})"
         )
-    elif not cal.nis_calibrated < cal.nis_given:
+    elif not (
+        np.linalg.norm(cal.rotation, axis=1).max() > MIN_TURN
+        or np.abs(cal.offset).max() > MIN_SHIFT
+    ):
         cal.reason = (
-            f"did not fit the readings better (mean NIS {cal.nis_calibrated:.2f} against "
-            f"{cal.nis_given:.2f} with the sites as given)"
+            f"found no material mounting error (no IMU turned more than "
+            f"{np.degrees(MIN_TURN):.0f} deg or moved more than {1000 * MIN_SHIFT:.0f} mm)"
+        )
+    elif not cal.samples * (cal.nis_given - cal.nis_calibrated) > cal.wald_limit:
+        cal.reason = (
+            f"did not fit the readings better enough (mean NIS {cal.nis_calibrated:.2f} "
+            f"against {cal.nis_given:.2f} with the sites as given: summed over "
+            f"{cal.samples} samples {cal.samples * (cal.nis_given - cal.nis_calibrated):.0f} "
+            f"lower, needs {cal.wald_limit:.0f})"
         )
     else:
         cal.kept = True

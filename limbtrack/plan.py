@@ -532,7 +532,11 @@ def filter_against_bound(
     from limbtrack.tracker import FilterSettings, Tracker
 
     process = process or ProcessModel()
-    settings = FilterSettings(noise=noise, process=process, joint_limits=joint_limits)
+    # the bound is the tracker's with the sites as given, and the readings are drawn from
+    # exact sites: no mounting calibration at the start
+    settings = FilterSettings(
+        noise=noise, process=process, joint_limits=joint_limits, mounting=False
+    )
     scalar = limb.scalar_mask
     errors, restarted = [], []
     for i, motion in enumerate(motions):
