@@ -112,7 +112,8 @@ def _skew(v: np.ndarray) -> np.ndarray:
 def state_layout(limb: Limb, n_imu: int, gyro_bias: bool) -> StateLayout:
     """The bound's state for a limb and n_imu IMUs: the tracker's
     :class:`~limbtrack.process.StateLayout` without the optional sensor blocks
-    (``[dq, v, a (nv each), a floating root's linear acceleration (3), gyro biases]``)."""
+    (``[dq, v, a (nv each), a floating root's linear velocity and acceleration (3 each,
+    root's axes), gyro biases]``)."""
     return StateLayout(limb.nv, n_imu, gyro_bias, nq=limb.nq, base_accel=limb.floating)
 
 
@@ -164,7 +165,7 @@ def _transition(
 
 def true_mean(limb: Limb, layout: StateLayout, motion: Trajectory, k: int) -> np.ndarray:
     """The filter's mean (layout.mean_size,) at the true state of sample k of a motion:
-    ``[q, v, a, base_accel, zero biases]``."""
+    ``[q, v, a, base_velocity, base_accel, zero biases]``."""
     x = np.zeros(layout.mean_size)
     nq, nv = limb.nq, limb.nv
     x[:nq] = motion.q[k]
@@ -172,6 +173,8 @@ def true_mean(limb: Limb, layout: StateLayout, motion: Trajectory, k: int) -> np
     x[nq + nv : nq + 2 * nv] = motion.a[k]
     if layout.base_accel and motion.base_accel is not None:
         x[layout.mean(layout.block("base_accel"))] = motion.base_accel[k]
+    if layout.base_accel and motion.base_velocity is not None:
+        x[layout.mean(layout.block("base_velocity"))] = motion.base_velocity[k]
     return x
 
 
@@ -204,8 +207,8 @@ def imu_jacobians(
     data: pin.Data | None = None,
     base_accel: np.ndarray | None = None,
 ) -> np.ndarray:
-    """d h / d [dq, v, a (, base_accel)] of every IMU in the limb's tangent, from
-    Pinocchio's analytic derivatives.
+    """d h / d [dq, v, a (, base_velocity, base_accel)] of every IMU in the limb's tangent,
+    from Pinocchio's analytic derivatives.
 
     Per IMU (LOCAL frame; omega, v: the frame's angular and linear velocity; a: its spatial
     linear acceleration; R = R_world_imu; J_w: angular rows of the frame Jacobian):
@@ -217,10 +220,11 @@ def imu_jacobians(
     (the last term: dR = R [J_w dq]_x, so d(R^T g) = [R^T g]_x J_w dq). Pinocchio's
     derivatives are in its own tangent (``pin.integrate``), which is the limb's
     (``Limb.integrate``: ``q exp(d)`` for a ball joint) plus, for a floating root, the
-    translation, on which no reading depends; the root's linear velocity is 0 and its
-    spatial linear acceleration is the state's classical one (see
+    translation, on which no reading depends; the root's linear velocity is 0 in Pinocchio
+    and its spatial linear acceleration is the state's classical one (see
     :meth:`~limbtrack.limb.Limb.pinocchio_state`), so the columns of the free-flyer's linear
-    acceleration are d h / d base_accel.
+    acceleration are d h / d base_accel. No reading depends on the root's linear velocity
+    (zero columns).
 
     Args:
         limb: the limb and its IMUs.
@@ -231,8 +235,9 @@ def imu_jacobians(
             (default 0; ignored without a floating root).
 
     Returns:
-        Shape (n_imu, 6, 3 nv (+ 3 for a floating root)): rows gyr_x..z [rad/s],
-        acc_x..z [m/s^2] per IMU; columns dq, v, a (nv each), then base_accel.
+        Shape (n_imu, 6, 3 nv (+ 6 for a floating root)): rows gyr_x..z [rad/s],
+        acc_x..z [m/s^2] per IMU; columns dq, v, a (nv each), then base_velocity and
+        base_accel.
     """
     model, nv = limb.model, limb.nv
     data = model.createData() if data is None else data
@@ -241,7 +246,7 @@ def imu_jacobians(
     )
     cols, base = tangent_columns(limb)
     pin.computeForwardKinematicsDerivatives(model, data, q_pin, v_pin, a_pin)
-    out = np.zeros((len(limb.imus), 6, 3 * nv + len(base)))
+    out = np.zeros((len(limb.imus), 6, 3 * nv + 2 * len(base)))
     for k, imu in enumerate(limb.imus):
         fid = imu.frame_id
         dv_dq, da_dq, da_dv, da_da = pin.getFrameAccelerationDerivatives(
@@ -259,7 +264,9 @@ def imu_jacobians(
         out[k, 3:, :nv] = d_acc_dq[:, cols]
         out[k, 3:, nv : 2 * nv] = d_acc_dv[:, cols]
         out[k, 3:, 2 * nv : 3 * nv] = J[:3, cols]
-        out[k, 3:, 3 * nv :] = J[:3, base]  # the gyro does not see the root's acceleration
+        # the gyro sees neither the root's velocity nor its acceleration, the
+        # accelerometer its acceleration only
+        out[k, 3:, 3 * nv + len(base) :] = J[:3, base]
     return out
 
 
@@ -270,8 +277,9 @@ def measurement_jacobian(
     a: np.ndarray,
     base_accel: np.ndarray | None = None,
 ) -> np.ndarray:
-    """d h / d [dq, v, a (, base_accel)] of :class:`~limbtrack.measurement.MeasurementModel`,
-    analytic (see :func:`imu_jacobians`); shape (6 n_imu, 3 nv (+ 3)), rows in h's order."""
+    """d h / d [dq, v, a (, base_velocity, base_accel)] of
+    :class:`~limbtrack.measurement.MeasurementModel`, analytic (see :func:`imu_jacobians`);
+    shape (6 n_imu, 3 nv (+ 6)), rows in h's order."""
     jac = imu_jacobians(limb, q, v, a, base_accel=base_accel)
     return jac.reshape(6 * len(limb.imus), -1)
 
@@ -281,16 +289,16 @@ def whitened_jacobians(
 ) -> np.ndarray:
     """``R^{-1/2} H`` of every IMU at every sample of a motion (its true state).
 
-    Columns: ``[dq, v, a (nv each), a floating root's linear acceleration (3, if floating),
-    the IMU's own gyro bias (3, if estimated)]``; rows: the IMU's six readings divided by
-    their noise std (R = diag(gyro^2 x3, accel^2 x3)).
+    Columns: ``[dq, v, a (nv each), a floating root's linear velocity and acceleration (3
+    each, if floating), the IMU's own gyro bias (3, if estimated)]``; rows: the IMU's six
+    readings divided by their noise std (R = diag(gyro^2 x3, accel^2 x3)).
 
     Returns:
-        Shape (N, n_imu, 6, m), m = 3 nv (+ 3 floating) (+ 3 gyro bias); dimensionless
+        Shape (N, n_imu, 6, m), m = 3 nv (+ 6 floating) (+ 3 gyro bias); dimensionless
         per unit of the state.
     """
     n, nv, n_imu = len(motion.time), limb.nv, len(limb.imus)
-    shared = 3 * nv + (3 if limb.floating else 0)
+    shared = 3 * nv + (6 if limb.floating else 0)
     m = shared + (3 if gyro_bias else 0)
     scale = 1.0 / np.sqrt(noise.variances(1))[:, None]  # (6, 1)
     data = limb.model.createData()
@@ -309,21 +317,22 @@ def assemble_factors(
     whitened: np.ndarray, imus: Sequence[int], nv: int, base_accel: bool = False
 ) -> np.ndarray:
     """The whitened Jacobian of a set of IMUs in the state
-    ``[joints (3 nv), a floating root's acceleration (3), their biases]``.
+    ``[joints (3 nv), a floating root's velocity and acceleration (6), their biases]``.
 
     Args:
         whitened: from :func:`whitened_jacobians`, shape (..., N, n_imu, 6, m).
         imus: indices of the IMUs in the set; their gyro biases follow in this order.
         nv: tangent size of the joints.
-        base_accel: the state has a floating root's linear acceleration (``Limb.floating``).
+        base_accel: the state has a floating root's linear velocity and acceleration
+            (``Limb.floating``).
 
     Returns:
-        Shape (..., N, 6 len(imus), n), n = 3 nv (+ 3) + 3 len(imus) (without the biases
-        3 nv (+ 3)); the information of sample k is ``L_k^T L_k``.
+        Shape (..., N, 6 len(imus), n), n = 3 nv (+ 6) + 3 len(imus) (without the biases
+        3 nv (+ 6)); the information of sample k is ``L_k^T L_k``.
     """
     imus = list(imus)
     *lead, _, _, m = whitened.shape
-    nj = 3 * nv + (3 if base_accel else 0)
+    nj = 3 * nv + (6 if base_accel else 0)
     bias = m > nj
     n = nj + (3 * len(imus) if bias else 0)
     out = np.zeros((*lead, 6 * len(imus), n))
@@ -539,14 +548,16 @@ def start_covariance(
     (and every rotation's tangent) its prior ``UNKNOWN_ANGLE_STD`` toward the reference pose
     (the start-up then fits them to the first readings, which the bound counts as
     measurements). Rates: ``UNKNOWN_RATE_STD``; accelerations: ``process.accel_std``; a
-    floating root's linear acceleration: ``process.base_accel_std``; gyro biases:
+    floating root's linear velocity and acceleration: ``process.base_velocity_std`` and
+    ``process.base_accel_std``; gyro biases:
     ``process.gyro_bias_std``.
 
     Args:
         nv: tangent size of the joints.
         known: boolean per tangent coordinate, shape (nv,): is its starting value given
             (default: none).
-        base_accel: the state has a floating root's linear acceleration (``Limb.floating``).
+        base_accel: the state has a floating root's linear velocity and acceleration
+            (``Limb.floating``).
     """
     from limbtrack import startup
 
@@ -556,6 +567,7 @@ def start_covariance(
             np.where(known, startup.KNOWN_ANGLE_STD, startup.UNKNOWN_ANGLE_STD) ** 2,
             np.full(nv, startup.UNKNOWN_RATE_STD**2),
             np.full(nv, process.accel_std**2),
+            np.full(3 if base_accel else 0, process.base_velocity_std**2),
             np.full(3 if base_accel else 0, process.base_accel_std**2),
             np.full(3 * n_imu if gyro_bias else 0, process.gyro_bias_std**2),
         ]

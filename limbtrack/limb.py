@@ -14,8 +14,9 @@ root's linear acceleration). URDF has no ball joint: write ``type="ball"`` (or
 there; ``type="floating"`` on the joint from a root link is a free-flyer. ``base=`` (``--base``
 on the command line) overrides the root: ``fixed``, ``ball`` or ``floating``.
 
-A floating root's position and linear velocity are not observable from IMUs and are not
-estimated; its linear acceleration is (it enters every accelerometer, like gravity).
+A floating root's position is not observable from IMUs and is not estimated; its linear
+acceleration is (it enters every accelerometer, like gravity), with the linear velocity that
+keeps it bounded (:mod:`limbtrack.process`).
 
 Frames: "world" is the URDF's root frame. Gravity is a vector in that frame, (0, 0, -9.81)
 m/s^2 by default; many human models are y-up and want (0, -9.81, 0).

@@ -117,7 +117,8 @@ def model_motions(
     chain ``x' = F x``) and Q its process noise, drawn in the tangent and retracted
     (``q exp(w_q)`` for a rotation), as the filter's covariance assumes. Every tangent
     coordinate's acceleration is the Gauss-Markov process of :mod:`limbtrack.process`,
-    started at its stationary std, and so is a floating root's linear acceleration; the
+    started at its stationary std, and so are a floating root's linear velocity and
+    acceleration (world frame); the
     configuration starts at the reference pose (``Limb.reference``: identity rotations), rates from
     N(0, start_rate_std^2). Along these motions the bound is a lower bound of the tracker's
     mean square error without any model mismatch. The angles leave the joint limits (a
@@ -134,6 +135,7 @@ def model_motions(
     _, Q = _transition(layout, chain, process, np.zeros(layout.mean_size), dt, pp)
     C = np.linalg.cholesky(Q + 1e-300 * np.eye(layout.size))
     base = layout.mean(layout.block("base_accel"))
+    bvel = layout.mean(layout.block("base_velocity"))
     t = np.arange(n) * dt
     out = []
     for i in range(n_motions):
@@ -143,6 +145,7 @@ def model_motions(
         x[0, nq : nq + nv] = rng.normal(0.0, start_rate_std, nv)
         x[0, nq + nv : nq + 2 * nv] = rng.normal(0.0, process.accel_std, nv)
         x[0, base] = rng.normal(0.0, process.base_accel_std, base.stop - base.start)
+        x[0, bvel] = rng.normal(0.0, process.base_velocity_std, bvel.stop - bvel.start)
         w = rng.standard_normal((n, layout.size)) @ C.T
         for k in range(1, n):
             predict_mean(limb.kind_codes, limb.iq, limb.iv, lay, pp, x[k - 1], dt, x[k])
@@ -156,6 +159,7 @@ def model_motions(
                 x[:, nq : nq + nv],
                 x[:, nq + nv : nq + 2 * nv],
                 x[:, base] if limb.floating else None,
+                x[:, bvel] if limb.floating else None,
             )
         )
     return out

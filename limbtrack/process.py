@@ -8,9 +8,27 @@ root, see :mod:`limbtrack.manifold`). Over a step of dt seconds, per tangent coo
     v <- v + dt a
     a <- alpha a + u,       u ~ N(0, sigma_u^2)
 
-A floating root also carries its linear acceleration (classical, in its own axes [m/s^2]),
-a Gauss-Markov process of its own (``base_accel_std``, ``base_accel_time_constant``); its
-position and linear velocity are not states (no IMU reading depends on them).
+A floating root also carries its linear velocity v_w [m/s] and classical linear
+acceleration a_w [m/s^2], which move in the world (gravity) frame, per axis as the
+stationary process
+
+    dv_w/dt = a_w,    da_w/dt = -a_w / tau_a - v_w / (tau_a tau_v) + w,
+    w white, intensity 2 sigma_a^2 / tau_a,
+
+(:func:`base_transition`): the acceleration changes within ``tau_a`` and tends to the value
+``-v_w / tau_v`` that brings the velocity back to zero within ``tau_v``. Its stationary stds
+are ``sigma_a`` and ``sigma_v = sigma_a sqrt(tau_a tau_v)``, and because the velocity stays
+bounded the acceleration has no power at zero frequency: brief accelerations of many m/s^2
+are plausible, an acceleration sustained for seconds is not, and a tilt error, which shows
+as a constant world-frame acceleration, cannot hide in it for long. The state holds both in
+the root's own axes, ``v = R_world_root^T v_w``, ``a = R_world_root^T a_w`` (the
+accelerometers see a as it is), carried over a step by ``y <- exp(D)^T y`` with D the
+root's turn (``R_world_root <- R_world_root exp(D)``). Held in world axes instead, the
+root's heading about gravity, which no reading tells, would be coupled to the horizontal
+direction of a_w, and the linearised filter and bound would learn it from nothing (the
+bound's heading variance fell from its prior 1 rad^2 to 0.01 in 10 s of the simulated
+moving trunk). The position is not a state (no IMU reading depends on it), and the velocity
+is seen through the acceleration alone.
 
 The paper gives alpha and sigma_u per sample. limbtrack states them for any sampling
 interval, so that gaps and jitter in the time stamps use the actual dt: the joint
@@ -49,6 +67,7 @@ import numpy as np
 from numba import njit
 
 from limbtrack.manifold import (
+    FLOATING,
     PRISMATIC,
     REVOLUTE,
     retract,
@@ -77,12 +96,25 @@ class ProcessModel:
         mount_offset_std: prior std of each IMU's position along each axis [m].
         mount_walk, mount_offset_walk: random-walk densities of the mounting (near constant;
             strapped sensors slip a little) [rad/sqrt(s)], [m/sqrt(s)].
-        base_accel_std, base_accel_time_constant: stationary std [m/s^2] and correlation
-            time [s] of a floating root's linear acceleration, changing within a tenth of
-            a second. 1 m/s^2: every m/s^2 allowed here is one the accelerometer's tilt
-            can hide in, and a root's tilt then rests on the gyros alone (real BROAD IMU,
-            a rigid body turned by hand: tilt RMSE 3.8 deg with 3 m/s^2, 2.2 with 1; the
-            RING chain's hinges and the simulated trunk at 3 m/s^2 track as well).
+        base_accel_std, base_accel_time_constant: stationary std sigma_a [m/s^2] and time
+            constant tau_a [s] of a floating root's linear acceleration in the world (see
+            the module docstring).
+        base_velocity_time_constant: tau_v [s]: the acceleration tends to ``-v / tau_v``;
+            the velocity's stationary std is ``sigma_a sqrt(tau_a tau_v)``
+            (:attr:`base_velocity_std`).
+            The defaults, 5 m/s^2, 0.3 s and 0.05 s (velocity std 0.61 m/s; a resonance
+            at 1.3 Hz, damping ratio 0.2), are the spectrum of fast hand motion: BROAD
+            trial 21 (a rigid body moved by hand, optical truth), whose world-frame
+            acceleration has a std of 5.4 m/s^2 (peaks of 34) and its power at 1-2 Hz,
+            and whose velocity has a std of 0.5-0.7 m/s (a log-spectrum fit gave 4.8
+            m/s^2, 0.35 s, 0.04 s). Tilt RMSE after 5 s on BROAD trials 01 (slow) / 21
+            (fast): 0.63 / 1.88 deg, against 2.18 / 5.47 with the earlier body-axes
+            Gauss-Markov acceleration (1 m/s^2, 0.1 s) and VQF 6D's 0.5 / 1.4. Tighter
+            priors fit BROAD better still (1 m/s^2, 0.1 s, 0.05 s, velocity std 0.07 m/s:
+            0.42 / 1.41) but claim less motion than the fast trial has, and mistake the
+            simulated trunk's slow sway for tilt (1.0 deg against 0.5); looser ones (velocity
+            std 1 m/s and more) lose what the model is for (1.18 / 2.88 at 3 m/s^2, 0.1 s,
+            1 s). The RING chain's hinges barely move with these values (within 4 %).
         within_step_noise: Q from the continuous-time acceleration model over the step (True)
             or the paper's noise on the acceleration only (False).
     """
@@ -97,8 +129,9 @@ class ProcessModel:
     mount_offset_std: float = 0.03
     mount_walk: float = 1e-5
     mount_offset_walk: float = 1e-5
-    base_accel_std: float = 1.0
-    base_accel_time_constant: float = 0.1
+    base_accel_std: float = 5.0
+    base_accel_time_constant: float = 0.3
+    base_velocity_time_constant: float = 0.05
     within_step_noise: bool = True
 
     def __post_init__(self) -> None:
@@ -115,6 +148,7 @@ class ProcessModel:
             "mount_offset_walk",
             "base_accel_std",
             "base_accel_time_constant",
+            "base_velocity_time_constant",
         ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -133,6 +167,14 @@ class ProcessModel:
         std = u_std / math.sqrt(1 - alpha**2)
         return cls(accel_std=std, accel_time_constant=tau, **kwargs)  # type: ignore[arg-type]
 
+    @property
+    def base_velocity_std(self) -> float:
+        """Stationary std of a floating root's world-frame velocity [m/s]:
+        ``sigma_a sqrt(tau_a tau_v)``."""
+        return self.base_accel_std * math.sqrt(
+            self.base_accel_time_constant * self.base_velocity_time_constant
+        )
+
     def alpha(self, dt: float) -> float:
         """The paper's alpha for a step of dt seconds."""
         return math.exp(-dt / self.accel_time_constant)
@@ -142,17 +184,25 @@ class ProcessModel:
         return self.accel_std * math.sqrt(-math.expm1(-2.0 * dt / self.accel_time_constant))
 
 
-#: Block names of the state after the joints, in state order. The blocks that enter the
+#: Block names of the state after the joints, in state order: a floating root's
+#: velocity and acceleration, then the sensors'. The blocks that enter the
 #: readings nonlinearly come first (the mounting); the biases, which add to the readings,
 #: come last, so that the sigma points along them need no kinematics (see
 #: :mod:`limbtrack.ukf`).
-BLOCKS = ("base_accel", "mount_rotation", "mount_offset", "gyro_bias", "accel_bias")
+BLOCKS = (
+    "base_velocity",
+    "base_accel",
+    "mount_rotation",
+    "mount_offset",
+    "gyro_bias",
+    "accel_bias",
+)
 
 #: Sizes and offsets for compiled code: nq, nv, n (tangent size), nx (mean size),
 #: off (= nq - nv: mean index = tangent index + off after the configuration), n_imu,
 #: n_nl (tangent coordinates that enter the readings nonlinearly), m (measurement size),
 #: and the tangent start of each of BLOCKS (-1: absent).
-Layout = namedtuple("Layout", "nq nv n nx off n_imu n_nl m base mrot moff gbias abias")
+Layout = namedtuple("Layout", "nq nv n nx off n_imu n_nl m bvel base mrot moff gbias abias")
 
 
 @dataclass(frozen=True)
@@ -161,7 +211,8 @@ class StateLayout:
 
     The mean is ``[q (nq), v (nv), a (nv), blocks...]``, the covariance is over the
     tangent ``[dq (nv), v (nv), a (nv), blocks...]`` (size :attr:`size`). The blocks, each
-    only when present: a floating root's linear acceleration (3) [m/s^2], then per IMU (3
+    only when present: a floating root's linear velocity (3) [m/s] and classical
+    acceleration (3) [m/s^2] in its own axes, then per IMU (3
     each) the mounting rotation (rotation vector of the IMU's true axes in its nominal
     axes, [rad]), the mounting offset (true minus nominal position, parent joint frame,
     [m]), the gyro bias [rad/s] and the accelerometer bias [m/s^2].
@@ -170,7 +221,7 @@ class StateLayout:
         nv: tangent size of the joints; nq: their configuration size (default nv).
         n_imu: number of IMUs.
         gyro_bias, accel_bias, mounting: which sensor blocks are estimated.
-        base_accel: a floating root's linear acceleration is a state.
+        base_accel: a floating root's linear velocity and acceleration are states.
     """
 
     nv: int
@@ -187,6 +238,7 @@ class StateLayout:
 
     def _sizes(self) -> list[tuple[str, int]]:
         present = {
+            "base_velocity": self.base_accel,
             "base_accel": self.base_accel,
             "mount_rotation": self.mounting,
             "mount_offset": self.mounting,
@@ -194,7 +246,7 @@ class StateLayout:
             "accel_bias": self.accel_bias,
         }
         return [
-            (name, 3 if name == "base_accel" else 3 * self.n_imu)
+            (name, 3 if name in ("base_velocity", "base_accel") else 3 * self.n_imu)
             for name in BLOCKS
             if present[name]
         ]
@@ -323,9 +375,11 @@ def joint_noise(
 
 #: Process parameters for compiled code: per-coordinate Gauss-Markov acceleration std
 #: [rad/s^2] and time constant [s], within-step noise, the floating root's linear
-#: acceleration std [m/s^2] and time constant [s], random-walk variance rate of every
-#: tangent coordinate [unit^2/s].
-ProcessParams = namedtuple("ProcessParams", "accel_std tau within_step base_std base_tau walk_var")
+#: acceleration std [m/s^2], its time constant and its velocity's [s], random-walk
+#: variance rate of every tangent coordinate [unit^2/s].
+ProcessParams = namedtuple(
+    "ProcessParams", "accel_std tau within_step base_std base_tau base_vtau walk_var"
+)
 
 
 def random_walk_variances(layout: StateLayout, process: ProcessModel) -> np.ndarray:
@@ -346,8 +400,64 @@ def process_params(layout: StateLayout, process: ProcessModel) -> ProcessParams:
         bool(process.within_step_noise),
         float(process.base_accel_std),
         float(process.base_accel_time_constant),
+        float(process.base_velocity_time_constant),
         random_walk_variances(layout, process),
     )
+
+
+@njit(cache=True, inline="always")
+def _floating_root(kind, iv):  # pragma: no cover - compiled
+    """Tangent start of the floating root's rotation, -1 if there is none."""
+    for jj in range(1, kind.shape[0]):
+        if kind[jj] == FLOATING:
+            return iv[jj]
+    return -1
+
+
+@njit(cache=True, inline="always")
+def _cross_entry(y, a, b):  # pragma: no cover - compiled
+    """Entry (a, b) of the cross-product matrix [y]_x."""
+    if a == b:
+        return 0.0
+    if a == 0:
+        return -y[2] if b == 1 else y[1]
+    if a == 1:
+        return y[2] if b == 0 else -y[0]
+    return -y[1] if b == 0 else y[0]
+
+
+@njit(cache=True)
+def base_transition(dt, std, tau_a, tau_v, F, Q):  # pragma: no cover - compiled
+    """A floating root's (v_w, a_w) over dt [s], per world axis: F (2, 2) and Q (2, 2).
+
+    The continuous model ``d/dt (v, a) = A (v, a) + (0, w)``, ``A = [[0, 1], [-1 / (tau_a
+    tau_v), -1 / tau_a]]``, w of intensity ``2 std^2 / tau_a``, is stationary with covariance
+    ``P = diag(std^2 tau_a tau_v, std^2)``; so ``F = exp(A dt)`` (closed form: A's eigenvalues
+    ``m +- d``, ``m = -1 / (2 tau_a)``, ``d^2 = m^2 - 1 / (tau_a tau_v)``, real or complex)
+    and ``Q = P - F P F^T``, exact for any dt.
+    """
+    m = -0.5 / tau_a
+    d2 = m * m - 1.0 / (tau_a * tau_v)
+    if d2 > 0.0:
+        d = math.sqrt(d2)
+        c = math.cosh(d * dt)
+        s = math.sinh(d * dt) / d if d * dt > 1e-6 else dt * (1.0 + d2 * dt * dt / 6.0)
+    else:
+        d = math.sqrt(-d2)
+        c = math.cos(d * dt)
+        s = math.sin(d * dt) / d if d * dt > 1e-6 else dt * (1.0 + d2 * dt * dt / 6.0)
+    e = math.exp(m * dt)
+    # exp(A dt) = e^{m dt} (c I + s (A - m I))
+    F[0, 0] = e * (c - s * m)
+    F[0, 1] = e * s
+    F[1, 0] = -e * s / (tau_a * tau_v)
+    F[1, 1] = e * (c + s * (-1.0 / tau_a - m))
+    pv = std * std * tau_a * tau_v
+    pa = std * std
+    Q[0, 0] = pv - (F[0, 0] * F[0, 0] * pv + F[0, 1] * F[0, 1] * pa)
+    Q[0, 1] = -(F[0, 0] * F[1, 0] * pv + F[0, 1] * F[1, 1] * pa)
+    Q[1, 0] = Q[0, 1]
+    Q[1, 1] = pa - (F[1, 0] * F[1, 0] * pv + F[1, 1] * F[1, 1] * pa)
 
 
 @njit(cache=True)
@@ -365,9 +475,25 @@ def predict_mean(kind, iq, iv, lay, pp, x, dt, out):  # pragma: no cover - compi
     for i in range(3 * nv + off, lay.nx):
         out[i] = x[i]
     if lay.base >= 0:
-        alpha_b = math.exp(-dt / pp.base_tau)
+        # world-frame (v, a) carried by base_transition, then into the turned root's axes:
+        # y' = exp(D)^T (F2 y), D the root's step
+        Fb = np.empty((2, 2))
+        Qb = np.empty((2, 2))
+        base_transition(dt, pp.base_std, pp.base_tau, pp.base_vtau, Fb, Qb)
+        R = np.eye(3)
+        r0 = _floating_root(kind, iv)
+        if r0 >= 0:
+            rotvec_to_matrix(step, r0, R)
+        yv = np.empty(3)
+        ya = np.empty(3)
         for i in range(3):
-            out[lay.base + off + i] = alpha_b * x[lay.base + off + i]
+            vi = x[lay.bvel + off + i]
+            ai = x[lay.base + off + i]
+            yv[i] = Fb[0, 0] * vi + Fb[0, 1] * ai
+            ya[i] = Fb[1, 0] * vi + Fb[1, 1] * ai
+        for i in range(3):
+            out[lay.bvel + off + i] = R[0, i] * yv[0] + R[1, i] * yv[1] + R[2, i] * yv[2]
+            out[lay.base + off + i] = R[0, i] * ya[0] + R[1, i] * ya[1] + R[2, i] * ya[2]
 
 
 @njit(cache=True)
@@ -376,8 +502,8 @@ def transition(kind, iq, iv, lay, pp, x, dt, F, Q):  # pragma: no cover - compil
 
     1-DoF joints: the paper's F. Rotations: ``F_qq = R(D)^T``, ``F_qv = J_r(D) dt``,
     ``F_qa = J_r(D) dt^2 / 2`` with D the step's rotation vector. Q per tangent coordinate
-    from :func:`joint_noise`; the floating root's acceleration ``base_std^2 (1 - alpha^2)``;
-    random walks ``walk_var dt``.
+    from :func:`joint_noise`; the floating root's velocity and acceleration from
+    :func:`base_transition`; random walks ``walk_var dt``.
     """
     n, nv, off = lay.n, lay.nv, lay.off
     alpha = math.exp(-dt / pp.tau)
@@ -414,10 +540,42 @@ def transition(kind, iq, iv, lay, pp, x, dt, F, Q):  # pragma: no cover - compil
             for c in range(3):
                 Q[r * nv + i, c * nv + i] = block[r, c]
     if lay.base >= 0:
-        alpha_b = math.exp(-dt / pp.base_tau)
-        q_b = pp.base_std * pp.base_std * (-math.expm1(-2.0 * dt / pp.base_tau))
+        # y' = exp(D)^T (F2 y) per block (v, a): d y' / d y = F2 R(D)^T, and the turn
+        # exp(D + dD)^T y2 = y' + [y']_x J_r(D) dD with dD = dt dv + dt^2/2 da of the root.
+        # Q as in the world frame (isotropic, so the same in any axes).
+        Fb = np.empty((2, 2))
+        Qb = np.empty((2, 2))
+        base_transition(dt, pp.base_std, pp.base_tau, pp.base_vtau, Fb, Qb)
+        r0 = _floating_root(kind, iv)
         for i in range(3):
-            F[lay.base + i, lay.base + i] = alpha_b
-            Q[lay.base + i, lay.base + i] = q_b
+            step[i] = 0.0
+        if r0 >= 0:
+            for i in range(3):
+                step[i] = dt * x[nv + off + r0 + i] + 0.5 * dt * dt * x[2 * nv + off + r0 + i]
+        rotvec_to_matrix(step, 0, R)
+        right_jacobian(step, J)
+        starts = (lay.bvel, lay.base)
+        y = np.empty(3)
+        for r in range(2):
+            for i in range(3):
+                acc = 0.0
+                for c in range(2):
+                    for k in range(3):
+                        acc += R[k, i] * Fb[r, c] * x[starts[c] + off + k]
+                y[i] = acc
+            for c in range(2):
+                for a in range(3):
+                    for b in range(3):
+                        F[starts[r] + a, starts[c] + b] = Fb[r, c] * R[b, a]
+                        Q[starts[r] + a, starts[c] + b] = Qb[r, c] if a == b else 0.0
+            if r0 >= 0:
+                # [y]_x J_r
+                for a in range(3):
+                    for b in range(3):
+                        yxj = 0.0
+                        for k in range(3):
+                            yxj += _cross_entry(y, a, k) * J[k, b]
+                        F[starts[r] + a, nv + r0 + b] = yxj * dt
+                        F[starts[r] + a, 2 * nv + r0 + b] = yxj * 0.5 * dt * dt
     for i in range(n):
         Q[i, i] += pp.walk_var[i] * dt

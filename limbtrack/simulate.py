@@ -5,8 +5,9 @@ sinusoids u(t) (random frequencies up to ``max_frequency``, random phases) is sq
 the joint's range, theta = mid + half_range * tanh(u), so angle, velocity and acceleration
 are exact analytic derivatives. A ball joint or a moving root turns through three such
 angles as z-y-x rotations, its body rate and acceleration taken exactly from Pinocchio; a
-floating root also accelerates (a smooth random world-frame acceleration, seen in its
-own axes). The readings are the generated observation model
+floating root also accelerates (a smooth random world-frame acceleration, a sum of
+sinusoids whose velocity stays bounded, as the filter's model says; seen in its own axes).
+The readings are the generated observation model
 (:class:`~limbtrack.measurement.MeasurementModel`) plus white Gaussian noise and, if asked,
 constant gyro biases.
 """
@@ -33,6 +34,7 @@ class Trajectory:
         v, a: tangent rates [rad/s] and accelerations [rad/s^2], (N, nv).
         base_accel: a floating root's linear acceleration in its own axes [m/s^2], (N, 3),
             or None.
+        base_velocity: its linear velocity in its own axes [m/s], (N, 3), or None.
     """
 
     time: np.ndarray
@@ -41,6 +43,7 @@ class Trajectory:
     v: np.ndarray
     a: np.ndarray
     base_accel: np.ndarray | None = None
+    base_velocity: np.ndarray | None = None
 
     @property
     def theta(self) -> np.ndarray:
@@ -151,15 +154,18 @@ def random_trajectory(
             )
         else:
             q[:, joint.idx_q] = theta[:, joint.idx_v]
-    base = None
+    base = velocity = None
     if limb.floating:
         w = 2 * np.pi * rng.uniform(0.1, max_frequency + 0.5, (3, n_components))
         phase = rng.uniform(0, 2 * np.pi, (3, n_components))
         amp = base_accel_amplitude / n_components * 1.5
-        accel_world = amp * np.sin(t[:, None, None] * w[None] + phase[None]).sum(axis=2)
+        arg = t[:, None, None] * w[None] + phase[None]
+        accel_world = amp * np.sin(arg).sum(axis=2)
+        velocity_world = (-amp / w[None] * np.cos(arg)).sum(axis=2)
         R = _rotations(q[:, limb.joints[0].idx_q : limb.joints[0].idx_q + 4])
         base = np.einsum("nji,nj->ni", R, accel_world)
-    return Trajectory(t, list(limb.joint_names), q, v, a, base)
+        velocity = np.einsum("nji,nj->ni", R, velocity_world)
+    return Trajectory(t, list(limb.joint_names), q, v, a, base, velocity)
 
 
 def _rotations(quat_xyzw: np.ndarray) -> np.ndarray:

@@ -60,7 +60,8 @@ class StartState:
 
     Attributes:
         q: configuration (nq,); v, a: tangent rates [rad/s] and accelerations [rad/s^2].
-        base_accel: a floating root's linear acceleration [m/s^2] (3,), zeros otherwise.
+        base_accel: a floating root's linear acceleration in its own axes [m/s^2] (3,),
+            zeros otherwise.
         q_std, v_std: 1-sigma of the configuration (tangent, [rad]) and of the rates.
     """
 

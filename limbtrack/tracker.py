@@ -39,9 +39,10 @@ from limbtrack.startup import gravity_rank, initial_state
 # Engine return codes: finished, restart needed before sample k, covariance failed at k.
 DONE, RESTART, FAILED = ukf.DONE, ukf.RESTART, ukf.FAILED
 #: Std of the zero-velocity pseudo-measurements at rest: rate [rad/s], acceleration
-#: [rad/s^2], a floating root's linear acceleration [m/s^2].
+#: [rad/s^2], a floating root's linear velocity [m/s] and acceleration [m/s^2].
 ZUPT_RATE_STD = 0.005
 ZUPT_ACCEL_STD = 0.05
+ZUPT_BASE_VELOCITY_STD = 0.02
 ZUPT_BASE_STD = 0.05
 #: Least reported std [rad] of a heading that no reading fixes and no starting pose states
 #: (a uniformly unknown angle has a std of pi / sqrt(3) = 1.8 rad; one radian already says
@@ -222,7 +223,8 @@ class Estimates:
         nis: normalised innovation squared per row (NaN where no update), shape (N,).
         sensors: estimated state blocks per row by name (``gyro_bias`` [rad/s],
             ``accel_bias`` [m/s^2], ``mount_rotation`` [rad], ``mount_offset`` [m], each
-            (N, n_imu, 3); ``base_accel`` [m/s^2], (N, 1, 3)); only those estimated.
+            (N, n_imu, 3); a floating root's ``base_velocity`` [m/s] and ``base_accel``
+            [m/s^2] in its own axes, (N, 1, 3)); only those estimated.
         misfit: per row, the factor (>= 1) the stds carry for readings that fit the model
             worse than the sensor noise says: the square root of the recent mean NIS per
             channel (1 where they fit; see ``FilterSettings.honest_std``).
@@ -433,7 +435,9 @@ class Tracker:
         self._params = ukf.UpdateParams(
             r_diag=self.r_diag,
             r_rest=self.r_diag.copy(),
-            zupt_var=np.array([ZUPT_RATE_STD**2, ZUPT_ACCEL_STD**2, ZUPT_BASE_STD**2]),
+            zupt_var=np.array(
+                [ZUPT_RATE_STD**2, ZUPT_ACCEL_STD**2, ZUPT_BASE_VELOCITY_STD**2, ZUPT_BASE_STD**2]
+            ),
             limits_on=bool(s.joint_limits),
             lower=np.where(np.isfinite(self._lower), self._lower, -1e300),
             upper=np.where(np.isfinite(self._upper), self._upper, 1e300),
@@ -543,7 +547,8 @@ class Tracker:
         var[L.v] = fit.v_std**2
         var[L.a] = s.process.accel_std**2
         b = L.block("base_accel")
-        if L.base_accel:
+        if L.base_accel:  # the root's velocity starts at zero, within its stationary std
+            var[L.block("base_velocity")] = s.process.base_velocity_std**2
             x[L.mean(b)] = fit.base_accel
             var[b] = s.process.base_accel_std**2
         P = np.diag(var)
@@ -862,7 +867,14 @@ class Tracker:
         if head.size:
             std[:, L.dq][:, head] = np.maximum(std[:, L.dq][:, head], UNKNOWN_HEADING_STD)
         sensors = {}
-        for name in ("base_accel", "gyro_bias", "accel_bias", "mount_rotation", "mount_offset"):
+        for name in (
+            "base_velocity",
+            "base_accel",
+            "gyro_bias",
+            "accel_bias",
+            "mount_rotation",
+            "mount_offset",
+        ):
             b = L.block(name)
             if b.stop > b.start:
                 sensors[name] = X[:, L.mean(b)].reshape(N, -1, 3).copy()

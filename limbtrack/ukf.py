@@ -54,9 +54,9 @@ SCALE_MAX = 1e4
 TINY = 1e-150
 
 #: Update parameters: r_diag (m,) noise variances in motion; r_rest (m,) at rest (the
-#: sensor's own noise, no motion artefact: the gyro then reads its bias); zupt_var (3,)
+#: sensor's own noise, no motion artefact: the gyro then reads its bias); zupt_var (4,)
 #: variances of the zero-velocity pseudo-measurements (rate, acceleration, root
-#: acceleration); limits_on;
+#: velocity, root acceleration); limits_on;
 #: lower, upper (nv,) limits per tangent coordinate; clamp_q (nv,) the configuration index
 #: of a 1-DoF coordinate (-1 for rotations); gates (m+1,) chi-square threshold per number of
 #: channels; max_rejects: consecutive samples the gate may reject before it lets the next
@@ -497,7 +497,8 @@ def run(
             predict_readings(chain, lay, par, xs, Rm, tm, dR, scr, z0)
             if n_lin > 0:
                 # the readings' derivative in the linear tail (accelerations, the root's
-                # acceleration, biases) at the mean's orientations
+                # acceleration, biases) at the mean's orientations; the root's velocity
+                # enters no reading (its columns stay zero)
                 for c in range(n_lin):
                     i = n_nl + c
                     for r in range(m):
@@ -687,19 +688,23 @@ def run(
         else:
             flags |= PREDICT_ONLY
         if rest[k]:
-            # zero-velocity update: v = 0, a = 0 (and the root's acceleration), one scalar
-            # at a time (exact for this linear H), the step retracted once at the end
+            # zero-velocity update: v = 0, a = 0 (and the root's velocity and acceleration,
+            # contiguous), one scalar at a time (exact for this linear H), the step
+            # retracted once at the end
             flags |= REST
             for i in range(n):
                 dtot[i] = 0.0
-            n_z = 3 * nv if lay.base < 0 else 3 * nv + 3
+            n_z = 3 * nv if lay.base < 0 else 3 * nv + 6
             for ii in range(nv, n_z):
-                i = ii if ii < 3 * nv else lay.base + ii - 3 * nv
-                rv = (
-                    par.zupt_var[0]
-                    if ii < 2 * nv
-                    else (par.zupt_var[1] if ii < 3 * nv else par.zupt_var[2])
-                )
+                i = ii if ii < 3 * nv else lay.bvel + ii - 3 * nv
+                if ii < 2 * nv:
+                    rv = par.zupt_var[0]
+                elif ii < 3 * nv:
+                    rv = par.zupt_var[1]
+                elif ii < 3 * nv + 3:
+                    rv = par.zupt_var[2]
+                else:
+                    rv = par.zupt_var[3]
                 sv = P[i, i] + rv
                 xi = x[i + off] + dtot[i]
                 for r in range(n):

@@ -481,11 +481,12 @@ ROTATION_LIMBS = _rotation_limbs()
 def test_tangent_jacobian_of_the_bound_equals_finite_differences_through_integrate(name):
     """H of the bound (Pinocchio's analytic derivatives, mapped to the limb's tangent)
     against central differences (eps 1e-6) of the compiled observation model, the
-    configuration moved by ``limb.integrate`` and a floating root's linear acceleration
-    by itself: equal within 1e-7 of the largest entry (measured: 3e-10)."""
+    configuration moved by ``limb.integrate`` and a floating root's linear velocity
+    (which no reading sees) and acceleration by themselves: equal within 1e-7 of
+    the largest entry (measured: 3e-10)."""
     limb = ROTATION_LIMBS[name]
     h = CompiledModel(limb)
-    nv, nb = limb.nv, 3 if limb.floating else 0
+    nv, nb = limb.nv, 6 if limb.floating else 0
     rng = np.random.default_rng(3)
     for _ in range(4):
         q = limb.random_configuration(rng)
@@ -495,14 +496,16 @@ def test_tangent_jacobian_of_the_bound_equals_finite_differences_through_integra
         assert analytic.shape == (6 * len(limb.imus), 3 * nv + nb)
         eps, cols = 1e-6, []
         for i in range(3 * nv + nb):
-            d = np.zeros(3 * nv + 3)
+            d = np.zeros(3 * nv + 6)
             d[i] = eps
-            dq, dv, da, db = d[:nv], d[nv : 2 * nv], d[2 * nv : 3 * nv], d[3 * nv :]
+            dq, dv, da, db = d[:nv], d[nv : 2 * nv], d[2 * nv : 3 * nv], d[3 * nv + 3 :]
             hi = h(limb.integrate(q, dq), v + dv, a + da, base + db)
             lo = h(limb.integrate(q, -dq), v - dv, a - da, base - db)
             cols.append((hi - lo) / (2 * eps))
         numeric = np.column_stack(cols)
         assert np.abs(analytic - numeric).max() <= 1e-7 * np.abs(numeric).max(), name
+        if nb:  # no reading sees the root's velocity
+            assert not analytic[:, 3 * nv : 3 * nv + 3].any()
         # and the Pinocchio oracle's own tangent Jacobian (no base acceleration there)
         oracle = MeasurementModel(limb).jacobian(q, v, a) if not nb else None
         if oracle is not None:
@@ -519,7 +522,8 @@ def test_the_bound_takes_process_transition_at_the_true_state():
     F, Q = motion_transitions(limb, motion, 3, process, True)
     layout = state_layout(limb, 3, True)
     assert F.shape == (100, layout.size, layout.size)
-    assert layout.block("base_accel") == slice(24, 27)
+    assert layout.block("base_velocity") == slice(24, 27)
+    assert layout.block("base_accel") == slice(27, 30)
     pp = process_params(layout, process)
     chain = (limb.kind_codes, limb.iq, limb.iv)
     for k in (0, 37, 99):
@@ -675,12 +679,12 @@ def test_moving_base_arm_filter_against_the_bound_on_the_process_models_motion()
 @pytest.mark.slow
 def test_moving_base_arm_filter_against_the_bound_on_smooth_motion():
     """Smooth random motion (the benchmark's), in the steady state (after 10 s of 40 s):
-    the 1-DoF joints within [MISMATCH_TOLERANCE, 1.5] x bound (measured 0.81-0.93), as on
-    the fixed-base limbs: the motion is gentler than the process model. The trunk's tilt is
-    not bounded (measured RMSE/bound 0.25): its true linear acceleration is a few smooth
-    sinusoids that average out over seconds, the model's a Gauss-Markov process (3 m/s^2,
-    0.1 s) whose mean over T keeps a std of sqrt(2 sigma^2 tau / T) (1.4 deg of tilt at
-    30 s), and the bound, as the filter's own std, counts on the latter."""
+    the 1-DoF joints within [MISMATCH_TOLERANCE, 1.5] x bound (measured 0.91-1.16), as on
+    the fixed-base limbs, and so is the trunk's tilt (measured 1.14). Its true linear
+    acceleration, a few smooth sinusoids whose velocity stays bounded, is of the kind the
+    model describes; with the earlier Gauss-Markov acceleration in the trunk's axes, whose
+    mean over T kept a std of sqrt(2 sigma^2 tau / T), the bound counted on tilt the
+    acceleration could hide and the ratio was 0.37."""
     limb = ROTATION_LIMBS["floating_arm"]
     motions = synthetic_motions(limb, 40.0, 100.0, n_motions=4, seed=0)
     c = filter_against_bound(limb, motions, MOVING_NOISE, known_start=True, skip_s=10.0)
@@ -689,4 +693,4 @@ def test_moving_base_arm_filter_against_the_bound_on_smooth_motion():
     joints = limb.scalar_mask
     assert c.restarts == 0
     assert np.all(c.ratio[joints] >= MISMATCH_TOLERANCE) and np.all(c.ratio[joints] <= 1.5)
-    assert c.root_ratio[1] < 1.0  # the tilt: better than the model, as explained above
+    assert MISMATCH_TOLERANCE <= c.root_ratio[1] <= 1.5  # the tilt

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from conftest import HIP_BALL
 
 from limbtrack.errors import LimbtrackError, UnsupportedJoint
 from limbtrack.io import read_estimates_csv
-from limbtrack.limb import Limb
+from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import SensorNoise
 from limbtrack.observability import analyze_observability
 from limbtrack.simulate import imu_readings, random_trajectory
@@ -53,6 +54,40 @@ def test_arm_on_a_moving_turning_trunk(seed):
     assert np.sqrt(np.mean(err_acc**2)) < 0.5  # [m/s^2], amplitude about 3
     # only the trunk's heading is unobservable
     assert [d.joints for d in tracker.observability.absolute_unobservable] == [["root_joint"]]
+
+
+def _doublets(t: np.ndarray, seed: int, peak: float = 15.0, width: float = 0.12) -> np.ndarray:
+    """World-frame accelerations [m/s^2] (N, 3): every 1.5 s a push of ``peak`` and a pull
+    back along a random axis (one sine period of 2 ``width`` s), so the velocity returns to
+    zero after each (it peaks at 2 peak width / pi = 1.1 m/s)."""
+    rng = np.random.default_rng(seed)
+    a = np.zeros((len(t), 3))
+    for t0 in np.arange(1.0, t[-1] - 1.0, 1.5):
+        u = rng.normal(size=3)
+        s = (t - t0) / width
+        a += peak * (u / np.linalg.norm(u)) * (np.sin(np.pi * s) * ((s >= 0) & (s < 2)))[:, None]
+    return a
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_floating_body_keeps_its_tilt_through_brief_large_accelerations(seed):
+    """One IMU on a free body (as BROAD's) turning at up to 3 rad/s and pushed back and forth
+    at +-15 m/s^2 while its velocity stays bounded: with the defaults the tilt stays within
+    0.6 deg RMS and 4 deg at worst after 5 s (measured 0.25 / 0.30 RMS, 2.0 / 2.7 max; with
+    the root's acceleration a Gauss-Markov process of 1 m/s^2 in its own axes, before the
+    bounded-velocity model, 1.5 / 1.3 RMS and 11.5 / 8.4 max)."""
+    limb = Limb("ring_chain", joints=["seg1_free"], imus={"imu1": ImuSite("seg1")})
+    truth = random_trajectory(limb, 60.0, 100.0, seed=seed, max_frequency=0.5)
+    R_world_root = np.stack([limb.T_world_imu(q)[0].rotation for q in truth.q])  # IMU = root
+    a_world = _doublets(truth.time, seed)
+    truth = replace(truth, base_accel=np.einsum("nji,nj->ni", R_world_root, a_world))
+    rec = imu_readings(limb, truth, NOISE, seed=seed + 10)
+    est = Tracker(limb, FilterSettings()).track(rec)
+    R_est = np.stack([limb.T_world_imu(q)[0].rotation for q in est.q])
+    up = np.einsum("nij,nij->n", R_est[:, 2:3, :], R_world_root[:, 2:3, :])  # world z in body
+    tilt = np.degrees(np.arccos(np.clip(up, -1, 1)))[truth.time > 5.0]
+    print(seed, f"tilt RMSE {np.sqrt(np.mean(tilt**2)):.2f} deg, max {tilt.max():.2f} deg")
+    assert np.sqrt(np.mean(tilt**2)) < 0.6 and tilt.max() < 4.0
 
 
 def test_a_hip_as_one_ball_joint_has_no_gimbal_lock():
