@@ -111,7 +111,10 @@ def reference_steps(tracker: lt.Tracker, rec: lt.Recording, x_fast: np.ndarray):
     t0 = time.perf_counter()
     xs, _ = ref.run(out["xp"][0], out["Pp"][0], rec.time, rec.measurements(plain.limb.imu_names))
     us = (time.perf_counter() - t0) / len(rec) * 1e6
-    diff = max(np.abs(ref.minus(a, b)).max() for a, b in zip(out["x"], xs))
+    # the angles (the tangent's joint coordinates), as the check promises: the other states
+    # are in their own units (a floating root's acceleration in m/s^2, with a 5 m/s^2 prior)
+    nv = plain.limb.nv
+    diff = max(np.abs(ref.minus(a, b)[:nv]).max() for a, b in zip(out["x"], xs))
     return us, float(diff)
 
 
