@@ -58,6 +58,7 @@ that joint's angle.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -215,10 +216,8 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
     names = tracker.limb.imu_names
     none = np.zeros((len(names), 3))
     seconds = float(window.time[-1] - window.time[0])
-    given = tracker.with_settings(mounting=False)
     free = tracker.with_settings(mounting=True)
     try:
-        est_given = given.track(window)
         free.track(window)
     except FilterDivergence as e:
         return MountingCalibration(names, none, none, seconds, reason=f"failed ({e})")
@@ -228,15 +227,22 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
     rotation = state.x[L.mean(rot_idx)].reshape(-1, 3)
     offset = state.x[L.mean(off_idx)].reshape(-1, 3)
     cal = MountingCalibration(names, rotation.copy(), offset.copy(), seconds, len(window))
-    # the fit compared with the mounting held, as it would be tracked: the same states as
-    # with the sites as given (the pass with the mounting as states has more uncertainty in
-    # its predictions and so a smaller NIS for the same fit)
-    held = given.given_limb.remounted(cal.placements(given.given_limb))
-    try:
-        est_held = type(tracker)(held, given.settings, tracker.initial_pose).track(window)
-    except FilterDivergence as e:
-        return MountingCalibration(names, none, none, seconds, reason=f"failed ({e})")
-    cal.nis_given, cal.nis_calibrated = _mean_nis(est_given), _mean_nis(est_held)
+
+    def fit() -> tuple[float, float]:
+        # the window's mean NIS with the sites as given and with the mounting held, as it
+        # would be tracked: the same states (the pass with the mounting as states has more
+        # uncertainty in its predictions and so a smaller NIS for the same fit). Run only
+        # when the cheaper tests have passed.
+        given = tracker.with_settings(mounting=False)
+        held = given.given_limb.remounted(cal.placements(given.given_limb))
+        try:
+            nis_given = _mean_nis(given.track(window))
+            rerun = type(tracker)(held, given.settings, tracker.initial_pose)
+            nis_held = _mean_nis(rerun.track(window))
+        except FilterDivergence:
+            return float("nan"), float("nan")
+        return nis_given, nis_held
+
     # the Wald statistic over the directions the prior leaves free (a turn about an
     # unstated hinge is held at zero and is no evidence either way)
     pm = tracker.settings.process
@@ -256,7 +262,7 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
     cal.dof = len(B)
     cal.wald = float(d @ np.linalg.solve(B @ state.P @ B.T, d))
     cal.wald_limit = float(2.0 * gammaincinv(cal.dof / 2.0, SIGNIFICANCE))
-    judge(cal, free.restarts, pm)
+    judge(cal, free.restarts, pm, fit)
     if cal.kept:
         cal.warnings += _read_against_the_pose(tracker, cal.rotation)
     return cal
@@ -290,8 +296,16 @@ def _read_against_the_pose(tracker: Tracker, rotation: np.ndarray) -> list[str]:
     return out
 
 
-def judge(cal: MountingCalibration, restarts: list, process: ProcessModel) -> None:
-    """Decide whether a calibration is kept (sets ``kept``, ``reason``, ``warnings``)."""
+def judge(
+    cal: MountingCalibration,
+    restarts: list,
+    process: ProcessModel,
+    fit: Callable[[], tuple[float, float]],
+) -> None:
+    """Decide whether a calibration is kept (sets ``kept``, ``reason``, ``warnings``).
+    ``fit`` gives the window's mean NIS with the sites as given and with the mounting held
+    (two more passes): it is called, and ``nis_given`` / ``nis_calibrated`` set, only when
+    the other tests pass."""
     turned, moved = far_from_site(cal.imu_names, cal.rotation, cal.offset, process)
     if turned:
         cal.reason = (
@@ -318,14 +332,16 @@ def judge(cal: MountingCalibration, restarts: list, process: ProcessModel) -> No
             f"found no material mounting error (no IMU turned more than "
             f"{np.degrees(MIN_TURN):.0f} deg or moved more than {1000 * MIN_SHIFT:.0f} mm)"
         )
-    elif not cal.samples * (cal.nis_given - cal.nis_calibrated) > cal.wald_limit:
-        cal.reason = (
-            f"did not fit the readings better enough (mean NIS {cal.nis_calibrated:.2f} "
-            f"against {cal.nis_given:.2f} with the sites as given: summed over "
-            f"{cal.samples} samples {cal.samples * (cal.nis_given - cal.nis_calibrated):.0f} "
-            f"lower, needs {cal.wald_limit:.0f})"
-        )
     else:
+        cal.nis_given, cal.nis_calibrated = fit()
+        gain = cal.samples * (cal.nis_given - cal.nis_calibrated)
+        if not gain > cal.wald_limit:
+            cal.reason = (
+                f"did not fit the readings better enough (mean NIS {cal.nis_calibrated:.2f} "
+                f"against {cal.nis_given:.2f} with the sites as given: summed over "
+                f"{cal.samples} samples {gain:.0f} lower, needs {cal.wald_limit:.0f})"
+            )
+            return
         cal.kept = True
         cal.reason = (
             f"fits the readings better (mean NIS {cal.nis_calibrated:.2f} against "
