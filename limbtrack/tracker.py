@@ -91,8 +91,9 @@ class FilterSettings:
         gate: probability of the chi-square innovation gate; a sample whose NIS exceeds its
             quantile is rejected as an outlier (None: no gating).
         startup_samples: samples averaged to estimate the starting pose.
-        max_gap: a gap between samples longer than this [s] restarts the filter from the
-            readings after it (prediction over a long gap is worth less than a fresh start).
+        max_gap: a gap between samples, or a run of rows without any reading (a dropout),
+            longer than this [s] restarts the filter from the readings after it (prediction
+            over a long gap is worth less than a fresh start).
         max_consecutive_rejects: the gate rejects at most this many samples in a row; the
             next is let in with its outlying channels down-weighted (Huber). A glitch is
             brief; innovations that stay large mean the model is behind (fast motion), and
@@ -163,8 +164,9 @@ class FilterSettings:
 
 
 def _new_monitor() -> np.ndarray:
-    """[rejects, mean NIS, seconds since restart, quiet seconds, gyro scale, accel scale]."""
-    return np.array([0.0, 0.0, 0.0, 0.0, 1.0, 1.0])
+    """[rejects, mean NIS, seconds since restart, quiet seconds, gyro scale, accel scale,
+    seconds without any reading]."""
+    return np.array([0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0])
 
 
 @dataclass
@@ -177,8 +179,9 @@ class TrackerState:
         time: time of the last processed sample [s].
         samples: number of samples processed so far.
         monitor: consecutive rejected samples, mean NIS per channel (about 1 s), seconds
-            since the last restart, seconds the limb has been quiet (rest detection), and
-            the adaptive factors on the gyro and accelerometer noise variances.
+            since the last restart, seconds the limb has been quiet (rest detection), the
+            adaptive factors on the gyro and accelerometer noise variances, and seconds of
+            rows without any reading.
         restart_pending: the next sample must restart the filter.
     """
 
@@ -488,7 +491,7 @@ class Tracker:
     @property
     def noise_scale(self) -> tuple[float, float]:
         """Current factors on the gyro and accelerometer noise variances (adaptive noise)."""
-        m = self.state.monitor if self.state is not None else np.ones(6)
+        m = self.state.monitor if self.state is not None else np.ones(7)
         return float(m[4]), float(m[5])
 
     def gate_threshold(self, dim: int) -> float:
@@ -735,7 +738,8 @@ class Tracker:
             x, P, monitor, t_prev = st.x.copy(), st.P.copy(), st.monitor.copy(), st.time
             if st.restart_pending:
                 x, P = self._start_state(Z, recording.source, st.x, st.P, time)
-                monitor[:3], t_prev, first_flags = 0.0, None, int(Flag.REINITIALIZED)
+                monitor[:3], monitor[6] = 0.0, 0.0
+                t_prev, first_flags = None, int(Flag.REINITIALIZED)
                 self.restarts.append((self.samples_done, "pending from the previous chunk"))
         rest = self._rest_mask(Z, time, x, monitor, t_prev)
         k, last_restart, pending = 0, -1, False
@@ -769,7 +773,8 @@ class Tracker:
                 pending = True
                 break
             x, P = self._start_state(Z[k:], recording.source, x, P, time[k:])
-            monitor[:3], t_prev, first_flags, last_restart = 0.0, None, int(Flag.REINITIALIZED), k
+            monitor[:3], monitor[6] = 0.0, 0.0
+            t_prev, first_flags, last_restart = None, int(Flag.REINITIALIZED), k
         self.samples_done += n
         self.last_out = out if self.record else None
         self.state = TrackerState(x, P, float(time[-1]), self.samples_done, monitor, pending)
@@ -839,6 +844,11 @@ class Tracker:
             return f"{int(monitor[0])} consecutive samples rejected by the innovation gate"
         if monitor[1] > self.divergence_nis:
             return f"mean NIS per channel {monitor[1]:.1f} > {self.divergence_nis:g} (diverging)"
+        if monitor[6] > self.settings.max_gap:
+            return (
+                f"no reading for {monitor[6]:.3f} s before t = {time[k]:.3f} s, longer than "
+                f"max_gap = {self.settings.max_gap} s"
+            )
         return (
             f"time gap before t = {time[k]:.3f} s longer than max_gap = {self.settings.max_gap} s"
         )

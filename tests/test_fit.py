@@ -269,10 +269,17 @@ def test_dropout_written_as_zeros_is_missing_and_flagged(elbow_case, elbow_track
     cols = read_estimates_csv(out)
     flags = cols["flags"].astype(int)
     assert (flags[800:900] & Flag.MISSING).all() and not (flags[:800] & Flag.MISSING).any()
-    # honest during the gap (the std grows), back on track after it
-    err = np.abs(cols["elbow_flexion"] - truth.q[:, 0])
-    assert (err[800:900] < 3 * cols["elbow_flexion_std"][800:900]).all()
-    assert np.degrees(err[1000:]).max() < 1.0
+    # honest during the gap (the std grows); a dropout longer than max_gap restarts the
+    # filter from the readings after it, as a time gap does, so that the first rows after
+    # it are neither off (an update from a 60 deg spread lands 20-40 deg off) nor confident
+    assert flags[900] & Flag.REINITIALIZED and not (flags[1:900] & Flag.REINITIALIZED).any()
+    assert [(k, r.split(" before")[0]) for k, r in elbow_tracker.restarts] == [
+        (900, "no reading for 1.000 s")
+    ]
+    for i, name in enumerate(["elbow_flexion", "forearm_pronation"]):
+        err = np.abs(cols[name] - truth.q[:, i])
+        assert (err[800:] < 3 * cols[name + "_std"][800:]).all(), name
+        assert np.degrees(err[900:]).max() < 1.0, name
 
 
 def test_pure_noise_is_refused(elbow_case, elbow_tracker):
