@@ -30,6 +30,9 @@ if TYPE_CHECKING:
 UNKNOWN_ANGLE_STD = 1.0
 #: Std given to a joint angle the user stated [rad].
 KNOWN_ANGLE_STD = 0.01
+#: A restart searches (draws candidates for) the joints whose prior std exceeds this [rad];
+#: the others start from the prior.
+SEARCH_STD = 0.3
 #: Ceiling on the filter's initial angle std [rad]: wider priors spread sigma points too far.
 MAX_INITIAL_STD = 0.5
 #: Floor on an estimated initial angle std [rad].
@@ -79,6 +82,7 @@ def initial_state(
     noise: SensorNoise,
     known: Mapping[str, float] | None = None,
     prior: np.ndarray | None = None,
+    prior_std: np.ndarray | None = None,
     times: np.ndarray | None = None,
     gyro_bias_std: float = 0.0,
     accel_std: float = 15.0,
@@ -104,6 +108,11 @@ def initial_state(
         prior: configuration (nq,) to pull toward instead of the reference pose (a
             restart uses the filter's last prediction, so joints the sensors cannot see
             keep it).
+        prior_std: std of that prior per tangent coordinate (nv,) [rad] (default
+            :data:`UNKNOWN_ANGLE_STD`): a restart after a dropout passes the filter's
+            prediction, so what the other sensors kept seeing stays as it was and only
+            the coordinates the prediction lost (std above :data:`SEARCH_STD`) are
+            searched for.
         times: time of each row relative to the first [s], shape (M,) (default 0).
         gyro_bias_std: unknown gyro bias [rad/s], added to the gyro noise of the fit.
         accel_std: prior std of the joint accelerations [rad/s^2].
@@ -149,6 +158,11 @@ def initial_state(
     ref[scalar_q] = np.clip(ref[scalar_q], lo[scalar_v], hi[scalar_v])
     free = ~fixed
     n_free = int(free.sum())
+    sd = np.full(nv, UNKNOWN_ANGLE_STD)
+    if prior_std is not None:
+        sd = np.clip(np.asarray(prior_std, dtype=float), MIN_INITIAL_STD, UNKNOWN_ANGLE_STD)
+    # candidates keep the prior of every joint whose prior is narrow
+    held = [j for j in limb.joints if (sd[j.idx_v : j.idx_v + j.nv] < SEARCH_STD).all()]
     nb = 3 if limb.floating else 0
     zeros = np.zeros(nv)
 
@@ -168,7 +182,7 @@ def initial_state(
             * weight[k]
             for k, tk in enumerate(t)
         ]
-        r.append(limb.difference(ref, q)[free] / UNKNOWN_ANGLE_STD)
+        r.append(limb.difference(ref, q)[free] / sd[free])
         r.append(v / UNKNOWN_RATE_STD)
         r.append(a / accel_std)
         if nb:
@@ -197,13 +211,15 @@ def initial_state(
         for _ in range(n_candidates - 1):
             c = limb.random_configuration(rng)
             c[scalar_q[fixed[scalar_v]]] = ref[scalar_q[fixed[scalar_v]]]
+            for j in held:
+                c[j.idx_q : j.idx_q + j.nq] = ref[j.idx_q : j.idx_q + j.nq]
             cands.append(c)
         accel_w = mean_weight.copy()
         accel_w[gyro_idx] = 0.0  # rates unknown yet: rank candidates by gravity alone
         cost = np.empty(len(cands))
         for i, c in enumerate(cands):
             r = (h(c, zeros, zeros) - z_mean) * accel_w
-            p = limb.difference(ref, c)[free] / UNKNOWN_ANGLE_STD
+            p = limb.difference(ref, c)[free] / sd[free]
             cost[i] = r @ r + p @ p
         best = [cands[i] for i in np.argsort(cost)[:4]]
     else:

@@ -33,7 +33,7 @@ from limbtrack.measurement import (
     quiet_rows,
     still_gyro_noise,
 )
-from limbtrack.process import ProcessModel, StateLayout, process_params
+from limbtrack.process import ProcessModel, StateLayout, process_params, transition
 from limbtrack.startup import gravity_rank, initial_state
 
 # Engine return codes: finished, restart needed before sample k, covariance failed at k.
@@ -48,6 +48,12 @@ ZUPT_BASE_STD = 0.05
 #: (a uniformly unknown angle has a std of pi / sqrt(3) = 1.8 rad; one radian already says
 #: "unknown" without swamping plots).
 UNKNOWN_HEADING_STD = 1.0
+#: A restart after a gap or a dropout whose joints of the heading about gravity come out
+#: with a std above this [rad] has lost the heading (the stated starting pose no longer
+#: fixes it): from there on it is treated as unknown, as without a stated pose. (A linear
+#: update shrinks a std along a direction no reading sees: measured on the 7-joint arm
+#: after a 0.3 s gap, 17 deg at the restart and 0.5 deg later, 85 deg off.)
+HEADING_LOST_STD = 0.1
 
 
 class Flag(IntFlag):
@@ -163,10 +169,10 @@ class FilterSettings:
             raise ValueError(f"divergence_nis must be > 1 or None, got {self.divergence_nis}")
 
 
-def _new_monitor() -> np.ndarray:
+def _new_monitor(n_imu: int) -> np.ndarray:
     """[rejects, mean NIS, seconds since restart, quiet seconds, gyro scale, accel scale,
-    seconds without any reading]."""
-    return np.array([0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0])
+    then per IMU the seconds since its last reading]."""
+    return np.array([0.0, 0.0, 0.0, 0.0, 1.0, 1.0] + [0.0] * n_imu)
 
 
 @dataclass
@@ -180,8 +186,8 @@ class TrackerState:
         samples: number of samples processed so far.
         monitor: consecutive rejected samples, mean NIS per channel (about 1 s), seconds
             since the last restart, seconds the limb has been quiet (rest detection), the
-            adaptive factors on the gyro and accelerometer noise variances, and seconds of
-            rows without any reading.
+            adaptive factors on the gyro and accelerometer noise variances, then per IMU
+            the seconds since its last reading.
         restart_pending: the next sample must restart the filter.
     """
 
@@ -189,7 +195,7 @@ class TrackerState:
     P: np.ndarray
     time: float
     samples: int
-    monitor: np.ndarray = field(default_factory=lambda: _new_monitor())
+    monitor: np.ndarray
     restart_pending: bool = False
 
     def copy(self) -> TrackerState:
@@ -425,6 +431,10 @@ class Tracker:
         # 7-joint arm from an unknown start: elbow 36 deg off with limits, 0.1 deg without).
         self._lower[self.unknown_heading] = -np.inf
         self._upper[self.unknown_heading] = np.inf
+        self._heading = np.array([name in heading for name in limb.tangent_joint], dtype=bool)
+        #: The row from which a restart lost a heading the starting pose had fixed (the
+        #: heading joints' std is then at least UNKNOWN_HEADING_STD), or None.
+        self.heading_lost_at: int | None = None
         self.state: TrackerState | None = None
         self.samples_done = 0
         n = L.size
@@ -491,7 +501,7 @@ class Tracker:
     @property
     def noise_scale(self) -> tuple[float, float]:
         """Current factors on the gyro and accelerometer noise variances (adaptive noise)."""
-        m = self.state.monitor if self.state is not None else np.ones(7)
+        m = self.state.monitor if self.state is not None else np.ones(6)
         return float(m[4]), float(m[5])
 
     def gate_threshold(self, dim: int) -> float:
@@ -511,12 +521,15 @@ class Tracker:
         previous: np.ndarray | None = None,
         P_previous: np.ndarray | None = None,
         head_times: np.ndarray | None = None,
+        informed: bool = False,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Mean and covariance explaining the readings Z_head (first rows of a (re)start).
 
         At the first start the user's ``initial_pose`` is held; at a restart the previous
         prediction is the prior (joints the sensors cannot see keep it) and the sensor
-        estimates (biases, mounting) are kept.
+        estimates (biases, mounting) are kept. ``informed``: the prediction's covariance is
+        the prior's too (a restart after a gap or a dropout, when the filter was tracking
+        well: the joints other IMUs kept seeing stay where they were).
         """
         s, L = self.settings, self.layout
         head = Z_head[: s.startup_samples]
@@ -537,6 +550,11 @@ class Tracker:
             s.noise,
             known=self.initial_pose if previous is None else None,
             prior=None if previous is None else previous[L.q],
+            prior_std=(
+                np.sqrt(np.clip(np.diag(P_previous)[L.dq], 0, None))
+                if informed and previous is not None and P_previous is not None
+                else None
+            ),
             times=None if head_times is None else head_times[: len(head)],
             gyro_bias_std=s.process.gyro_bias_std if (L.gyro_bias and bias is None) else 0.0,
             accel_std=s.process.accel_std,
@@ -628,7 +646,7 @@ class Tracker:
         x, P = self._start_state(
             recording.measurements(self.limb.imu_names), recording.source, head_times=recording.time
         )
-        return TrackerState(x, P, math.nan, 0, _new_monitor())
+        return TrackerState(x, P, math.nan, 0, _new_monitor(len(self.limb.imus)))
 
     # ------------------------------------------------------------------ running
     def reset(self) -> None:
@@ -637,6 +655,9 @@ class Tracker:
         self.state = None
         self.samples_done = 0
         self.restarts = []
+        if self.heading_lost_at is not None:
+            self.heading_lost_at = None
+            self._set_heading_limits(self.unknown_heading)
         if self.limb is not self.given_limb:
             self._use_limb(self.given_limb)
         self.mounting_calibration = None
@@ -732,13 +753,13 @@ class Tracker:
         if self.state is None:
             self._learn_rest_noise(Z, time)
             x, P = self._start_state(Z, recording.source, head_times=time)
-            monitor, t_prev = _new_monitor(), None
+            monitor, t_prev = _new_monitor(len(self.limb.imus)), None
         else:
             st = self.state
             x, P, monitor, t_prev = st.x.copy(), st.P.copy(), st.monitor.copy(), st.time
             if st.restart_pending:
                 x, P = self._start_state(Z, recording.source, st.x, st.P, time)
-                monitor[:3], monitor[6] = 0.0, 0.0
+                monitor[:3], monitor[6:] = 0.0, 0.0
                 t_prev, first_flags = None, int(Flag.REINITIALIZED)
                 self.restarts.append((self.samples_done, "pending from the previous chunk"))
         rest = self._rest_mask(Z, time, x, monitor, t_prev)
@@ -765,15 +786,20 @@ class Tracker:
             code, k = int(code), int(k)
             if code == DONE:
                 break
-            reason = self._restart_reason(code, monitor, k, time, t_prev)
+            reason, lost = self._restart_reason(code, monitor, k, time, t_prev)
             if k == last_restart or (code == FAILED and k == 0 and t_prev is None):
                 raise FilterDivergence(self.samples_done + k, reason)
             self.restarts.append((self.samples_done + k, reason))
             if k >= n:
                 pending = True
                 break
-            x, P = self._start_state(Z[k:], recording.source, x, P, time[k:])
-            monitor[:3], monitor[6] = 0.0, 0.0
+            if lost == "gap":  # the prediction across the gap: what was known, widened
+                t_last = time[k - 1] if k > 0 else t_prev
+                P = self._predicted_covariance(x, P, float(time[k] - t_last))
+            x, P = self._start_state(Z[k:], recording.source, x, P, time[k:], lost is not None)
+            if lost is not None:
+                self._check_heading(P, self.samples_done + k)
+            monitor[:3], monitor[6:] = 0.0, 0.0
             t_prev, first_flags, last_restart = None, int(Flag.REINITIALIZED), k
         self.samples_done += n
         self.last_out = out if self.record else None
@@ -837,21 +863,64 @@ class Tracker:
 
     def _restart_reason(
         self, code: int, monitor: np.ndarray, k: int, time: np.ndarray, t_prev: float | None
-    ) -> str:
+    ) -> tuple[str, str | None]:
+        """Why the engine asked for a restart, and what was lost: ``"gap"`` (time),
+        ``"dropout"`` (an IMU's readings) or None (the filter itself went wrong)."""
         if code == FAILED:
-            return "covariance lost positive definiteness (check noise settings and units)"
+            return "covariance lost positive definiteness (check noise settings and units)", None
         if monitor[0] >= self.settings.restart_after_rejects:
-            return f"{int(monitor[0])} consecutive samples rejected by the innovation gate"
+            return f"{int(monitor[0])} consecutive samples rejected by the innovation gate", None
         if monitor[1] > self.divergence_nis:
-            return f"mean NIS per channel {monitor[1]:.1f} > {self.divergence_nis:g} (diverging)"
-        if monitor[6] > self.settings.max_gap:
-            return (
-                f"no reading for {monitor[6]:.3f} s before t = {time[k]:.3f} s, longer than "
-                f"max_gap = {self.settings.max_gap} s"
+            why = f"mean NIS per channel {monitor[1]:.1f} > {self.divergence_nis:g} (diverging)"
+            return why, None
+        gap = self.settings.max_gap
+        back = [f"IMU {name!r}" for name, off in zip(self.limb.imu_names, monitor[6:]) if off > gap]
+        if back:
+            gone = float(monitor[6:].max())
+            why = (
+                f"{', '.join(back)} read again after {gone:.3f} s without a reading (t = "
+                f"{time[k]:.3f} s), longer than max_gap = {gap} s"
             )
-        return (
-            f"time gap before t = {time[k]:.3f} s longer than max_gap = {self.settings.max_gap} s"
+            return why, "dropout"
+        return f"time gap before t = {time[k]:.3f} s longer than max_gap = {gap} s", "gap"
+
+    def _check_heading(self, P: np.ndarray, row: int) -> None:
+        """After a restart at ``row``: has the heading about gravity been lost?"""
+        lost = self._heading & ~self.unknown_heading
+        if self.heading_lost_at is not None or not lost.any():
+            return
+        std = np.sqrt(np.clip(np.diag(P)[self.layout.dq][lost], 0, None))
+        if std.max() <= HEADING_LOST_STD:
+            return
+        self.heading_lost_at = row
+        self._set_heading_limits(self.unknown_heading | self._heading)
+        k, why = self.restarts[-1]
+        self.restarts[-1] = (
+            k,
+            f"{why}; the heading about gravity was lost (std {math.degrees(std.max()):.0f} "
+            f"deg at the restart, no reading fixes it): its joints carry a std of at least "
+            f"{math.degrees(UNKNOWN_HEADING_STD):.0f} deg from here",
         )
+
+    def _set_heading_limits(self, unbounded: np.ndarray) -> None:
+        """Joint limits as at construction, none on the ``unbounded`` tangent coordinates
+        (a heading no reading fixes: see __init__)."""
+        margin = float(self.settings.limit_margin)
+        lower, upper = self.limb.lower - margin, self.limb.upper + margin
+        lower[unbounded], upper[unbounded] = -np.inf, np.inf
+        self._lower, self._upper = lower, upper
+        self._params = self._params._replace(
+            lower=np.where(np.isfinite(lower), lower, -1e300),
+            upper=np.where(np.isfinite(upper), upper, 1e300),
+        )
+
+    def _predicted_covariance(self, x: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
+        """The process model's covariance after dt [s] from (x, P): ``F P F^T + Q``."""
+        n = self.layout.size
+        F, Q = np.empty((n, n)), np.empty((n, n))
+        chain = self.model.chain
+        transition(chain.kind, chain.iq, chain.iv, self._layout_c, self._pp, x, dt, F, Q)
+        return F @ P @ F.T + Q
 
     def track(self, recording: Recording, smooth: bool = False) -> Estimates:
         """Filter (or, with ``smooth``, filter and smooth) a whole recording from its start."""
@@ -876,6 +945,10 @@ class Tracker:
         head = np.flatnonzero(self.unknown_heading)
         if head.size:
             std[:, L.dq][:, head] = np.maximum(std[:, L.dq][:, head], UNKNOWN_HEADING_STD)
+        if self.heading_lost_at is not None:  # ... or that a restart lost
+            first = max(0, self.heading_lost_at - (self.samples_done - N))
+            cols = L.dq.start + np.flatnonzero(self._heading)
+            std[first:, cols] = np.maximum(std[first:, cols], UNKNOWN_HEADING_STD)
         sensors = {}
         for name in (
             "base_velocity",

@@ -370,11 +370,11 @@ def run(
     """Filter samples ``start..`` of a chunk; x (nx,), P (n, n) and monitor (6,) in place.
 
     monitor: consecutive rejects, mean NIS per channel (about 1 s), seconds since the last
-    (re)start, (unused here), gyro and accelerometer noise scales, seconds since the last
-    row with any reading.
+    (re)start, (unused here), gyro and accelerometer noise scales, then per IMU the seconds
+    since its last reading (6 + n_imu values).
 
-    Returns (DONE, N), (RESTART, k): restart before sample k (a time gap, or readings
-    after more than ``max_gap`` seconds of rows without any), or (FAILED, k).
+    Returns (DONE, N), (RESTART, k): restart before sample k (a time gap, or an IMU read
+    again after more than ``max_gap`` seconds without a reading), or (FAILED, k).
     """
     n, nx, m = lay.n, lay.nx, lay.m
     nv, off, n_nl = lay.nv, lay.off, lay.n_nl
@@ -488,15 +488,25 @@ def run(
                 mv += 1
         if mv < m:
             flags |= MISSING
-        if mv == 0:
-            monitor[6] += dt
-        elif monitor[6] > par.max_gap:
-            # a dropout longer than a gap: restart from these readings, as after a gap (the
-            # prediction across it is worth less than a fresh start, and an update from a
-            # covariance that wide collapses faster than the error)
+        # An IMU back after a dropout longer than a gap: restart from these readings, as
+        # after a gap (the prediction across it is worth less than a fresh start, and an
+        # update from a covariance that wide collapses faster than the error).
+        back = False
+        for j in range(lay.n_imu):
+            seen = False
+            for c in range(6):
+                if math.isfinite(Z[k, 6 * j + c]):
+                    seen = True
+            if not seen:
+                monitor[6 + j] += dt
+            elif monitor[6 + j] > par.max_gap:
+                back = True
+        if back:
             return _returning(isums, out, RESTART, k)
-        else:
-            monitor[6] = 0.0
+        for j in range(lay.n_imu):
+            for c in range(6):
+                if math.isfinite(Z[k, 6 * j + c]):
+                    monitor[6 + j] = 0.0
         nis = math.nan
         if mv > 0:
             # L L^T = (n + lambda) P: the factor of P, scaled

@@ -1,0 +1,81 @@
+"""Gaps and dropouts on a multi-IMU chain: what the filter keeps, and what it says it lost.
+
+The 7-joint arm with three IMUs (upper arm, wrist, hand), the starting pose stated. A
+dropout of one IMU leaves the joints the others see as they were and restarts only what
+the prediction lost; a time gap loses the heading about gravity, which no reading fixes,
+and the std of its joints says so from the restart on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import limbtrack as lt
+from limbtrack.io import Recording
+from limbtrack.simulate import imu_readings, random_trajectory
+from limbtrack.tracker import UNKNOWN_HEADING_STD
+
+NOISE = lt.SensorNoise(0.01, 0.05)
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return lt.Limb("arm", imus={"upper": "upper_arm_imu", "wrist": "wrist_imu", "hand": "hand_imu"})
+
+
+def _case(arm, seed):
+    truth = random_trajectory(arm, 20.0, 100.0, seed=seed)
+    return imu_readings(arm, truth, NOISE, seed=seed + 1), truth
+
+
+def _stated(arm, truth):
+    return {j: float(truth.q[0, i]) for i, j in enumerate(arm.joint_names)}
+
+
+@pytest.mark.parametrize(("seed", "seconds"), [(3, 0.5), (3, 1.0), (4, 1.0), (4, 2.0)])
+def test_one_imu_dropping_out_restarts_only_what_it_lost(arm, seed, seconds):
+    rec, truth = _case(arm, seed)
+    a, b = 800, 800 + int(round(seconds * 100))
+    rec.gyro[a:b, 2] = np.nan  # the hand IMU: the wrist joints are seen by it alone
+    rec.accel[a:b, 2] = np.nan
+    tracker = lt.Tracker(arm, initial_pose=_stated(arm, truth))
+    est = tracker.track(rec)
+    assert [(k, r.split(" (t =")[0]) for k, r in tracker.restarts] == [
+        (b, f"IMU 'hand' read again after {seconds:.3f} s without a reading")
+    ]
+    assert tracker.heading_lost_at is None  # the upper arm and wrist IMUs kept it
+    err = np.abs(est.angle - truth.q)
+    # Measured: |error| / std at most 1.2 after the dropout, and 1.5 deg. Before, the
+    # first update from the wrist's 60 deg wide prediction landed up to 107 deg off at
+    # 11 std; a restart that searched every joint anew turned the shoulder 82 deg.
+    assert (err[a:] < 3.0 * est.angle_std[a:]).all()
+    assert np.degrees(err[b:]).max() < 3.0
+    shoulder = [arm.joint_names.index(n) for n in arm.joint_names if n.startswith("shoulder")]
+    assert np.degrees(err[:, shoulder]).max() < 3.0
+
+
+def test_a_time_gap_that_loses_the_heading_says_so(arm):
+    rec, truth = _case(arm, 5)
+    a, b = 800, 830  # 0.3 s of rows missing
+    keep = np.r_[0:a, b : len(rec.time)]
+    rec = Recording(rec.time[keep], rec.imu_names, rec.gyro[keep], rec.accel[keep], "gap")
+    q = truth.q[keep]
+    tracker = lt.Tracker(arm, initial_pose=_stated(arm, truth))
+    est = tracker.track(rec)
+    [(row, why)] = tracker.restarts
+    assert row == a and why.startswith("time gap before t = 8.300 s")
+    assert "the heading about gravity was lost" in why and "at least 57 deg from here" in why
+    assert tracker.heading_lost_at == a
+    heading = [arm.joint_names.index(n) for n in tracker.observability.heading_joints]
+    assert heading  # the shoulder turns the arm about gravity
+    assert (est.angle_std[a:, heading] >= UNKNOWN_HEADING_STD).all()
+    assert (np.median(est.angle_std[:a, heading], axis=0) < np.radians(1.0)).all()
+    # Measured: the shoulder 17-27 deg off after the restart and up to 146 deg later; the
+    # std covers it (|error| / std at most 2.6; before: 300 with a std of 0.5 deg).
+    err = np.abs(est.angle - q)
+    assert (err[a:] < 3.5 * est.angle_std[a:]).all()
+    # reset() forgets the loss: the next run starts with the stated pose's heading
+    again = tracker.track(rec.slice(0, a))
+    assert tracker.heading_lost_at is None
+    assert (np.median(again.angle_std[:, heading], axis=0) < np.radians(1.0)).all()
