@@ -89,6 +89,102 @@ def zero_dropouts(recording: Recording) -> np.ndarray:
     return zero
 
 
+#: A sensor (an IMU's gyro or accelerometer) that repeats one reading exactly, all three
+#: axes, for longer than this [s] while its IMU moves is frozen (a stream that repeats its
+#: last packet, a dead gyro reading zeros): see :class:`StuckReadings`.
+STUCK_SECONDS = 0.25
+#: "Its IMU moves": the gyro reads more than this [rad/s] (a turning sensor never repeats
+#: itself) ...
+STUCK_RATE = 0.05
+#: ... or the other sensor changed this much since the repeated reading began: 1 m/s^2 for
+#: the accelerometer, 0.1 rad/s for the gyro (far above the noise of either at rest).
+STUCK_ACCEL_CHANGE = 1.0
+STUCK_GYRO_CHANGE = 0.1
+
+
+class StuckReadings:
+    """Frozen sensors in a stream of chunks: readings repeated exactly while the IMU moves.
+
+    A real gyro or accelerometer has noise, so one reading repeated exactly on all three
+    axes means the sensor is not measuring: a logger repeating its last packet, a dead
+    gyro reading zeros. Once a sensor has repeated a reading for more than
+    :data:`STUCK_SECONDS` while its IMU moves (its gyro above :data:`STUCK_RATE`, or the
+    other sensor changed by :data:`STUCK_ACCEL_CHANGE` / :data:`STUCK_GYRO_CHANGE` since),
+    its repeats are made NaN (missing, flagged MISSING), from the run's start (within the
+    chunk; a run carried over from an earlier chunk, from the chunk's start). A limb at
+    rest in a noiseless simulation repeats too, but both sensors hold still: it is left
+    alone.
+    """
+
+    def __init__(self, n_imu: int) -> None:
+        #: per sensor (0 gyro, 1 accelerometer): the last row's reading (n_imu, 3), the
+        #: time its repeated value began (n_imu,), and the other sensor's reading then
+        self._last = np.full((2, n_imu, 3), np.nan)
+        self._since = np.full((2, n_imu), np.nan)
+        self._other = np.full((2, n_imu, 3), np.nan)
+        #: rows made missing per IMU and sensor, and the first time of each [s]
+        self.rows = np.zeros((n_imu, 2), dtype=int)
+        self.first_time = np.full((n_imu, 2), np.nan)
+
+    def apply(self, recording: Recording) -> np.ndarray:
+        """Make the frozen readings of this chunk NaN in place; the mask (N, n_imu, 2)."""
+        time = recording.time
+        n = len(time)
+        sensors = (recording.gyro, recording.accel)
+        gyro_rate = np.linalg.norm(recording.gyro, axis=2)  # (N, n_imu), NaN where missing
+        stuck = np.zeros((n, recording.gyro.shape[1], 2), dtype=bool)
+        if n == 0:
+            return stuck
+        rows = np.arange(n)
+        for s, (x, other) in enumerate(((sensors[0], sensors[1]), (sensors[1], sensors[0]))):
+            prev = np.concatenate([self._last[s][None], x[:-1]])
+            same = np.all(x == prev, axis=2)  # (N, n_imu): NaN never repeats
+            # the row where each row's repeated value began (-1: in an earlier chunk)
+            began = np.maximum.accumulate(np.where(same, -1, rows[:, None]), axis=0)
+            t_began = np.where(began >= 0, time[np.maximum(began, 0)], self._since[s][None])
+            o_began = np.where(
+                (began >= 0)[:, :, None],
+                other[np.maximum(began, 0), np.arange(x.shape[1])[None]],
+                self._other[s][None],
+            )
+            change = np.linalg.norm(other - o_began, axis=2)
+            limit = STUCK_ACCEL_CHANGE if s == 0 else STUCK_GYRO_CHANGE
+            moving = (gyro_rate > STUCK_RATE) | (change > limit)
+            frozen = same & (time[:, None] - t_began > STUCK_SECONDS) & moving
+            for i in np.flatnonzero(frozen.any(axis=0)):  # the whole run, from its start
+                frozen[:, i] = same[:, i] & np.isin(began[:, i], began[frozen[:, i], i])
+            stuck[:, :, s] = frozen
+            self._last[s] = x[-1]
+            self._since[s] = t_began[-1]
+            self._other[s] = o_began[-1]
+        for s, x in enumerate(sensors):
+            mask = stuck[:, :, s]
+            if mask.any():
+                count = mask.sum(axis=0)
+                first = np.where(count > 0, time[np.argmax(mask, axis=0)], np.nan)
+                self.first_time[:, s] = np.where(self.rows[:, s] > 0, self.first_time[:, s], first)
+                self.rows[:, s] += count
+                x[mask] = np.nan
+        return stuck
+
+    def warnings(self, imu_names: Sequence[str]) -> list[str]:
+        """One line per IMU with frozen readings."""
+        out = []
+        for k, name in enumerate(imu_names):
+            which = [w for w, r in zip(("gyro", "accelerometer"), self.rows[k]) if r]
+            if not which:
+                continue
+            rows = int(self.rows[k].max())
+            t0 = float(np.nanmin(self.first_time[k]))
+            out.append(
+                f"IMU {name!r}: its {' and '.join(which)} repeated one reading exactly, on "
+                f"all three axes, for more than {STUCK_SECONDS:g} s while the IMU moved (a "
+                f"frozen stream or a dead sensor), from t = {t0:.3f} s: {rows} rows taken as "
+                "missing for it and flagged MISSING"
+            )
+        return out
+
+
 @dataclass(frozen=True)
 class Consistency:
     """Gyro against accelerometer for one IMU (see the module docstring).

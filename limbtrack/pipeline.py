@@ -24,6 +24,7 @@ from limbtrack.errors import interrupted
 from limbtrack.fit import (
     FitAccumulator,
     FitSummary,
+    StuckReadings,
     check_recording,
     fit_path,
     mounting_drift,
@@ -276,6 +277,8 @@ def track_file(
     if opts.check_units:
         check_units(first, float(np.linalg.norm(tracker.limb.gravity_world)))
     zeros = zero_dropouts(first)  # before the checks: a dropout is not a reading
+    stuck = StuckReadings(len(first.imu_names))
+    stuck.apply(first)  # nor is a frozen sensor's
     n_zero = int(zeros.any(axis=1).sum())
     zero_imus = set(np.array(first.imu_names)[zeros.any(axis=0)])
     warnings = check_recording(tracker, first, opts.accel_unit) if opts.check_fit else []
@@ -320,6 +323,7 @@ def track_file(
                 if chunk is not None:
                     convert_units(chunk, opts.gyro_unit, opts.accel_unit)
                     zeros = zero_dropouts(chunk)
+                    stuck.apply(chunk)
                     n_zero += int(zeros.any(axis=1).sum())
                     zero_imus |= set(np.array(chunk.imu_names)[zeros.any(axis=0)])
             bar.total = writer.rows
@@ -342,6 +346,7 @@ def track_file(
             "channels (a dropout written as zeros; no accelerometer reads 0, 0, 0): taken as "
             "missing and flagged MISSING"
         )
+    warnings += stuck.warnings(first.imu_names)
     warnings += mounting_drift(tracker)
     if tracker.mounting_calibration is not None:
         warnings += tracker.mounting_calibration.warnings

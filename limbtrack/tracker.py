@@ -48,11 +48,11 @@ ZUPT_BASE_STD = 0.05
 #: (a uniformly unknown angle has a std of pi / sqrt(3) = 1.8 rad; one radian already says
 #: "unknown" without swamping plots).
 UNKNOWN_HEADING_STD = 1.0
-#: A restart after a gap or a dropout whose joints of the heading about gravity come out
-#: with a std above this [rad] has lost the heading (the stated starting pose no longer
-#: fixes it): from there on it is treated as unknown, as without a stated pose. (A linear
-#: update shrinks a std along a direction no reading sees: measured on the 7-joint arm
-#: after a 0.3 s gap, 17 deg at the restart and 0.5 deg later, 85 deg off.)
+#: A restart (after a gap, a dropout or divergence) whose joints of the heading about
+#: gravity come out with a std above this [rad] has lost the heading (the stated starting
+#: pose no longer fixes it): from there on it is treated as unknown, as without a stated
+#: pose. (A linear update shrinks a std along a direction no reading sees: measured on
+#: the 7-joint arm after a 0.3 s gap, 17 deg at the restart and 0.5 deg later, 85 deg off.)
 HEADING_LOST_STD = 0.1
 
 
@@ -762,6 +762,7 @@ class Tracker:
                 monitor[:3], monitor[6:] = 0.0, 0.0
                 t_prev, first_flags = None, int(Flag.REINITIALIZED)
                 self.restarts.append((self.samples_done, "pending from the previous chunk"))
+                self._check_heading(P, self.samples_done)
         rest = self._rest_mask(Z, time, x, monitor, t_prev)
         k, last_restart, pending = 0, -1, False
         while True:
@@ -797,8 +798,7 @@ class Tracker:
                 t_last = time[k - 1] if k > 0 else t_prev
                 P = self._predicted_covariance(x, P, float(time[k] - t_last))
             x, P = self._start_state(Z[k:], recording.source, x, P, time[k:], lost is not None)
-            if lost is not None:
-                self._check_heading(P, self.samples_done + k)
+            self._check_heading(P, self.samples_done + k)
             monitor[:3], monitor[6:] = 0.0, 0.0
             t_prev, first_flags, last_restart = None, int(Flag.REINITIALIZED), k
         self.samples_done += n

@@ -282,6 +282,66 @@ def test_dropout_written_as_zeros_is_missing_and_flagged(elbow_case, elbow_track
         assert np.degrees(err[900:]).max() < 1.0, name
 
 
+@pytest.mark.parametrize("case", ["frozen", "dead gyro"])
+def test_a_frozen_or_dead_sensor_is_missing_and_said(arm, arm_case, case, tmp_path):
+    """The hand IMU of three repeats its last packet (both sensors), or its gyro reads
+    zeros, from 10 s on while the arm moves: those readings are taken as missing."""
+    rec, truth = arm_case
+    rec = copy(rec)
+    rec.gyro[1000:, 2] = 0.0 if case == "dead gyro" else rec.gyro[999, 2]
+    if case == "frozen":
+        rec.accel[1000:, 2] = rec.accel[999, 2]
+    path = tmp_path / "rec.csv"
+    rec.to_csv(path)
+    out = tmp_path / "angles.csv"
+    start = {j: float(truth.q[0, i]) for i, j in enumerate(arm.joint_names)}
+    report = track_file(lt.Tracker(arm, initial_pose=start), path, out)
+    # the repeats are missing: from row 1000 (row 999's packet again), or from row 1001
+    # (the first zero is a reading like any other)
+    which, t0 = ("gyro and accelerometer", "10.000") if case == "frozen" else ("gyro", "10.010")
+    said = [w for w in report.warnings if w.startswith("IMU 'hand': its ")]
+    assert said == [
+        f"IMU 'hand': its {which} repeated one reading exactly, on all three axes, for more "
+        f"than 0.25 s while the IMU moved (a frozen stream or a dead sensor), from t = {t0} "
+        f"s: {2001 - int(float(t0) * 100)} rows taken as missing for it and flagged MISSING"
+    ]
+    cols = read_estimates_csv(out)
+    flags = cols["flags"].astype(int)
+    first = int(round(float(t0) * 100))
+    assert (flags[first:] & Flag.MISSING).all() and not (flags[:first] & Flag.MISSING).any()
+    # Measured: "frozen" all within 0.9 sigma (the wrist's std grows with what it lost);
+    # before, the fit did not fit (5 restarts) and the wrist was 111 deg off at 128 sigma.
+    # A dead gyro leaves the hand's accelerometer: 5 deg at most on the other joints.
+    err = np.abs(np.column_stack([cols[n] for n in arm.joint_names]) - truth.q)
+    std = np.column_stack([cols[n + "_std"] for n in arm.joint_names])
+    if case == "frozen":
+        assert (err < 3 * std).all()
+        assert report.fit.verdict == "ok" and report.restarts == []
+    else:
+        assert np.degrees(err[:, :5]).max() < 8.0
+
+
+def test_readings_that_hold_still_are_not_frozen():
+    """A noiseless limb at rest repeats its readings exactly; both sensors hold still, so
+    nothing is taken as missing. A frozen run is found the same when the recording comes
+    in chunks."""
+    n = 400
+    time = np.arange(n) / 100.0
+    gyro = np.zeros((n, 1, 3))
+    accel = np.tile([0.0, 0.0, 9.81], (n, 1, 1))
+    rest = lt.Recording(time, ["a"], gyro, accel)
+    found = fit.StuckReadings(1)
+    assert not found.apply(rest.slice(0, n)).any() and found.warnings(["a"]) == []
+    moving = lt.Recording(time, ["a"], gyro.copy(), accel.copy())
+    moving.gyro[:] = [0.3, -0.2, 0.1]  # a constant nonzero rate, and gravity never turns
+    whole = fit.StuckReadings(1).apply(moving.slice(0, n))
+    assert not whole[0].any() and whole[1:].all()  # every repeat, from the run's start
+    parts = fit.StuckReadings(1)
+    halves = [parts.apply(moving.slice(0, 200)), parts.apply(moving.slice(200, n))]
+    assert np.array_equal(np.concatenate(halves), whole)
+    assert parts.rows.tolist() == [[n - 1, n - 1]]
+
+
 def test_pure_noise_is_refused(elbow_case, elbow_tracker):
     rec = copy(elbow_case[0])
     rng = np.random.default_rng(5)
@@ -303,7 +363,7 @@ def test_readme_lists_every_case():
     text = (ROOT / "README.md").read_text()
     section = text.split("### When the recording does not fit")[1].split("\n## ")[0]
     for case in ("sign flipped", "swapped", "--accel-unit g", "deg/s", "--gravity", "zeros",
-                 "noise", "fit.json"):  # fmt: skip
+                 "noise", "frozen", "fit.json"):  # fmt: skip
         assert case in section, case
 
 
