@@ -128,6 +128,8 @@ class TrackReport:
                 f"m/s^2 in motion; gyro at rest {rest} rad/s ({where})"
             )
             out.append(f"  mounting: {used['mounting_line']}")
+            if used.get("start_line"):
+                out.append(f"  start: {used['start_line']}")
         if self.fit is not None:
             out += self.fit.lines()
         if self.fit_json is not None:
@@ -148,7 +150,26 @@ def settings_used(tracker: Tracker) -> dict:
         "gyro_noise_at_rest": {n: float(v) for n, v in zip(tracker.limb.imu_names, rest)},
         "still_samples": int(tracker.rest_gyro_samples),
         **_mounting_used(tracker),
+        **_start_used(tracker),
     }
+
+
+def _start_used(tracker: Tracker) -> dict:
+    scores = tracker.start_scores
+    if not scores:
+        return {}
+    pick = tracker.start_choice
+    window = tracker.settings.start_window
+    line = (
+        f"{len(scores)} start-up poses fit the first readings; each tracked over the first "
+        f"{window:g} s, the recording is tracked from the "
+        + ("start-up fit's best" if pick == 0 else f"alternative {pick}")
+        + " (summed NIS "
+        + ", ".join("inf" if not np.isfinite(v) else f"{v:.0f}" for v in scores)
+        + ")"
+    )
+    finite = [float(v) if np.isfinite(v) else None for v in scores]  # None: restarted
+    return {"start_scores": finite, "start_choice": pick, "start_line": line}
 
 
 def _mounting_used(tracker: Tracker) -> dict:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -55,6 +55,14 @@ BLIND_RATE_GRID = (-3.0, 0.0, 3.0)
 AMBIGUOUS_COST = 6.63
 #: ... or within this factor of the best cost (the start-up's model is approximate).
 AMBIGUOUS_COST_RATIO = 2.0
+#: Local solutions whose poses differ by more than this in some coordinate [rad] are
+#: alternatives (:attr:`StartState.alternatives`); at most this many are kept.
+DISTINCT_POSE = 0.1
+MAX_ALTERNATIVES = 3
+#: Gravity-ranked candidates fitted (each from a basin of its own: poses at least
+#: DISTINCT_CANDIDATE [rad] apart in some coordinate).
+START_FITS = 4
+DISTINCT_CANDIDATE = 0.5
 
 
 @dataclass(frozen=True)
@@ -66,6 +74,11 @@ class StartState:
         base_accel: a floating root's linear acceleration in its own axes [m/s^2] (3,),
             zeros otherwise.
         q_std, v_std: 1-sigma of the configuration (tangent, [rad]) and of the rates.
+        cost: the fit's sum of squared, whitened residuals.
+        alternatives: other local solutions of the fit, best first, whose pose differs
+            from this one by more than :data:`DISTINCT_POSE` (at most
+            :data:`MAX_ALTERNATIVES`): the readings of a few samples may not tell them
+            apart, the motion after them can (:meth:`limbtrack.tracker.Tracker.process`).
     """
 
     q: np.ndarray
@@ -74,6 +87,8 @@ class StartState:
     base_accel: np.ndarray
     q_std: np.ndarray
     v_std: np.ndarray
+    cost: float = 0.0
+    alternatives: tuple[StartState, ...] = ()
 
 
 def initial_state(
@@ -221,7 +236,14 @@ def initial_state(
             r = (h(c, zeros, zeros) - z_mean) * accel_w
             p = limb.difference(ref, c)[free] / sd[free]
             cost[i] = r @ r + p @ p
-        best = [cands[i] for i in np.argsort(cost)[:4]]
+        # the best few, each from another basin: a second pose that fits gravity about as
+        # well is worth a fit of its own (an alternative), a near copy of the best is not
+        best = []
+        for i in np.argsort(cost):
+            if len(best) == START_FITS:
+                break
+            if all(_pose_distance(limb, b, cands[i]) > DISTINCT_CANDIDATE for b in best):
+                best.append(cands[i])
     else:
         best = [ref]
     results = []
@@ -257,6 +279,23 @@ def initial_state(
         )
     res = min(fits, key=lambda f: f.cost)
     others = [f for f in fits if f is not res]
+    # every local solution, for the alternatives: the other candidates' and the other
+    # sides of the blind rates
+    solutions = [(f, cc) for f, cc, *_ in results] + [(f, c) for f in fits[1:]]
+    best = _state(res, c, others, unpack, n_free, nv, nb, free)
+    alternatives: list[StartState] = []
+    for f, cc in sorted(solutions, key=lambda fc: fc[0].cost):
+        if f is res or len(alternatives) >= MAX_ALTERNATIVES:
+            continue
+        alt = _state(f, cc, [], unpack, n_free, nv, nb, free)
+        if all(_pose_distance(limb, o.q, alt.q) > DISTINCT_POSE for o in [best, *alternatives]):
+            alternatives.append(alt)
+    return replace(best, alternatives=tuple(alternatives))
+
+
+def _state(res, c, others, unpack, n_free: int, nv: int, nb: int, free) -> StartState:
+    """The StartState of one least-squares solution ``res`` from candidate ``c``; what
+    ``others`` fit about as well and differ by widens its std."""
     q, v, a, base = unpack(c, res.x)
     # what fits about as well and differs: the std covers it. A few samples, a constant
     # acceleration and gyros whose bias is unknown tell the sides of a blind direction
@@ -279,7 +318,19 @@ def initial_state(
     # The fit is local and approximate: never claim less than MIN_INITIAL_STD.
     q_std[free] = np.clip(np.sqrt(var[:n_free]), MIN_INITIAL_STD, MAX_INITIAL_STD)
     v_std = np.clip(np.sqrt(var[n_free : n_free + nv]), MIN_INITIAL_RATE_STD, UNKNOWN_RATE_STD)
-    return StartState(q, v, a, np.zeros(3) if base is None else base, q_std, v_std)
+    base = np.zeros(3) if base is None else base
+    return StartState(q, v, a, base, q_std, v_std, float(res.cost))
+
+
+def _pose_distance(limb, q0: np.ndarray, q1: np.ndarray) -> float:
+    """Largest tangent difference between two configurations [rad], revolute angles taken
+    modulo a turn (a UR5 joint at 0 and at 2 pi is one pose)."""
+    d = limb.difference(q0, q1)
+    turn = np.array(
+        [j.kind in ("revolute", "continuous") for j in limb.joints for _ in range(j.nv)]
+    )
+    d[turn] = (d[turn] + np.pi) % (2 * np.pi) - np.pi
+    return float(np.abs(d).max()) if d.size else 0.0
 
 
 def _joint_of(limb, i: int) -> int:

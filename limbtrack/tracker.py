@@ -97,6 +97,11 @@ class FilterSettings:
         gate: probability of the chi-square innovation gate; a sample whose NIS exceeds its
             quantile is rejected as an outlier (None: no gating).
         startup_samples: samples averaged to estimate the starting pose.
+        start_window: without a stated starting pose, the start-up fit's distinct local
+            solutions (:attr:`~limbtrack.startup.StartState.alternatives`: a few samples
+            may not tell them apart) are each tracked over the first ``start_window``
+            seconds, and the recording is tracked from the one the readings fit best
+            (least summed NIS, no restart) (None: the start-up fit's best alone).
         max_gap: a gap between samples, or a run of rows without any reading (a dropout),
             longer than this [s] restarts the filter from the readings after it (prediction
             over a long gap is worth less than a fresh start).
@@ -138,6 +143,7 @@ class FilterSettings:
     sigma_kappa: float = 0.0
     gate: float | None = 1 - 1e-9
     startup_samples: int = 5
+    start_window: float | None = 5.0
     max_gap: float = 0.25
     max_consecutive_rejects: int = 1
     honest_std: bool = True
@@ -157,6 +163,8 @@ class FilterSettings:
             raise ValueError(f"sigma_alpha must be in (0, 1], got {self.sigma_alpha}")
         if self.gate is not None and not 0 < self.gate < 1:
             raise ValueError(f"gate must be a probability in (0, 1) or None, got {self.gate}")
+        if self.start_window is not None and not self.start_window > 0:
+            raise ValueError(f"start_window must be positive [s] or None, got {self.start_window}")
         if self.startup_samples < 1:
             raise ValueError(f"startup_samples must be >= 1, got {self.startup_samples}")
         if not self.max_gap > 0:
@@ -437,6 +445,12 @@ class Tracker:
         self.heading_lost_at: int | None = None
         self.state: TrackerState | None = None
         self.samples_done = 0
+        #: The start-up solution the first start takes (0: the fit's best, i: its i-th
+        #: alternative), the number of alternatives it had, and each one's summed NIS over
+        #: the start window (see FilterSettings.start_window; empty: not compared).
+        self._start_choice = 0
+        self.start_alternatives = 0
+        self.start_scores: list[float] = []
         n = L.size
         lam, wm0, wc0, wi = ukf.sigma_weights(n, s.sigma_alpha, s.sigma_beta, s.sigma_kappa)
         clamp_q = np.full(limb.nv, -1, dtype=np.int64)
@@ -560,6 +574,10 @@ class Tracker:
             accel_std=s.process.accel_std,
             base_accel_std=s.process.base_accel_std,
         )
+        if previous is None:  # the first start: which local solution (see _choose_start)
+            self.start_alternatives = len(fit.alternatives)
+            if 0 < self._start_choice <= len(fit.alternatives):
+                fit = fit.alternatives[self._start_choice - 1]
         x = np.zeros(L.mean_size)
         x[L.q] = fit.q
         x[L.mean(L.v)], x[L.mean(L.a)] = fit.v, fit.a
@@ -689,6 +707,8 @@ class Tracker:
                 the chunk's later samples too; the filter itself continues unchanged).
                 Memory grows as rows x states^2 for the chunk.
         """
+        if self.samples_done == 0 and self.state is None and not self.initial_pose:
+            self._choose_start(recording)
         if self.samples_done == 0 and self.state is None and self.calibrates_at_start:
             cal = calibrate_mounting(self, recording)
             self.mounting_calibration = cal
@@ -883,6 +903,47 @@ class Tracker:
             )
             return why, "dropout"
         return f"time gap before t = {time[k]:.3f} s longer than max_gap = {gap} s", "gap"
+
+    @property
+    def start_choice(self) -> int:
+        """The start-up solution the first start took: 0 the fit's best, i its i-th
+        alternative (see :attr:`FilterSettings.start_window`)."""
+        return self._start_choice
+
+    def _choose_start(self, recording: Recording) -> None:
+        """Without a stated pose: track each distinct start-up solution over the first
+        ``start_window`` seconds and start from the one the readings fit best.
+
+        A few samples of gravity may fit several poses about as well (the 7-joint arm
+        started with its forearm 64 deg off at a std of 1.3 deg, and stayed 27 deg off at
+        21 std); the motion after them tells them apart.
+        """
+        window_s = self.settings.start_window
+        if window_s is None or len(recording) == 0:
+            return  # (a probe of another tracker's _choose_start: its choice is set)
+        self._start_choice, self.start_scores = 0, []
+        rows = int(np.searchsorted(recording.time, recording.time[0] + window_s))
+        window = recording.slice(0, max(rows, self.settings.startup_samples))
+        scores: list[float] = []
+        choice = 0
+        while choice == 0 or choice <= self.start_alternatives:
+            probe = self.with_settings(mounting=False, start_window=None)
+            probe._start_choice = choice
+            try:
+                est = probe.track(window)
+            except LimbtrackError:
+                if choice == 0:
+                    return  # the run itself will say why
+                scores.append(math.inf)
+            else:
+                if choice == 0:
+                    self.start_alternatives = probe.start_alternatives
+                    if not probe.start_alternatives:
+                        return
+                scores.append(float(np.nansum(est.nis)) if not probe.restarts else math.inf)
+            choice += 1
+        self.start_scores = scores
+        self._start_choice = int(np.argmin(scores)) if np.isfinite(scores).any() else 0
 
     def _check_heading(self, P: np.ndarray, row: int) -> None:
         """After a restart at ``row``: has the heading about gravity been lost?"""

@@ -499,11 +499,19 @@ def test_an_interrupt_leaves_a_partial_summary(elbow_case, tmp_path, monkeypatch
     real = lt.Tracker.process
     calls = []
 
+    depth = []
+
     def interrupted_third(self, *args, **kwargs):
+        if depth:  # the probes a first chunk runs (its start, its mounting) are not chunks
+            return real(self, *args, **kwargs)
         calls.append(1)
         if len(calls) % 10 == 3:
             raise KeyboardInterrupt
-        return real(self, *args, **kwargs)
+        depth.append(1)
+        try:
+            return real(self, *args, **kwargs)
+        finally:
+            depth.pop()
 
     monkeypatch.setattr(lt.Tracker, "process", interrupted_third)
     with pytest.raises(KeyboardInterrupt):

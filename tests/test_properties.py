@@ -19,6 +19,7 @@ ELBOW = Limb("elbow_forearm", imus={"wrist": "wrist_imu"})
 ARM = Limb("arm", imus={"upper": "upper_arm_imu", "wrist": "wrist_imu", "hand": "hand_imu"})
 
 
+@settings(deadline=None)  # the first example compiles (numba): no deadline
 @given(vec3)
 def test_rotation_vector_matches_pinocchio_exp3(v):
     R = np.empty((3, 3))
@@ -30,6 +31,7 @@ def test_rotation_vector_matches_pinocchio_exp3(v):
 unit4 = st.lists(finite, min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1)
 
 
+@settings(deadline=None)  # the first example compiles (numba): no deadline
 @given(unit4, vec3)
 def test_quaternion_retraction_round_trips_and_matches_exp3(q, d):
     """q * exp(d) then log(q^-1 q') gives d back (|d| < pi); its matrix is R(q) exp3(d)."""
@@ -46,6 +48,7 @@ def test_quaternion_retraction_round_trips_and_matches_exp3(q, d):
     assert np.allclose(back, d, atol=1e-9)
 
 
+@settings(deadline=None)  # the first example compiles (numba): no deadline
 @given(vec3, vec3)
 def test_right_jacobian_matches_pinocchio(v, d):
     """exp(v + eps d) = exp(v) exp(eps J_r(v) d): J_r is Pinocchio's Jexp3."""

@@ -156,3 +156,48 @@ def test_prismatic_chain_is_tracked():
         d.kind != "heading" and "slide" in d.joints
         for d in tracker.observability.absolute_unobservable
     )
+
+
+@pytest.fixture(scope="module")
+def arm3():
+    from limbtrack.limb import Limb
+
+    return Limb("arm", imus={"upper": "upper_arm_imu", "wrist": "wrist_imu", "hand": "hand_imu"})
+
+
+@pytest.mark.parametrize("seed", [2, 9])
+def test_unknown_start_of_a_multi_imu_arm_finds_the_pose(arm3, seed):
+    """The 7-joint arm from an unknown start: a few samples of gravity fit several poses
+    about as well. Seed 2: the start-up fit took the forearm 64 deg off at a std of 1.3 deg
+    (and stayed 27 deg off at 21 std) until candidates came from distinct basins; seed 9:
+    its best fit left the elbow at 18 std, the comparison over the first 5 s does not."""
+    truth = random_trajectory(arm3, 20.0, 100.0, seed=seed)
+    rec = imu_readings(arm3, truth, SensorNoise(0.01, 0.05), seed=seed + 50)
+    tracker = Tracker(arm3)
+    est = tracker.track(rec)
+    assert tracker.start_alternatives >= 1
+    assert len(tracker.start_scores) == tracker.start_alternatives + 1
+    assert tracker.start_choice == int(np.argmin(tracker.start_scores))
+    seen = [
+        i
+        for i, j in enumerate(arm3.joint_names)
+        if j not in set(tracker.observability.heading_joints)
+    ]
+    assert seen == [3, 4, 5, 6]  # elbow, forearm, wrist: the shoulder is the heading
+    err = np.abs(est.angle - truth.q)[200:, seen]
+    assert np.degrees(np.sqrt(np.mean(err**2, axis=0))).max() < 0.5
+    assert (err < 3.0 * est.angle_std[200:, seen]).all()
+    if seed == 9:  # measured: elbow 1.0 deg RMSE and 17.7 std from the best fit alone
+        alone = Tracker(arm3, FilterSettings(start_window=None)).track(rec)
+        z = np.abs(alone.angle - truth.q)[200:, seen] / alone.angle_std[200:, seen]
+        assert z.max() > 5.0
+
+
+def test_start_poses_a_turn_apart_are_one_pose():
+    from limbtrack.datasets import openaxes_limb
+    from limbtrack.startup import _pose_distance
+
+    limb = openaxes_limb("nominal")  # UR5 joints range over +-2 pi
+    q = np.array([0.3, -1.0, 0.5])
+    assert _pose_distance(limb, q, q + np.array([0.0, 2 * np.pi, -2 * np.pi])) < 1e-9
+    assert _pose_distance(limb, q, q + np.array([0.0, 0.0, 0.2])) == pytest.approx(0.2)
