@@ -33,7 +33,13 @@ from limbtrack.measurement import (
     quiet_rows,
     still_gyro_noise,
 )
-from limbtrack.process import ProcessModel, StateLayout, process_params, transition
+from limbtrack.process import (
+    ProcessModel,
+    StateLayout,
+    predict_mean,
+    process_params,
+    transition,
+)
 from limbtrack.startup import gravity_rank, initial_state
 
 # Engine return codes: finished, restart needed before sample k, covariance failed at k.
@@ -816,7 +822,7 @@ class Tracker:
                 break
             if lost == "gap":  # the prediction across the gap: what was known, widened
                 t_last = time[k - 1] if k > 0 else t_prev
-                P = self._predicted_covariance(x, P, float(time[k] - t_last))
+                x, P = self._predicted(x, P, float(time[k] - t_last))
             x, P = self._start_state(Z[k:], recording.source, x, P, time[k:], lost is not None)
             self._check_heading(P, self.samples_done + k)
             monitor[:3], monitor[6:] = 0.0, 0.0
@@ -975,13 +981,15 @@ class Tracker:
             upper=np.where(np.isfinite(upper), upper, 1e300),
         )
 
-    def _predicted_covariance(self, x: np.ndarray, P: np.ndarray, dt: float) -> np.ndarray:
-        """The process model's covariance after dt [s] from (x, P): ``F P F^T + Q``."""
+    def _predicted(self, x: np.ndarray, P: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The process model's prediction dt [s] ahead of (x, P): mean, ``F P F^T + Q``."""
         n = self.layout.size
         F, Q = np.empty((n, n)), np.empty((n, n))
         chain = self.model.chain
         transition(chain.kind, chain.iq, chain.iv, self._layout_c, self._pp, x, dt, F, Q)
-        return F @ P @ F.T + Q
+        x_next = np.empty_like(x)
+        predict_mean(chain.kind, chain.iq, chain.iv, self._layout_c, self._pp, x, dt, x_next)
+        return x_next, F @ P @ F.T + Q
 
     def track(self, recording: Recording, smooth: bool = False) -> Estimates:
         """Filter (or, with ``smooth``, filter and smooth) a whole recording from its start."""

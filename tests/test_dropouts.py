@@ -71,8 +71,8 @@ def test_a_time_gap_that_loses_the_heading_says_so(arm):
     assert heading  # the shoulder turns the arm about gravity
     assert (est.angle_std[a:, heading] >= UNKNOWN_HEADING_STD).all()
     assert (np.median(est.angle_std[:a, heading], axis=0) < np.radians(1.0)).all()
-    # Measured: the shoulder 17-27 deg off after the restart and up to 146 deg later; the
-    # std covers it (|error| / std at most 2.6; before: 300 with a std of 0.5 deg).
+    # Measured: the shoulder 5-19 deg off after the restart; the std covers it
+    # (|error| / std at most 1.5; before: 146 deg off later, 300 std at 0.5 deg).
     err = np.abs(est.angle - q)
     assert (err[a:] < 3.5 * est.angle_std[a:]).all()
     # reset() forgets the loss: the next run starts with the stated pose's heading
