@@ -1014,10 +1014,21 @@ class Tracker:
         head = np.flatnonzero(self.unknown_heading)
         if head.size:
             std[:, L.dq][:, head] = np.maximum(std[:, L.dq][:, head], UNKNOWN_HEADING_STD)
+        q = X[:, L.q].copy()
+        unbounded = [(self.unknown_heading, 0)]
         if self.heading_lost_at is not None:  # ... or that a restart lost
             first = max(0, self.heading_lost_at - (self.samples_done - N))
             cols = L.dq.start + np.flatnonzero(self._heading)
             std[first:, cols] = np.maximum(std[first:, cols], UNKNOWN_HEADING_STD)
+            unbounded.append((self._heading, first))
+        # Their angles, free of the limits, may wind past a turn: report each hinge's
+        # angle as the turn-equivalent one nearest the middle of its URDF range.
+        for mask, first in unbounded:
+            for j in self.limb.joints:
+                if j.kind == "revolute" and mask[j.idx_v] and math.isfinite(j.upper - j.lower):
+                    mid = 0.5 * (j.lower + j.upper)
+                    a = q[first:, j.idx_q]
+                    q[first:, j.idx_q] = mid + (a - mid + math.pi) % (2 * math.pi) - math.pi
         sensors = {}
         for name in (
             "base_velocity",
@@ -1033,7 +1044,7 @@ class Tracker:
         return Estimates(
             np.asarray(time, float).copy(),
             list(self.limb.joints),
-            X[:, L.q].copy(),
+            q,
             std[:, L.dq].copy(),
             X[:, L.mean(L.v)].copy(),
             std[:, L.v].copy(),

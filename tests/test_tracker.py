@@ -187,6 +187,12 @@ def test_unknown_start_of_a_multi_imu_arm_finds_the_pose(arm3, seed):
     err = np.abs(est.angle - truth.q)[200:, seen]
     assert np.degrees(np.sqrt(np.mean(err**2, axis=0))).max() < 0.5
     assert (err < 3.0 * est.angle_std[200:, seen]).all()
+    # the heading joints, free of their limits, may wind; each is reported as the angle a
+    # turn away nearest the middle of its URDF range (seed 2 wound 500 deg past the truth)
+    for i in range(3):
+        j = arm3.joints[i]
+        mid = 0.5 * (j.lower + j.upper)
+        assert (np.abs(est.angle[:, i] - mid) <= np.pi + 1e-9).all(), j.name
     if seed == 9:  # measured: elbow 1.0 deg RMSE and 17.7 std from the best fit alone
         alone = Tracker(arm3, FilterSettings(start_window=None)).track(rec)
         z = np.abs(alone.angle - truth.q)[200:, seen] / alone.angle_std[200:, seen]
