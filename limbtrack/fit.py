@@ -39,8 +39,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -722,17 +720,12 @@ class FitSummary:
 
     def write_json(self, path: str | Path) -> Path:
         """Write as JSON, atomically (a temporary file in the same folder, then replace)."""
+        from limbtrack.io import atomic_text
+
         path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(self.to_dict(), f, indent=2)
-                f.write("\n")
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_text(path) as f:
+            json.dump(self.to_dict(), f, indent=2)
+            f.write("\n")
         return path
 
 

@@ -24,10 +24,12 @@ by identity), and a failed write is an :class:`~limbtrack.errors.OutputError` na
 from __future__ import annotations
 
 import bisect
+import contextlib
 import csv
 import math
 import numbers
 import os
+import tempfile
 from array import array
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -491,6 +493,29 @@ def check_outputs(outputs: Sequence[str | Path], inputs: Sequence[str | Path]) -
         if key in seen:
             raise OutputError(f"outputs {seen[key]} and {out} are the same file")
         seen[key] = out
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_text(path: Path) -> Iterator[TextIO]:
+    """A text file in ``path``'s folder that replaces ``path`` only when the block
+    succeeds, with the permissions a file opened for writing gets (not mkstemp's 0600)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would outlive the replace
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
+            yield f
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 def prepare_output(out: str | Path, inputs: Sequence[str | Path] = ()) -> Path:

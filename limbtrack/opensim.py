@@ -44,12 +44,13 @@ import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from limbtrack.errors import LimbtrackError, RecordingError
+from limbtrack.io import atomic_text
 
 if TYPE_CHECKING:
     from limbtrack.limb import Limb
@@ -300,28 +301,6 @@ def _format_rows(table: np.ndarray, cell: str = "%.10g") -> str:
     return (row * len(table)) % tuple(table.ravel().tolist())
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
-def _atomic_text(path: Path) -> Iterator[TextIO]:
-    """A text file in ``path``'s folder that replaces ``path`` only when the block succeeds."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would outlive the replace
-        with os.fdopen(fd, "w", newline="") as f:
-            yield f
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def write_opensim(
     estimates: str | Path,
     limb: Limb,
@@ -355,9 +334,9 @@ def write_opensim(
     segments = segment_frames(limb)
     model, data = limb.model, limb.model.createData()
     with contextlib.ExitStack() as stack:
-        mot = stack.enter_context(_atomic_text(Path(motion))) if motion is not None else None
+        mot = stack.enter_context(atomic_text(Path(motion))) if motion is not None else None
         ori = (
-            stack.enter_context(_atomic_text(Path(orientations)))
+            stack.enter_context(atomic_text(Path(orientations)))
             if orientations is not None
             else None
         )

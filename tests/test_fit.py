@@ -85,6 +85,9 @@ def test_clean_recording_fits_and_summary_is_written_beside_the_estimates(
         "angles.fit.json",
         "rec.csv",
     ]
+    # readable as the estimates are (the temporary file's 0600 does not outlive it)
+    mode = (tmp_path / "angles.csv").stat().st_mode & 0o777
+    assert report.fit_json.stat().st_mode & 0o777 == mode
 
 
 def test_summary_says_what_noise_was_used_and_the_gyro_noise_measured_at_rest(elbow_case, tmp_path):
