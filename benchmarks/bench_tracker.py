@@ -88,7 +88,7 @@ def filter_steps(tracker: lt.Tracker, rec: lt.Recording) -> tuple[float, np.ndar
     rest = tracker._rest_mask(Z, time_, first.x, np.array([0, 0, 0, 0, 1.0, 1.0]), None)
     best = np.inf
     for _ in range(3):
-        x, P, monitor = first.x.copy(), first.P.copy(), np.array([0, 0, 0, 0, 1.0, 1.0])
+        x, P, monitor = first.x.copy(), first.P.copy(), first.monitor.copy()
         t0 = time.perf_counter()
         code, k = ukf.run(
             x, P, monitor, False, 0.0, time_, Z, rest, 0, 0, tracker.model.chain,

@@ -377,6 +377,8 @@ def run(
     again after more than ``max_gap`` seconds without a reading), or (FAILED, k).
     """
     n, nx, m = lay.n, lay.nx, lay.m
+    if monitor.shape[0] != 6 + lay.n_imu:  # compiled code does not check its indices
+        raise ValueError("monitor must hold 6 + n_imu values (see Tracker's TrackerState)")
     nv, off, n_nl = lay.nv, lay.off, lay.n_nl
     n_sig = 2 * n + 1
     F = np.empty((n, n))
