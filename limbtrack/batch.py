@@ -210,7 +210,7 @@ def run_job(job: BatchJob) -> BatchResult:
 
     This is what each worker runs; call it directly to run jobs sequentially.
     """
-    from limbtrack.io import prepare_output
+    from limbtrack.io import prepare_output, require_file
     from limbtrack.limb import Limb
     from limbtrack.pipeline import track_file
     from limbtrack.tracker import Tracker
@@ -219,8 +219,7 @@ def run_job(job: BatchJob) -> BatchResult:
     written = [0]
     try:
         recording, out = Path(job.recording), Path(job.out)
-        if not recording.is_file():
-            raise LimbtrackError(f"recording {recording} does not exist")
+        require_file(recording)
         limb = Limb(
             job.urdf,
             imus=dict(job.imus),

@@ -504,15 +504,14 @@ def _input_options(args: argparse.Namespace) -> InputOptions:
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
-    from limbtrack.io import check_outputs, prepare_output
+    from limbtrack.io import check_outputs, prepare_output, require_file
     from limbtrack.limb import Limb
     from limbtrack.opensim import format_for, track_to_files
     from limbtrack.pipeline import track_file
     from limbtrack.tracker import Tracker
 
     recording, out = Path(args.recording), Path(args.out)
-    if not recording.is_file():
-        raise LimbtrackError(f"recording {recording} does not exist")
+    require_file(recording)
     settings, options = _settings(args), _input_options(args)
     outputs = [out] + ([Path(args.orientations)] if args.orientations else [])
     check_outputs(outputs, [recording])  # by identity: links to the recording are refused

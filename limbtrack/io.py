@@ -495,6 +495,15 @@ def check_outputs(outputs: Sequence[str | Path], inputs: Sequence[str | Path]) -
         seen[key] = out
 
 
+def require_file(path: Path, what: str = "recording") -> None:
+    """Raise RecordingError naming ``path`` unless it is a file: missing, or a folder."""
+    if path.is_file():
+        return
+    if path.is_dir():
+        raise RecordingError(f"{what} {path} is a folder, not a file")
+    raise RecordingError(f"{what} {path} does not exist")
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

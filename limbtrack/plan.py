@@ -171,7 +171,7 @@ def motion_from_csv(path: str | Path, limb: Limb) -> Trajectory:
     Rates and accelerations are the numerical derivatives (``numpy.gradient`` over the
     actual time stamps) of the angles.
     """
-    from limbtrack.io import read_estimates_csv
+    from limbtrack.io import read_estimates_csv, require_file
 
     path = Path(path)
     rotations = [j.name for j in limb.joints if j.is_rotation]
@@ -182,8 +182,7 @@ def motion_from_csv(path: str | Path, limb: Limb) -> Trajectory:
             "quaternions, and a floating root's linear acceleration, which every "
             "accelerometer reads, is not in an estimates CSV; use synthetic motions"
         )
-    if not path.is_file():
-        raise LimbtrackError(f"motion file {path} does not exist")
+    require_file(path, "motion file")
     try:
         cols = read_estimates_csv(path)
     except ValueError as e:

@@ -153,6 +153,10 @@ def test_missing_recording_and_malformed_urdf(tmp_path, recording):
         tmp_path / "e.csv",
     )
     assert res.returncode == 1 and "recording" in res.stderr and "does not exist" in res.stderr
+    res = run("track", tmp_path, "--urdf", "elbow_forearm", "--imu", "w=wrist_imu",
+              "--out", tmp_path / "e.csv")  # fmt: skip
+    assert res.returncode == 1
+    assert res.stderr == f"limbtrack: error: recording {tmp_path} is a folder, not a file\n"
     bad = tmp_path / "bad.urdf"
     bad.write_text(
         "<robot name='b'><joint name='j' type='revolute'><parent link='x'/></joint></robot>"
