@@ -282,12 +282,29 @@ def initial_state(
     # every local solution, for the alternatives: the other candidates' and the other
     # sides of the blind rates
     solutions = [(f, cc) for f, cc, *_ in results] + [(f, c) for f in fits[1:]]
-    best = _state(res, c, others, unpack, n_free, nv, nb, free)
+
+    def nearest_turn(state: StartState) -> StartState:
+        """Of the angles a turn apart (a joint whose range spans more than a turn: the
+        readings cannot tell them apart), the one nearest the prior, within the limits."""
+        q = state.q.copy()
+        for j in limb.joints:
+            if j.kind != "revolute" or not (j.upper - j.lower > 2 * math.pi):
+                continue
+            i, r = j.idx_q, ref[j.idx_q]
+            near = r + (q[i] - r + math.pi) % (2 * math.pi) - math.pi
+            while near > j.upper:
+                near -= 2 * math.pi
+            while near < j.lower:
+                near += 2 * math.pi
+            q[i] = near
+        return replace(state, q=q)
+
+    best = nearest_turn(_state(res, c, others, unpack, n_free, nv, nb, free))
     alternatives: list[StartState] = []
     for f, cc in sorted(solutions, key=lambda fc: fc[0].cost):
         if f is res or len(alternatives) >= MAX_ALTERNATIVES:
             continue
-        alt = _state(f, cc, [], unpack, n_free, nv, nb, free)
+        alt = nearest_turn(_state(f, cc, [], unpack, n_free, nv, nb, free))
         if all(_pose_distance(limb, o.q, alt.q) > DISTINCT_POSE for o in [best, *alternatives]):
             alternatives.append(alt)
     return replace(best, alternatives=tuple(alternatives))

@@ -207,3 +207,20 @@ def test_start_poses_a_turn_apart_are_one_pose():
     q = np.array([0.3, -1.0, 0.5])
     assert _pose_distance(limb, q, q + np.array([0.0, 2 * np.pi, -2 * np.pi])) < 1e-9
     assert _pose_distance(limb, q, q + np.array([0.0, 0.0, 0.2])) == pytest.approx(0.2)
+
+
+def test_unknown_start_of_a_joint_with_more_than_a_turn_takes_the_nearest_turn():
+    """The UR5's joints range over +-2 pi: q and q + 2 pi read the same, and the start-up
+    took the lift a turn away, against its limit; the filter then fought the limit (379
+    deg off at 809 std). Of the turn-equivalent angles it now takes the one nearest the
+    prior (the reference pose at the start, the prediction at a restart)."""
+    from limbtrack.datasets import openaxes_limb
+
+    limb = openaxes_limb("nominal")
+    truth = random_trajectory(limb, 20.0, 100.0, seed=6)
+    rec = imu_readings(limb, truth, SensorNoise(0.01, 0.05), seed=56)
+    est = Tracker(limb).track(rec)
+    seen = [limb.joint_names.index(n) for n in ("shoulder_lift_joint", "wrist_1_joint")]
+    err = np.abs(est.angle - truth.q)[200:, seen]
+    assert np.degrees(np.sqrt(np.mean(err**2, axis=0))).max() < 0.5
+    assert (err < 3.0 * est.angle_std[200:, seen]).all()
