@@ -170,3 +170,9 @@ def neutral(kind: np.ndarray, iq: np.ndarray, nq: int) -> np.ndarray:
         if kind[j] in (SPHERICAL, FLOATING):
             q[iq[j] + 3] = 1.0
     return q
+
+
+def wrap_angle(angle, center=0.0):
+    """The angle a whole number of turns from ``angle`` nearest ``center``, in
+    [center - pi, center + pi) [rad] (scalars or arrays)."""
+    return center + (angle - center + math.pi) % (2 * math.pi) - math.pi

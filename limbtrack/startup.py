@@ -21,6 +21,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from limbtrack.errors import JointNotFound, LimbtrackError
+from limbtrack.manifold import wrap_angle
 from limbtrack.measurement import MeasurementModel, SensorNoise
 
 if TYPE_CHECKING:
@@ -290,13 +291,12 @@ def initial_state(
         for j in limb.joints:
             if j.kind != "revolute" or not (j.upper - j.lower > 2 * math.pi):
                 continue
-            i, r = j.idx_q, ref[j.idx_q]
-            near = r + (q[i] - r + math.pi) % (2 * math.pi) - math.pi
+            near = wrap_angle(q[j.idx_q], ref[j.idx_q])
             while near > j.upper:
                 near -= 2 * math.pi
             while near < j.lower:
                 near += 2 * math.pi
-            q[i] = near
+            q[j.idx_q] = near
         return replace(state, q=q)
 
     best = nearest_turn(_state(res, c, others, unpack, n_free, nv, nb, free))
@@ -346,7 +346,7 @@ def _pose_distance(limb, q0: np.ndarray, q1: np.ndarray) -> float:
     turn = np.array(
         [j.kind in ("revolute", "continuous") for j in limb.joints for _ in range(j.nv)]
     )
-    d[turn] = (d[turn] + np.pi) % (2 * np.pi) - np.pi
+    d[turn] = wrap_angle(d[turn])
     return float(np.abs(d).max()) if d.size else 0.0
 
 

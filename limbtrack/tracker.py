@@ -26,6 +26,7 @@ from limbtrack.errors import FilterDivergence, JointNotFound, LimbtrackError
 from limbtrack.io import Recording
 from limbtrack.kinematics import CompiledModel, scratch
 from limbtrack.limb import Limb
+from limbtrack.manifold import wrap_angle
 from limbtrack.measurement import (
     MAX_REST_TRUST,
     MeasurementModel,
@@ -40,7 +41,7 @@ from limbtrack.process import (
     process_params,
     transition,
 )
-from limbtrack.startup import gravity_rank, initial_state
+from limbtrack.startup import StartState, gravity_rank, initial_state
 
 # Engine return codes: finished, restart needed before sample k, covariance failed at k.
 DONE, RESTART, FAILED = ukf.DONE, ukf.RESTART, ukf.FAILED
@@ -414,9 +415,6 @@ class Tracker:
         #: from (0: given, or no still period), set when a recording starts.
         self.rest_gyro_noise: np.ndarray | None = None
         self.rest_gyro_samples = 0
-        margin = s.limit_margin
-        self._lower = limb.lower - margin
-        self._upper = limb.upper + margin
         self._gyro_idx = np.concatenate(
             [np.arange(6 * k, 6 * k + 3) for k in range(len(limb.imus))]
         )
@@ -443,8 +441,7 @@ class Tracker:
         # gravity, which the start-up picks: their limits would cut that turned copy of the
         # motion off, and the error would leak into the joints that are seen (measured, the
         # 7-joint arm from an unknown start: elbow 36 deg off with limits, 0.1 deg without).
-        self._lower[self.unknown_heading] = -np.inf
-        self._upper[self.unknown_heading] = np.inf
+        # (_set_heading_limits, once the update parameters exist.)
         self._heading = np.array([name in heading for name in limb.tangent_joint], dtype=bool)
         #: The row from which a restart lost a heading the starting pose had fixed (the
         #: heading joints' std is then at least UNKNOWN_HEADING_STD), or None.
@@ -455,6 +452,7 @@ class Tracker:
         #: alternative), the number of alternatives it had, and each one's summed NIS over
         #: the start window (see FilterSettings.start_window; empty: not compared).
         self._start_choice = 0
+        self._first_fit: tuple[tuple, StartState] | None = None  # (first rows, their fit)
         self.start_alternatives = 0
         self.start_scores: list[float] = []
         n = L.size
@@ -472,8 +470,8 @@ class Tracker:
                 [ZUPT_RATE_STD**2, ZUPT_ACCEL_STD**2, ZUPT_BASE_VELOCITY_STD**2, ZUPT_BASE_STD**2]
             ),
             limits_on=bool(s.joint_limits),
-            lower=np.where(np.isfinite(self._lower), self._lower, -1e300),
-            upper=np.where(np.isfinite(self._upper), self._upper, 1e300),
+            lower=np.empty(limb.nv),  # set by _set_heading_limits below
+            upper=np.empty(limb.nv),
             clamp_q=clamp_q,
             gates=np.array(
                 [self.gate_threshold(d) if d else np.inf for d in range(6 * len(limb.imus) + 1)]
@@ -490,6 +488,7 @@ class Tracker:
             adapt_time=float(s.noise_adapt_time) if s.adaptive_noise else 0.0,
             robust_c=float(s.robust_threshold) if s.robust_threshold is not None else 0.0,
         )
+        self._set_heading_limits(self.unknown_heading)
         self._scratch = scratch(self.model.chain)
 
     # ------------------------------------------------------------------ model pieces
@@ -564,26 +563,19 @@ class Tracker:
         if bias is not None:
             head = head.copy()
             head[:, self._gyro_idx] -= bias
-        fit = initial_state(
-            self.model,
-            head,
-            s.noise,
-            known=self.initial_pose if previous is None else None,
-            prior=None if previous is None else previous[L.q],
-            prior_std=(
-                np.sqrt(np.clip(np.diag(P_previous)[L.dq], 0, None))
-                if informed and previous is not None and P_previous is not None
-                else None
-            ),
-            times=None if head_times is None else head_times[: len(head)],
-            gyro_bias_std=s.process.gyro_bias_std if (L.gyro_bias and bias is None) else 0.0,
-            accel_std=s.process.accel_std,
-            base_accel_std=s.process.base_accel_std,
-        )
         if previous is None:  # the first start: which local solution (see _choose_start)
+            times = None if head_times is None else head_times[: len(head)].tobytes()
+            key = (head.tobytes(), times)
+            if self._first_fit is not None and self._first_fit[0] == key:
+                fit = self._first_fit[1]  # the same first rows: the fit a probe made
+            else:
+                fit = self._fit_start(head, head_times, None, None, False, None)
+            self._first_fit = (key, fit)
             self.start_alternatives = len(fit.alternatives)
             if 0 < self._start_choice <= len(fit.alternatives):
                 fit = fit.alternatives[self._start_choice - 1]
+        else:
+            fit = self._fit_start(head, head_times, previous, P_previous, informed, bias)
         x = np.zeros(L.mean_size)
         x[L.q] = fit.q
         x[L.mean(L.v)], x[L.mean(L.a)] = fit.v, fit.a
@@ -620,6 +612,34 @@ class Tracker:
             if L.gyro_bias:
                 self._bias_from_static_start(head, x, P)
         return x, P
+
+    def _fit_start(
+        self,
+        head: np.ndarray,
+        head_times: np.ndarray | None,
+        previous: np.ndarray | None,
+        P_previous: np.ndarray | None,
+        informed: bool,
+        bias: np.ndarray | None,
+    ) -> StartState:
+        """The start-up fit to the first rows ``head`` (see :meth:`_start_state`)."""
+        s, L = self.settings, self.layout
+        return initial_state(
+            self.model,
+            head,
+            s.noise,
+            known=self.initial_pose if previous is None else None,
+            prior=None if previous is None else previous[L.q],
+            prior_std=(
+                np.sqrt(np.clip(np.diag(P_previous)[L.dq], 0, None))
+                if informed and previous is not None and P_previous is not None
+                else None
+            ),
+            times=None if head_times is None else head_times[: len(head)],
+            gyro_bias_std=s.process.gyro_bias_std if (L.gyro_bias and bias is None) else 0.0,
+            accel_std=s.process.accel_std,
+            base_accel_std=s.process.base_accel_std,
+        )
 
     def mount_rotation_prior(self) -> list[np.ndarray]:
         """Prior covariance (3, 3) of each IMU's mounting rotation [rad^2], in its axes.
@@ -934,15 +954,16 @@ class Tracker:
         choice = 0
         while choice == 0 or choice <= self.start_alternatives:
             probe = self.with_settings(mounting=False, start_window=None)
-            probe._start_choice = choice
+            probe._start_choice, probe._first_fit = choice, self._first_fit
             try:
-                est = probe.track(window)
+                est = probe.process(window)  # a new tracker: from the window's start
             except LimbtrackError:
                 if choice == 0:
                     return  # the run itself will say why
                 scores.append(math.inf)
             else:
                 if choice == 0:
+                    self._first_fit = probe._first_fit  # the fit, made once for all
                     self.start_alternatives = probe.start_alternatives
                     if not probe.start_alternatives:
                         return
@@ -970,12 +991,11 @@ class Tracker:
         )
 
     def _set_heading_limits(self, unbounded: np.ndarray) -> None:
-        """Joint limits as at construction, none on the ``unbounded`` tangent coordinates
-        (a heading no reading fixes: see __init__)."""
+        """The filter's joint limits: the URDF's, relaxed by ``limit_margin``, and none on
+        the ``unbounded`` tangent coordinates (a heading no reading fixes: see __init__)."""
         margin = float(self.settings.limit_margin)
         lower, upper = self.limb.lower - margin, self.limb.upper + margin
         lower[unbounded], upper[unbounded] = -np.inf, np.inf
-        self._lower, self._upper = lower, upper
         self._params = self._params._replace(
             lower=np.where(np.isfinite(lower), lower, -1e300),
             upper=np.where(np.isfinite(upper), upper, 1e300),
@@ -1027,8 +1047,7 @@ class Tracker:
             for j in self.limb.joints:
                 if j.kind == "revolute" and mask[j.idx_v] and math.isfinite(j.upper - j.lower):
                     mid = 0.5 * (j.lower + j.upper)
-                    a = q[first:, j.idx_q]
-                    q[first:, j.idx_q] = mid + (a - mid + math.pi) % (2 * math.pi) - math.pi
+                    q[first:, j.idx_q] = wrap_angle(q[first:, j.idx_q], mid)
         sensors = {}
         for name in (
             "base_velocity",
