@@ -17,7 +17,8 @@ What is measured, in one process pinned to one core:
   agree (exit 1 if the angles differ by 1e-6 rad or more);
 * end to end: ``limbtrack track`` in a subprocess on an elbow recording of ``--e2e-seconds``
   (default 1800: 30 min) written as CSV: interpreter start, imports, numba cache load, CSV
-  read, start-up fit, filtering, CSV write; RTF = recording seconds / wall seconds.
+  read, start-up fit, filtering (and the model check's second filter), CSV write; RTF =
+  recording seconds / wall seconds; then the same with ``--no-model-check``.
 
     python benchmarks/bench_tracker.py             # ~2 min
     python benchmarks/bench_tracker.py --quick     # ~30 s
@@ -118,7 +119,7 @@ def reference_steps(tracker: lt.Tracker, rec: lt.Recording, x_fast: np.ndarray):
     return us, float(diff)
 
 
-def end_to_end(seconds: float) -> tuple[float, float]:
+def end_to_end(seconds: float, *extra: str) -> tuple[float, float]:
     limb, _, rec, start = setup("elbow", seconds)
     with tempfile.TemporaryDirectory() as tmp:
         csv = Path(tmp) / "rec.csv"
@@ -127,7 +128,7 @@ def end_to_end(seconds: float) -> tuple[float, float]:
         cmd = [
             sys.executable, "-m", "limbtrack", "track", str(csv), "--urdf", "elbow_forearm",
             "--imu", "wrist=wrist_imu", "--gyro-noise", "0.005", "--accel-noise", "0.03",
-            "--initial", initial, "--out", str(Path(tmp) / "est.csv"),
+            "--initial", initial, "--out", str(Path(tmp) / "est.csv"), *extra,
         ]  # fmt: skip
         subprocess.run(cmd, check=True, capture_output=True)  # warm the numba cache
         t0 = time.perf_counter()
@@ -167,6 +168,9 @@ def main() -> int:
         misses.append("e2e_elbow")
     print(f"end to end: limbtrack track, elbow {args.e2e_seconds:g} s recording: {wall:.2f} s, "
           f"{rtf_e2e:.0f}x real time (target {TARGETS['e2e_elbow']:.0f}x)")  # fmt: skip
+    rtf_plain, wall_plain = end_to_end(args.e2e_seconds, "--no-model-check")
+    print(f"  the same with --no-model-check (one filter, not two): {wall_plain:.2f} s, "
+          f"{rtf_plain:.0f}x real time")  # fmt: skip
     print("targets missed: " + (", ".join(misses) if misses else "none"))
     if worst >= 1e-6:
         print(f"FAIL: the compiled filter and the reference differ by {worst:.1e}")

@@ -216,7 +216,7 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
     names = tracker.limb.imu_names
     none = np.zeros((len(names), 3))
     seconds = float(window.time[-1] - window.time[0])
-    free = tracker.with_settings(mounting=True)
+    free = tracker.with_settings(mounting=True, model_check=False)
     try:
         free.track(window)
     except FilterDivergence as e:
@@ -233,7 +233,7 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
         # would be tracked: the same states (the pass with the mounting as states has more
         # uncertainty in its predictions and so a smaller NIS for the same fit). Run only
         # when the cheaper tests have passed.
-        given = tracker.with_settings(mounting=False)
+        given = tracker.with_settings(mounting=False, model_check=False)
         held = given.given_limb.remounted(cal.placements(given.given_limb))
         try:
             nis_given = _mean_nis(given.track(window))

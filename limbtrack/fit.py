@@ -588,6 +588,10 @@ class FitSummary:
         settings_used: what the filter ran with where the defaults depend on the
             recording (the noise, the gyro noise at rest measured from still periods,
             whether the mounting was calibrated; see ``pipeline.settings_used``).
+        model_check: per joint, what the model check (:mod:`limbtrack.modelcheck`) added
+            to its std: ``added_std_rms`` and ``added_std_max`` (the std it added in
+            quadrature), ``std_rms`` (the reported std, with it), in ``unit`` (deg, or mm
+            for a prismatic joint); empty without the check.
     """
 
     rows: int = 0
@@ -608,6 +612,16 @@ class FitSummary:
     partial: bool = False
     stopped: str | None = None
     settings_used: dict = field(default_factory=dict)
+    model_check: dict = field(default_factory=dict)
+
+    def widened(self) -> list[str]:
+        """Joints whose reported variance is more than :data:`MODEL_SHARE` the model
+        check's: the readings depart from the model slowly, beyond the sensor noise."""
+        return [
+            name
+            for name, v in self.model_check.items()
+            if v["added_std_rms"] ** 2 > MODEL_SHARE * v["std_rms"] ** 2
+        ]
 
     def worst(self) -> str | None:
         """One phrase on the worst-fitting IMU and the worse of its two sensors (``IMU
@@ -698,6 +712,25 @@ class FitSummary:
             out.append(f"  fits worst: IMU {self.worst_imu!r}")
         if self.zero_dropout_rows:
             out.append(f"  {self.zero_dropout_rows} rows read all zeros: taken as missing")
+        if self.model_check:
+            widened = self.widened()
+            if widened:
+                each = ", ".join(
+                    f"{n} +{self.model_check[n]['added_std_rms']:.2g} {self.model_check[n]['unit']}"
+                    f" rms (up to {self.model_check[n]['added_std_max']:.2g})"
+                    for n in widened
+                )
+                out.append(
+                    "  model check: a second filter trusting the gyros more disagrees beyond "
+                    f"the sensor noise: {each}, added to their std. The readings depart from "
+                    "the model slowly (IMU misalignment, lever arms, a tilted base, soft "
+                    "tissue), which the innovations cannot show"
+                )
+            else:
+                out.append(
+                    "  model check: a second filter trusting the gyros more agrees within the "
+                    "sensor noise"
+                )
         return out
 
     def warning(self) -> str | None:
@@ -739,6 +772,11 @@ def _json_ready(value: object) -> object:
     return value
 
 
+#: A joint's std is said to be widened by the model check when the check's share of its
+#: reported variance exceeds this.
+MODEL_SHARE = 0.25
+
+
 def fit_path(out: str | Path) -> Path:
     """``ESTIMATES.fit.json`` beside ``ESTIMATES.csv`` (same folder, same stem)."""
     out = Path(out)
@@ -764,6 +802,9 @@ class FitAccumulator:
         self.flag_rows = {"outlier": 0, "predict_only": 0, "missing": 0}
         self.zero_rows = 0
         self._quantiles: dict[int, float] = {}
+        #: joint -> [sum of the added variance, sum of the reported variance, rows, largest
+        #: added std, unit scale] over its tangent coordinates (the model check)
+        self._model: dict[str, list[float]] = {}
 
     def add(self, estimates: Estimates, valid_channels: np.ndarray) -> None:
         """One chunk: its estimates and the number of finite channels per row, (N,)."""
@@ -791,10 +832,34 @@ class FitAccumulator:
             self.innovation_sums = (
                 sums.copy() if self.innovation_sums is None else (self.innovation_sums + sums)
             )
+        if estimates.model_std is not None:
+            for j in estimates.joints:
+                cols = slice(j.idx_v, j.idx_v + j.nv)
+                added, std = estimates.model_std[:, cols], estimates.q_std[:, cols]
+                ok = np.isfinite(added).all(axis=1) & np.isfinite(std).all(axis=1)
+                scale = 1000.0 if j.kind == "prismatic" else 180.0 / math.pi
+                acc = self._model.setdefault(j.name, [0.0, 0.0, 0, 0.0, scale])
+                acc[0] += float((added[ok] ** 2).mean(axis=1).sum())
+                acc[1] += float((std[ok] ** 2).mean(axis=1).sum())
+                acc[2] += int(ok.sum())
+                acc[3] = max(acc[3], float(added[ok].max())) if ok.any() else acc[3]
         flags = np.asarray(estimates.flags)
         self.flag_rows["outlier"] += int(np.count_nonzero(flags & Flag.OUTLIER))
         self.flag_rows["predict_only"] += int(np.count_nonzero(flags & Flag.PREDICT_ONLY))
         self.flag_rows["missing"] += int(np.count_nonzero(flags & Flag.MISSING))
+
+    def model_check(self) -> dict[str, dict[str, float | str]]:
+        """Per joint, what the model check added to its std (see FitSummary.model_check)."""
+        out: dict[str, dict[str, float | str]] = {}
+        for name, (added, total, rows, peak, scale) in self._model.items():
+            if rows:
+                out[name] = {
+                    "added_std_rms": scale * math.sqrt(added / rows),
+                    "added_std_max": scale * peak,
+                    "std_rms": scale * math.sqrt(total / rows),
+                    "unit": "mm" if scale == 1000.0 else "deg",
+                }
+        return out
 
     def median(self) -> float:
         if not self.updated:
@@ -859,6 +924,7 @@ class FitAccumulator:
             worst_imu=worst,
             partial=stopped is not None,
             stopped=stopped,
+            model_check=self.model_check(),
         )
         s.judge()
         return s

@@ -64,7 +64,8 @@ class TrackReport:
             recording: ``gyro_noise`` [rad/s], ``accel_noise`` [m/s^2], ``gyro_noise_at_rest``
             per IMU [rad/s] and ``still_samples`` it was measured from (0: not measured),
             ``mounting_calibrated`` (bool: estimated throughout, or calibrated at the start
-            and held) and ``mounting`` (``"given"``, ``"estimated throughout"`` or the
+            and held), ``model_check`` (``"on"``, ``"off"`` or why its filter stopped) and
+            ``mounting`` (``"given"``, ``"estimated throughout"`` or the
             start calibration's record,
             :meth:`~limbtrack.calibration.MountingCalibration.as_dict`).
     """
@@ -151,6 +152,9 @@ def settings_used(tracker: Tracker) -> dict:
         "still_samples": int(tracker.rest_gyro_samples),
         **_mounting_used(tracker),
         **_start_used(tracker),
+        "model_check": (
+            "off" if not tracker.settings.model_check else tracker.model_check_failed or "on"
+        ),
     }
 
 
@@ -371,6 +375,11 @@ def track_file(
     warnings += mounting_drift(tracker)
     if tracker.mounting_calibration is not None:
         warnings += tracker.mounting_calibration.warnings
+    if tracker.model_check_failed:
+        warnings.append(
+            f"model check: {tracker.model_check_failed}; from there on the stds are the "
+            "filter's own, without what the check would add"
+        )
     report.settings_used = settings_used(tracker)
     report.fit = fit.summary(len(tracker.restarts), warnings)
     report.fit.settings_used = report.settings_used

@@ -34,6 +34,7 @@ from limbtrack.measurement import (
     quiet_rows,
     still_gyro_noise,
 )
+from limbtrack.modelcheck import ModelCheck, check_noise
 from limbtrack.process import (
     ProcessModel,
     StateLayout,
@@ -129,6 +130,12 @@ class FilterSettings:
             more noise than ``noise`` says (covariance matching, never below ``noise``):
             skin-mounted sensors on a moving limb read far noisier than a datasheet.
         noise_adapt_time: time constant of that adaptation [s].
+        model_check: run a second filter beside this one with the gyro trusted more and the
+            accelerometer less (:mod:`limbtrack.modelcheck`) and add to the reported std the
+            part of their disagreement the sensor noise does not explain: slow errors the
+            innovations cannot show (misalignment, lever arms, soft tissue) then widen the
+            std instead of hiding behind it (``Estimates.model_std``). Costs a second
+            filter's time; the estimates themselves do not change.
         robust_threshold: Huber threshold c: a channel whose innovation exceeds c of its
             predicted standard deviations is weighted down (its noise variance scaled by
             |nu| / c), so an impact on one sensor bends the estimate less (None: off).
@@ -160,6 +167,7 @@ class FilterSettings:
     adaptive_noise: bool = False
     robust_threshold: float | None = 3.0
     noise_adapt_time: float = 2.0
+    model_check: bool = True
 
     def __post_init__(self) -> None:
         if self.mounting not in (True, False, "auto"):
@@ -204,6 +212,8 @@ class TrackerState:
             adaptive factors on the gyro and accelerometer noise variances, then per IMU
             the seconds since its last reading.
         restart_pending: the next sample must restart the filter.
+        check: the model check's filter's own state at the same sample, and
+            ``check_means`` its comparison's running means (None without the check).
     """
 
     x: np.ndarray
@@ -212,6 +222,8 @@ class TrackerState:
     samples: int
     monitor: np.ndarray
     restart_pending: bool = False
+    check: TrackerState | None = None
+    check_means: np.ndarray | None = None
 
     def copy(self) -> TrackerState:
         return TrackerState(
@@ -221,6 +233,8 @@ class TrackerState:
             self.samples,
             self.monitor.copy(),
             self.restart_pending,
+            None if self.check is None else self.check.copy(),
+            None if self.check_means is None else self.check_means.copy(),
         )
 
 
@@ -252,6 +266,9 @@ class Estimates:
         misfit: per row, the factor (>= 1) the stds carry for readings that fit the model
             worse than the sensor noise says: the square root of the recent mean NIS per
             channel (1 where they fit; see ``FilterSettings.honest_std``).
+        model_std: per row and tangent coordinate, the std [rad] the model check added
+            to ``q_std`` in quadrature (:mod:`limbtrack.modelcheck`; 0 where the check
+            filter agrees within the noise), or None without the check.
         innovation_sums: per reading channel (6 n_imu: gyro x, y, z then accelerometer x, y,
             z per IMU), sums over the rows of its innovation, shape (6 n_imu, 4): rows
             updated with it, sum of its normalised innovation squared, rows beyond 3 sigma,
@@ -272,6 +289,7 @@ class Estimates:
     sensors: dict[str, np.ndarray] = field(default_factory=dict)
     misfit: np.ndarray | None = None
     innovation_sums: np.ndarray | None = None
+    model_std: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.time)
@@ -358,6 +376,7 @@ class Estimates:
             {k: np.concatenate([p.sensors[k] for p in parts]) for k in first.sensors},
             None if first.misfit is None else cat("misfit"),
             np.sum(sums, axis=0) if len(sums) == len(parts) else None,
+            None if first.model_std is None else cat("model_std"),
         )
 
 
@@ -455,6 +474,11 @@ class Tracker:
         self._first_fit: tuple[tuple, StartState] | None = None  # (first rows, their fit)
         self.start_alternatives = 0
         self.start_scores: list[float] = []
+        #: The model check's second filter and its running comparison (from the first
+        #: chunk; see FilterSettings.model_check), and why it stopped if it failed.
+        self._check: Tracker | None = None
+        self._model_check: ModelCheck | None = None
+        self.model_check_failed: str | None = None
         n = L.size
         lam, wm0, wc0, wi = ukf.sigma_weights(n, s.sigma_alpha, s.sigma_beta, s.sigma_kappa)
         clamp_q = np.full(limb.nv, -1, dtype=np.int64)
@@ -705,6 +729,7 @@ class Tracker:
         if self.limb is not self.given_limb:
             self._use_limb(self.given_limb)
         self.mounting_calibration = None
+        self._check = self._model_check = self.model_check_failed = None
 
     def _use_limb(self, limb: Limb) -> None:
         """Track ``limb`` (the same joints and IMUs, placed anew) from now on."""
@@ -740,7 +765,7 @@ class Tracker:
             self.mounting_calibration = cal
             if cal.kept:
                 self._use_limb(self.given_limb.remounted(cal.placements(self.given_limb)))
-        record_before = self.record
+        record_before, state_before = self.record, self.state
         self.record = record_before or smooth
         try:
             estimates = self._process(recording)
@@ -757,7 +782,57 @@ class Tracker:
             estimates = self._estimates(recording.time, smoothed)
             if not record_before:
                 self.last_out = None
+        if self.settings.model_check and self.model_check_failed is None:
+            self._cross_check(recording, estimates, smooth, state_before)
         return estimates
+
+    def _cross_check(
+        self,
+        recording: Recording,
+        estimates: Estimates,
+        smooth: bool,
+        state_before: TrackerState | None,
+    ) -> None:
+        """The model check (:mod:`limbtrack.modelcheck`): track the chunk with the check
+        filter and widen ``estimates.q_std`` by the disagreement the noise does not explain.
+
+        The check filter starts from the same start-up solution and holds the same
+        calibrated mounting as this one; its own restarts are its own.
+        """
+        if self._check is None:
+            mounting = self.settings.mounting is True
+            check = self.with_settings(
+                noise=check_noise(self.settings.noise),
+                model_check=False,
+                start_window=None,
+                mounting=mounting,
+            )
+            check._start_choice, check._first_fit = self._start_choice, self._first_fit
+            if self.limb is not self.given_limb:
+                check._use_limb(self.limb)
+            c = self.model.chain
+            self._check, self._model_check = check, ModelCheck(c.kind, c.iq, c.iv, self.limb.nv)
+        check, means = self._check, self._model_check
+        if state_before is not None and state_before.check is not None:  # a state restored
+            if state_before.check is not check.state:
+                check.state = state_before.check.copy()
+                check.samples_done = check.state.samples
+                means.means[:] = state_before.check_means
+        try:
+            other = check.process(recording, smooth=smooth)
+        except LimbtrackError as e:  # the check alone failed: the run goes on without it
+            start = self.samples_done - len(recording) + 1
+            self.model_check_failed = (
+                f"the check filter stopped in rows {start}-{self.samples_done}: {e}"
+            )
+            return
+        added = means.added_variance(
+            recording.time, estimates.q, estimates.q_std**2, other.q, other.q_std**2
+        )
+        estimates.q_std = np.sqrt(estimates.q_std**2 + added)
+        estimates.model_std = np.sqrt(added)
+        if self.state is not None:
+            self.state.check, self.state.check_means = check.state, means.means.copy()
 
     def clamp_many(self, X: np.ndarray) -> None:
         """Clamp the 1-DoF angles of many means (N, nx) to the joint limits in place."""
@@ -953,7 +1028,7 @@ class Tracker:
         scores: list[float] = []
         choice = 0
         while choice == 0 or choice <= self.start_alternatives:
-            probe = self.with_settings(mounting=False, start_window=None)
+            probe = self.with_settings(mounting=False, start_window=None, model_check=False)
             probe._start_choice, probe._first_fit = choice, self._first_fit
             try:
                 est = probe.process(window)  # a new tracker: from the window's start

@@ -1,14 +1,15 @@
-"""Uncertainty that means what it says: the normalised estimation error squared (NEES) of
-the tracked angles over many seeded simulations falls in its chi-square band, filtered and
+"""Uncertainty that means what it says: the normalised estimation error squared (NEES) of the
+tracked angles over many seeded simulations falls in its chi-square band, filtered and
 smoothed, across a gap in the recording.
 
-For each seed the elbow/forearm moves randomly for 20 s (sensor noise as the filter is told,
-gyro biases within the filter's prior), a 0.2 s gap is cut out at 10 s (predicted through),
-and the NEES of the two angles, ``e^T P^-1 e`` with P the covariance the tracker reports (its
-own, times the misfit factor squared), is averaged over the seeds at every sample. With N
-seeds and d = 2 angles, N times that mean is chi-square with N d degrees of freedom: the
-test asserts that its time average lies in the two-sided 95 % band, and that at most 10 % of
-the samples (5 % expected, correlated in time) fall outside the per-sample band.
+For each seed the elbow/forearm moves randomly for
+20 s (sensor noise as the filter is told, gyro biases within the filter's prior), a 0.2 s
+gap is cut out at 10 s (predicted through), and the NEES of the two angles, ``e^T P^-1 e``
+with P the covariance the tracker reports (its own, times the misfit factor squared, plus
+the variance the model check adds), is averaged over the seeds at every sample. With N seeds
+and d = 2 angles, N times that mean is chi-square with N d degrees of freedom: the test
+asserts that its time average lies in the two-sided 95 % band, and that at most 10 % of the
+samples (5 % expected, correlated in time) fall outside the per-sample band.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def nees_runs(smooth: bool) -> np.ndarray:
         start = dict(zip(limb.joint_names, truth.q[0]))
         tracker = Tracker(limb, FilterSettings(noise=NOISE, joint_limits=False), start)
         tracker.record = True
-        est = tracker.track(rec)
+        est = tracker.track(rec, smooth=smooth)
         rec_out = tracker.last_out
         x, P = rec_out["x"], rec_out["P"]
         if smooth:
@@ -50,6 +51,7 @@ def nees_runs(smooth: bool) -> np.ndarray:
         e = x[:, :2] - q_true
         scale = est.misfit[:, None, None] ** 2
         Pqq = P[:, :2, :2] * scale
+        Pqq[:, [0, 1], [0, 1]] += est.model_std**2  # what the model check added
         out.append(np.einsum("ni,nij,nj->n", e, np.linalg.inv(Pqq), e))
     return np.array(out)  # (N_SEEDS, N)
 

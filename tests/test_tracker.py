@@ -68,6 +68,9 @@ def test_state_can_be_saved_and_restored(elbow, elbow_recording):
     tracker.state = saved
     again = tracker.process(rec.slice(500, 900))
     assert np.array_equal(first.angle, again.angle)
+    # the model check's filter and running means are part of the state
+    assert np.array_equal(first.angle_std, again.angle_std)
+    assert np.array_equal(first.model_std, again.model_std)
 
 
 def test_uncertainty_shrinks_after_start(elbow, elbow_recording):

@@ -1,0 +1,145 @@
+"""The model check: how much the angles depend on trusting the gyroscope or the accelerometer.
+
+The filter weighs each reading by its white-noise std. Real readings also carry errors that
+are slow, not white: an accelerometer a degree off its gyroscope's axes, a lever arm a few
+centimetres off, a base that is not level, soft tissue. The filter cannot see them in its
+innovations (a slow error looks like motion), so it counts hundreds of readings a second
+as independent evidence and its std shrinks far below the error: on the real UR5 of
+OpenAXES the shoulder lift was 1.4 deg off at a std of 0.16 deg, and on the RING chain
+half the errors lay beyond 2 std.
+
+The check runs a second filter beside the first, over the same readings, with the gyro
+trusted more and the accelerometer less (:func:`check_noise`). Where the model holds, both
+are estimators of the same angles and, as in Hausman's specification test, their
+difference ``d`` has the variance ``|P_check - P|`` (the efficient one's error is
+uncorrelated with the difference). Where ``d^2`` averaged over :data:`CHECK_TIME` exceeds
+:data:`CHECK_EXCESS` times that, the excess is error the noise model does not explain, and
+it is added to the reported variance::
+
+    added = max(0, <d^2> - CHECK_EXCESS <|P_check - P|>)      (per tangent coordinate)
+    std   = sqrt(std_filter^2 + added)
+
+The estimates are the first filter's; only their std changes. Measured (benchmarks and
+``tests/test_modelcheck.py``): on 12 simulated elbow runs, where the model holds, the mean
+squared z of the angles moves from 1.04 / 1.02 to 1.04 / 1.00; on the real recordings the
+share of errors within 2 std goes from 13 / 37 % to 81 / 62 % (OpenAXES circle-100, lift
+and wrist 1) and from 35-61 % to 61-99 % (RING hinges).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from limbtrack.manifold import REVOLUTE, difference
+from limbtrack.measurement import SensorNoise
+
+#: The check filter's gyro noise is the tracker's times this, its accelerometer noise times
+#: :data:`ACCEL_FACTOR` (0.03 / 0.3 becomes 0.02 / 1.0): a weighting that leans on the
+#: gyros, which slow accelerometer errors (misalignment, lever arms, tilt) do not reach.
+GYRO_FACTOR = 2.0 / 3.0
+ACCEL_FACTOR = 10.0 / 3.0
+#: Averaging time [s] of the squared difference and of its expected size (causal, so that
+#: chunks and live use agree).
+CHECK_TIME = 3.0
+#: Only a squared difference beyond this many times its expected size is counted: below
+#: it, two consistent filters' difference fluctuates (measured on simulations: 1 adds 10-30 %
+#: to the variance where the model holds, 3 adds 0-2 %).
+CHECK_EXCESS = 6.0
+
+
+def check_noise(noise: SensorNoise) -> SensorNoise:
+    """The check filter's sensor noise: the gyro trusted more, the accelerometer less."""
+    return SensorNoise(
+        gyro=noise.gyro * GYRO_FACTOR,
+        accel=noise.accel * ACCEL_FACTOR,
+        gyro_rest=noise.gyro_rest,
+    )
+
+
+@njit(cache=True)
+def _tangent_differences(kind, iq, iv, q0, q1, out):  # pragma: no cover - compiled
+    """out[k] = q1[k] (-) q0[k] per row, revolute angles wrapped to [-pi, pi)."""
+    for k in range(q0.shape[0]):
+        difference(kind, iq, iv, q0[k], q1[k], out[k])
+        for j in range(1, kind.shape[0]):
+            if kind[j] == REVOLUTE:
+                d = out[k, iv[j]]
+                out[k, iv[j]] = d - 2.0 * math.pi * math.floor((d + math.pi) / (2.0 * math.pi))
+
+
+@njit(cache=True)
+def _excess(time, d, v0, v1, state, tau, factor, added):  # pragma: no cover - compiled
+    """Running means of d^2 and |v1 - v0| (state: [t_prev, seen, d2 (nv), dv (nv)]) and the
+    variance beyond ``factor`` times the expected one, per row; rows with a non-finite
+    value leave the means as they were."""
+    nv = d.shape[1]
+    for k in range(d.shape[0]):
+        finite = True
+        for i in range(nv):
+            if not (math.isfinite(d[k, i]) and math.isfinite(v0[k, i]) and math.isfinite(v1[k, i])):
+                finite = False
+        if finite:
+            if state[1] == 0.0:
+                w = 1.0
+            else:
+                dt = time[k] - state[0]
+                w = min(1.0, max(dt, 0.0) / tau)
+            for i in range(nv):
+                state[2 + i] += w * (d[k, i] * d[k, i] - state[2 + i])
+                state[2 + nv + i] += w * (abs(v1[k, i] - v0[k, i]) - state[2 + nv + i])
+            state[0] = time[k]
+            state[1] = 1.0
+        for i in range(nv):
+            added[k, i] = max(0.0, state[2 + i] - factor * state[2 + nv + i]) if state[1] else 0.0
+
+
+class ModelCheck:
+    """The running comparison of a tracker's estimates with its check filter's, chunk by
+    chunk (see the module docstring).
+
+    Args:
+        kind, iq, iv: the compiled chain's joint kinds and configuration / tangent starts
+            (:attr:`limbtrack.kinematics.CompiledModel.chain`).
+        nv: tangent size of the configuration.
+    """
+
+    def __init__(self, kind: np.ndarray, iq: np.ndarray, iv: np.ndarray, nv: int) -> None:
+        self._chain = (kind, iq, iv)
+        self.nv = nv
+        #: the running means: [time of the last row, any row yet, <d^2> (nv), <|dP|> (nv)]
+        self.means = np.zeros(2 + 2 * nv)
+
+    def added_variance(
+        self,
+        time: np.ndarray,
+        q: np.ndarray,
+        q_var: np.ndarray,
+        q_check: np.ndarray,
+        q_check_var: np.ndarray,
+    ) -> np.ndarray:
+        """Variance to add to the tracker's angles [rad^2], (N, nv), for the next chunk.
+
+        Args:
+            time: [s], (N,).
+            q, q_var: the tracker's configurations (N, nq) and tangent variances (N, nv).
+            q_check, q_check_var: the check filter's, over the same rows.
+        """
+        n = len(time)
+        d = np.empty((n, self.nv))
+        q0, q1 = np.ascontiguousarray(q), np.ascontiguousarray(q_check)
+        _tangent_differences(*self._chain, q0, q1, d)
+        added = np.empty((n, self.nv))
+        _excess(
+            np.ascontiguousarray(time, dtype=float),
+            d,
+            np.ascontiguousarray(q_var),
+            np.ascontiguousarray(q_check_var),
+            self.means,
+            CHECK_TIME,
+            CHECK_EXCESS,
+            added,
+        )
+        return added
