@@ -7,7 +7,12 @@ a limb's: here the UR5 of example-robot-data (``find_urdf("ur5")``, z-up, gravit
 :class:`~limbtrack.ImuSite` - one on the forearm (``forearm_link``, 0.2 m along it) and one
 on the tool flange (``wrist_3_link``). The robot starts from a pose its controller reports
 (``initial_pose``); that matters for ``shoulder_pan_joint``, whose vertical axis turns the
-whole arm about gravity (heading) - the observability warning is printed first.
+whole arm about gravity (heading) - the observability warning is printed first. A second
+warning names ``shoulder_lift_joint`` and ``elbow_joint``: their axes are parallel and both
+IMUs sit beyond them, so their difference turns no IMU and only the accelerometers' lever
+arms tell the two apart. Here the simulation knows the IMU positions exactly and they come
+out within a degree; on a real rig, with positions known to a few centimetres, they would
+not (an IMU on ``upper_arm_link`` would fix it).
 
 The motion is simulated (smooth random joint motion of up to +-1.3 rad about zero); on a
 real rig, replace the simulation by ``lt.read_recording_csv(path, ["forearm", "wrist"])``

@@ -59,7 +59,7 @@ INVOLVED_WEIGHT = 0.1
 SAMPLE_VELOCITY_STD = 1.0
 SAMPLE_ACCELERATION_STD = 2.0
 
-_KINDS = ("heading", "internal", "other")
+_KINDS = ("heading", "internal", "other", "lever_arm")
 #: Relative cut-off of the pseudo-inverses of IMU frame Jacobians.
 _RCOND = 1e-10
 
@@ -76,8 +76,10 @@ class UnobservableDirection:
             the weights are root-mean-square values over the sampled states (signed by their
             mean for a heading, non-negative otherwise).
         kind: ``"heading"`` (a rotation of the chain about gravity), ``"internal"`` (moves no
-            IMU at all, e.g. two coincident hinge axes turning against each other) or
-            ``"other"`` (moves the IMUs without changing any reading).
+            IMU at all, e.g. two coincident hinge axes turning against each other),
+            ``"other"`` (moves the IMUs without changing any reading) or ``"lever_arm"``
+            (turns no IMU, only moves them: seen through their linear accelerations alone,
+            see :attr:`ObservabilityReport.lever_arm_only`).
         pose_dependent: True when the combination changes with the pose (the angles
             involved are fixed, their mix is not), as for a 3-DoF shoulder's heading.
         dimension: number of independent unobservable combinations this entry stands for
@@ -134,6 +136,12 @@ class ObservabilityReport:
             columns of dh/dx are zero at every sampled state), in chain order.
         absolute_unobservable: combinations of the other joints' angles that change no
             reading at any sampled state.
+        lever_arm_only: combinations that turn no IMU at any sampled state but move some:
+            only the accelerometers' linear accelerations (centripetal, tangential: the
+            lever arms) tell them apart, and at human speeds a few centimetres of error in
+            an IMU's position, or soft tissue, outweigh that (two parallel hinges with the
+            IMUs beyond both: the real UR5's shoulder lift and elbow came out 90-130 deg
+            apart from the truth, their sum within 1.5 deg). Not counted by :attr:`ok`.
         n_samples: number of states analysed.
     """
 
@@ -143,6 +151,7 @@ class ObservabilityReport:
     distal_links: Mapping[str, str] = field(hash=False, repr=False)
     unseen_joints: tuple[str, ...] = ()
     absolute_unobservable: tuple[UnobservableDirection, ...] = ()
+    lever_arm_only: tuple[UnobservableDirection, ...] = ()
     n_samples: int = 0
 
     @property
@@ -217,6 +226,26 @@ class ObservabilityReport:
                     f"{moves} at any sampled pose, more joints than the IMUs ({imus}) can "
                     f"constrain. Remedy: add an IMU {segment}, or {give_pose}."
                 )
+        for d in self.lever_arm_only:
+            names = d.joints or list(d.weights)
+            listed = ", ".join(repr(n) for n in names)
+            link = self.child_links.get(names[0])
+            segment = f"on {link!r} (the segment after {names[0]!r})" if link else "between them"
+            some = (
+                f"a combination of their angles turns none of the IMUs ({imus}), only moves"
+                if d.dimension == 1
+                else f"{d.dimension} combinations of their angles turn none of the IMUs "
+                f"({imus}), only move"
+            )
+            out.append(
+                f"joints {listed}: {some} them. The gyroscopes and "
+                "gravity see these angles only together; just the accelerometers' lever arms "
+                "(centripetal and tangential accelerations) tell them apart, which a few "
+                "centimetres of error in an IMU's position or soft tissue outweigh. Their "
+                "individual angles are unreliable (the combinations that turn an IMU are "
+                f"not), and their std may not show it. Remedy: add an IMU {segment}, or lock "
+                "one of them (leave it out of joints=)."
+            )
         return out
 
 
@@ -478,6 +507,10 @@ def analyze_states(
         directions = _directions(limb, jac_h, theta, dtheta, ddtheta, seen, names, tol, loose)
         directions = [replace(d, joint_of=joint_of) for d in directions]
 
+    lever: list[UnobservableDirection] = []
+    if names:
+        lever = _lever_arm_only(limb, theta, seen, names, directions, tol)
+        lever = [replace(d, joint_of=joint_of) for d in lever]
     child, distal = _links(limb)
     return ObservabilityReport(
         joint_names=tuple(limb.joint_names),
@@ -486,8 +519,37 @@ def analyze_states(
         distal_links=types.MappingProxyType(distal),
         unseen_joints=unseen,
         absolute_unobservable=tuple(directions),
+        lever_arm_only=tuple(lever),
         n_samples=n,
     )
+
+
+def _lever_arm_only(
+    limb: Limb,
+    theta: np.ndarray,
+    seen: np.ndarray,
+    names: list[str],
+    reported: list[UnobservableDirection],
+    tol: float,
+) -> list[UnobservableDirection]:
+    """Fixed combinations of the seen joints' angles that turn no IMU at any state (the
+    null space of the stacked IMU angular Jacobians), less those already reported."""
+    kin = _ImuKinematics(limb, seen)
+    n_imu = len(limb.imus)
+    omega_rows = (np.arange(n_imu)[:, None] * 6 + np.arange(3, 6)).reshape(-1)
+    omega = np.concatenate([kin.twists(t)[0].reshape(-1, len(names))[omega_rows] for t in theta])
+    blind = _null_space(omega, tol)
+    known = [np.array([d.weights[n] for n in names]) for d in reported if not d.pose_dependent]
+    if known:
+        blind = _remove(blind, _orth(np.column_stack(known), tol=1e-3))
+    if blind.shape[1] == 0:
+        return []
+    if blind.shape[1] == 1:
+        v = blind[:, 0] * np.sign(blind[np.argmax(np.abs(blind[:, 0])), 0])
+        return [UnobservableDirection(dict(zip(names, v)), "lever_arm")]
+    involvement = np.sqrt(np.sum(blind**2, axis=1))  # several: one entry, who takes part
+    weights = dict(zip(names, involvement / np.linalg.norm(involvement)))
+    return [UnobservableDirection(weights, "lever_arm", dimension=blind.shape[1])]
 
 
 def _directions(

@@ -117,7 +117,10 @@ def test_04_ur5_validation_rig(tmp_path):
     result = run_fast("04_robot_arm_ur5", tmp_path)
     assert len(result["joint_names"]) == 6
     assert result["heading_joints"] == ["shoulder_pan_joint"]
+    lever = [m for m in result["observability_messages"] if "turns none of the IMUs" in m]
+    assert len(lever) == 1 and "'shoulder_lift_joint', 'elbow_joint'" in lever[0]
     rmse = result["rmse_deg"]
-    # measured [0.10, 0.73, 0.73, 0.15, 0.11, 0.16] deg
+    # measured [0.10, 0.73, 0.73, 0.15, 0.11, 0.16] deg (lift and elbow: their split is
+    # seen by the lever arms alone, exact in the simulation)
     assert all(value < 3.0 for value in rmse.values()), rmse
     assert result["restarts"] == 0

@@ -174,13 +174,16 @@ def test_cli_warns_naming_the_joint_and_the_remedy(tmp_path):
     res = _cli("track", tmp_path / "rec.csv", "--urdf", "ur5", *imus, "--out", tmp_path / "e.csv")
     assert res.returncode == 0, res.stderr
     warning = [line for line in res.stderr.splitlines() if line.startswith("limbtrack: warning:")]
-    assert len(warning) == 2
+    assert len(warning) == 3
+    # lift and elbow are parallel hinges before both IMUs: their split turns no IMU
+    lever = [w for w in warning if "turns none of the IMUs" in w]
+    assert len(lever) == 1 and "'shoulder_lift_joint', 'elbow_joint'" in lever[0]
     heading = [w for w in warning if "about gravity" in w]
     assert len(heading) == 1 and "shoulder_pan_joint" in heading[0] and "--initial" in heading[0]
     # two IMUs at rest fix 3 of the 6 angles: the start itself is ambiguous
     ambiguous = [w for w in warning if "starting pose is ambiguous" in w]
     assert len(ambiguous) == 1 and "fix only 3 of the 6 degrees of freedom" in ambiguous[0]
-    # With the starting pose given, the heading is known: no warning.
+    # With the starting pose given, the heading is known and the start is not ambiguous.
     initial = ",".join(f"{n}={v}" for n, v in zip(limb.joint_names, truth.theta[0]))
     res = _cli(
         "track",
@@ -193,7 +196,9 @@ def test_cli_warns_naming_the_joint_and_the_remedy(tmp_path):
         "--out",
         tmp_path / "e.csv",
     )
-    assert res.returncode == 0 and "warning" not in res.stderr
+    assert res.returncode == 0
+    # only the split of lift and elbow remains: a starting pose does not tell it apart
+    assert [line for line in res.stderr.splitlines() if "warning" in line] == lever
 
 
 def test_cli_is_silent_when_nothing_is_hidden(tmp_path, elbow_recording):

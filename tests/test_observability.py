@@ -82,11 +82,37 @@ def test_ur5_shoulder_pan_is_a_heading() -> None:
     assert direction.joints == ["shoulder_pan_joint"]
     # The pan axis is +z, gravity -z: a positive pan angle turns the arm about +up.
     assert direction.weights["shoulder_pan_joint"] == pytest.approx(1.0, abs=1e-6)
-    (message,) = report.messages()
+    message, lever = report.messages()
     assert "heading" in message and "shoulder_pan_joint" in message
+    assert lever.startswith("joints 'shoulder_lift_joint', 'elbow_joint': a combination")
     assert "--initial shoulder_pan_joint=RAD" in message
     assert "initial_pose={'shoulder_pan_joint': RAD}" in message
     assert "static calibration pose" in message
+
+
+def test_parallel_hinges_before_every_imu_are_seen_by_their_lever_arms_alone() -> None:
+    """Shoulder lift and elbow of the UR5 turn about parallel axes and both IMUs sit beyond
+    them: lift + elbow turns the IMUs, lift - elbow only moves them (on the real OpenAXES
+    UR5 that split came out 90-130 deg off, the sum within 1.5 deg)."""
+    four = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint"]
+    imus = {
+        "radius": ImuSite("forearm_link", (0.01, 0.045, 0.33)),
+        "carpus": ImuSite("wrist_1_link"),
+    }
+    report = analyze_observability(ur5(imus, four))
+    (lever,) = report.lever_arm_only
+    assert lever.kind == "lever_arm" and lever.joints == ["shoulder_lift_joint", "elbow_joint"]
+    w = lever.weights
+    assert w["shoulder_lift_joint"] == pytest.approx(-w["elbow_joint"], abs=1e-6)
+    assert abs(w["shoulder_pan_joint"]) < 1e-6 and abs(w["wrist_1_joint"]) < 1e-6
+    message = report.messages()[-1]
+    assert "turns none of the IMUs (radius, carpus), only moves them." in message
+    assert "add an IMU on 'upper_arm_link' (the segment after 'shoulder_lift_joint')" in message
+    # the same chain with the elbow locked, and an IMU on every segment, have none
+    three = [j for j in four if j != "elbow_joint"]
+    assert analyze_observability(ur5(imus, three)).lever_arm_only == ()
+    imus["upper"] = ImuSite("upper_arm_link", (0.0, 0.1, 0.2))
+    assert analyze_observability(ur5(imus, four)).lever_arm_only == ()
 
 
 def test_ur5_with_one_imu_at_the_tool_prefers_the_fixed_heading() -> None:
