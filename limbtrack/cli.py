@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -975,6 +976,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return COMMANDS[args.command](args)
     except KeyboardInterrupt as e:
         return _interrupt(e)
+    except BrokenPipeError as e:
+        if e.filename is None:  # our stdout's reader left (``| head``): stop quietly, as
+            return _reader_gone()  # cat and grep do; the output files are written first
+        print(f"limbtrack: error: {e.filename}: {e.strerror or e}", file=sys.stderr)
+        return 1
     except Exception as e:
         # an interrupt inside a library (the CSV parser) may come back wrapped in its error
         if interrupted(e):
@@ -996,6 +1002,22 @@ def _notes(e: BaseException) -> None:
     summary of a run that stopped early), one line each."""
     for note in getattr(e, "__notes__", ()):
         print(f"limbtrack: {note}", file=sys.stderr)
+
+
+#: Exit status when the reader of stdout went away: 128 + SIGPIPE, what a shell reports for
+#: a command that a broken pipe stopped.
+BROKEN_PIPE_STATUS = 141
+
+
+def _reader_gone() -> int:
+    """Stdout's reader closed the pipe: point stdout at the null device (so that the
+    interpreter's last flush does not complain) and exit with :data:`BROKEN_PIPE_STATUS`."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # no real stdout (embedded): nothing to flush to
+        pass
+    return BROKEN_PIPE_STATUS
 
 
 def _interrupt(e: BaseException) -> int:

@@ -71,6 +71,22 @@ def test_track_writes_one_row_per_input_row(recording, tmp_path):
     assert "wrote 2001 rows" in res.stdout
 
 
+def test_a_reader_that_leaves_stops_the_summary_quietly(recording, tmp_path):
+    """``limbtrack track ... | head -1``: the estimates are complete, no error is printed,
+    and the status is a shell's for a broken pipe (128 + SIGPIPE)."""
+    path, truth = recording
+    out = tmp_path / "est.csv"
+    cmd = [sys.executable, "-m", "limbtrack", "track", str(path), "--urdf", "elbow_forearm",
+           "--imu", "wrist=wrist_imu", "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader is gone before the summary is printed
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=600) == 141, stderr
+    assert "error" not in stderr and "Traceback" not in stderr, stderr
+    assert len(read_estimates_csv(out)["time"]) == len(truth.time)
+    assert (tmp_path / "est.fit.json").is_file()
+
+
 def test_track_with_initial_pose_joint_subset_and_gravity(recording, tmp_path):
     path, truth = recording
     out = tmp_path / "est.csv"
