@@ -9,21 +9,25 @@ OpenAXES the shoulder lift was 1.4 deg off at a std of 0.16 deg, and on the RING
 half the errors lay beyond 2 std.
 
 The check runs a second filter beside the first, over the same readings, with the gyro
-trusted more and the accelerometer less (:func:`check_noise`). Where the model holds, both
-are estimators of the same angles and, as in Hausman's specification test, their
-difference ``d`` has the variance ``|P_check - P|`` (the efficient one's error is
-uncorrelated with the difference). Where ``d^2`` averaged over :data:`CHECK_TIME` exceeds
-:data:`CHECK_EXCESS` times that, the excess is error the noise model does not explain, and
-it is added to the reported variance::
+trusted more and the accelerometer less (:func:`check_noise`), and no restart on a high NIS
+(:data:`CHECK_RESTART_BUDGET`). Where the model holds, both are estimators of the same
+angles and, as in Hausman's specification test, their difference ``d`` has the variance
+``|P_check - P|`` (the efficient one's error is uncorrelated with the difference). Where
+``d^2`` averaged over :data:`CHECK_TIME` exceeds :data:`CHECK_EXCESS` times that, the
+excess is error the noise model does not explain, and it is added to the reported
+variance::
 
     added = max(0, <d^2> - CHECK_EXCESS <|P_check - P|>)      (per tangent coordinate)
     std   = sqrt(std_filter^2 + added)
 
-The estimates are the first filter's; only their std changes. Measured (benchmarks and
-``tests/test_modelcheck.py``): on 12 simulated elbow runs, where the model holds, the mean
-squared z of the angles moves from 1.04 / 1.02 to 1.04 / 1.00; on the real recordings the
-share of errors within 2 std goes from 13 / 37 % to 81 / 62 % (OpenAXES circle-100, lift
-and wrist 1) and from 35-61 % to 61-99 % (RING hinges).
+The estimates are the first filter's; only their std changes. Measured (with the
+defaults; ``benchmarks/bench_model_check.py``, ``tests/test_consistency.py``): on 50
+simulated elbows, where the model holds, the NEES of the angles stays in its chi-square
+band (filtered 2.01 -> 1.97, smoothed 2.00 -> 1.86); on the real recordings the share of
+errors within 2 std goes from 13 / 37 % to 82 / 88 % (OpenAXES circle-100, lift and wrist
+1), 46 / 45 % to 72 / 71 % (circle-250), and on the RING hinges from 35-61 % to 46-99 %.
+What both filters share (a constant accelerometer misalignment on a single IMU, an IMU
+turning with the skin, which its gyro sees too) the check cannot see.
 """
 
 from __future__ import annotations
@@ -37,16 +41,26 @@ from limbtrack.manifold import REVOLUTE, difference
 from limbtrack.measurement import SensorNoise
 
 #: The check filter's gyro noise is the tracker's times this, its accelerometer noise times
-#: :data:`ACCEL_FACTOR` (0.03 / 0.3 becomes 0.02 / 1.0): a weighting that leans on the
+#: :data:`ACCEL_FACTOR` (0.03 / 0.3 becomes 0.015 / 3.0): a weighting that leans on the
 #: gyros, which slow accelerometer errors (misalignment, lever arms, tilt) do not reach.
-GYRO_FACTOR = 2.0 / 3.0
-ACCEL_FACTOR = 10.0 / 3.0
+#: Measured on the real recordings (benchmarks/bench_model_check.py), share within 2 std
+#: with x2/3, x10/3 against x1/2, x10 (3 s averaging): OpenAXES lift and wrist 1 61/76 and
+#: 78/68 % against 83/87 and 79/72 %, RING rigid 59/86/46 against 64/91/46 %.
+GYRO_FACTOR = 0.5
+ACCEL_FACTOR = 10.0
+#: The check filter does not restart when its NIS runs high (it trusts the gyros more than
+#: the readings may warrant: on the foam-mounted RING IMUs it restarted 19 times, each a new
+#: start-up); it stops, and says so, after this many restarts of other kinds (gaps, a lost
+#: covariance).
+CHECK_RESTART_BUDGET = 10
 #: Averaging time [s] of the squared difference and of its expected size (causal, so that
 #: chunks and live use agree).
-CHECK_TIME = 3.0
+CHECK_TIME = 5.0
 #: Only a squared difference beyond this many times its expected size is counted: below
-#: it, two consistent filters' difference fluctuates (measured on simulations: 1 adds 10-30 %
-#: to the variance where the model holds, 3 adds 0-2 %).
+#: it, two consistent filters' difference fluctuates. Measured on the NEES test's 50
+#: simulated elbows, share of samples outside the per-sample band (5 % expected, 10 %
+#: allowed): 3 s and 3x 11.5 % (smoothed), 3 s and 6x 9.6 % (filtered), 5 s and 6x 8.3 /
+#: 7.9 %; the real recordings' coverage moves by a few points between them.
 CHECK_EXCESS = 6.0
 
 

@@ -34,7 +34,7 @@ from limbtrack.measurement import (
     quiet_rows,
     still_gyro_noise,
 )
-from limbtrack.modelcheck import ModelCheck, check_noise
+from limbtrack.modelcheck import CHECK_RESTART_BUDGET, ModelCheck, check_noise
 from limbtrack.process import (
     ProcessModel,
     StateLayout,
@@ -477,6 +477,10 @@ class Tracker:
         #: The model check's second filter and its running comparison (from the first
         #: chunk; see FilterSettings.model_check), and why it stopped if it failed.
         self._check: Tracker | None = None
+        #: Restarts after which :meth:`process` gives up with a LimbtrackError (None: no
+        #: limit); the model check's filter has :data:`CHECK_RESTART_BUDGET`, so that a
+        #: check that cannot follow the readings stops instead of restarting all along.
+        self.restart_budget: int | None = None
         self._model_check: ModelCheck | None = None
         self.model_check_failed: str | None = None
         n = L.size
@@ -806,8 +810,10 @@ class Tracker:
                 model_check=False,
                 start_window=None,
                 mounting=mounting,
+                divergence_nis=None,
             )
             check._start_choice, check._first_fit = self._start_choice, self._first_fit
+            check.restart_budget = CHECK_RESTART_BUDGET
             if self.limb is not self.given_limb:
                 check._use_limb(self.limb)
             c = self.model.chain
@@ -912,6 +918,11 @@ class Tracker:
             if k == last_restart or (code == FAILED and k == 0 and t_prev is None):
                 raise FilterDivergence(self.samples_done + k, reason)
             self.restarts.append((self.samples_done + k, reason))
+            if self.restart_budget is not None and len(self.restarts) > self.restart_budget:
+                raise LimbtrackError(
+                    f"{len(self.restarts)} restarts by row {self.samples_done + k + 1}, more "
+                    f"than its budget of {self.restart_budget}: it cannot follow these readings"
+                )
             if k >= n:
                 pending = True
                 break

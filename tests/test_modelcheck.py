@@ -108,7 +108,7 @@ def test_only_the_excess_over_the_expected_difference_is_added():
 
 def test_check_noise_leans_on_the_gyros():
     noise = check_noise(SensorNoise(gyro=0.03, accel=0.3, gyro_rest=0.004))
-    assert noise.gyro == pytest.approx(0.02) and noise.accel == pytest.approx(1.0)
+    assert noise.gyro == pytest.approx(0.015) and noise.accel == pytest.approx(3.0)
     assert noise.gyro_rest == 0.004
 
 
@@ -139,7 +139,7 @@ def test_a_slow_model_error_widens_the_std_and_leaves_the_estimates(elbow, seed)
     err = np.abs(checked.angle - truth.q)[200:]
     inside_plain = np.mean(err < 2 * plain.q_std[200:], axis=0)
     inside = np.mean(err < 2 * checked.q_std[200:], axis=0)
-    # measured (seeds 0, 1): forearm 26 % and 0 % -> 87 % and 58 % within 2 std
+    # measured (seeds 0, 1): forearm 26 % and 0 % -> 92 % and 61 % within 2 std
     print(f"seed {seed}: within 2 std {inside_plain.round(2)} -> {inside.round(2)}")
     assert inside[1] > inside_plain[1] + 0.2
     assert np.all(inside >= inside_plain)
@@ -215,3 +215,19 @@ def test_the_cli_reports_the_check_and_can_skip_it(elbow, tmp_path):
     a, b = read_estimates_csv(tmp_path / "a.csv"), read_estimates_csv(tmp_path / "b.csv")
     np.testing.assert_array_equal(a["forearm_pronation"], b["forearm_pronation"])
     assert np.mean(a["forearm_pronation_std"]) > 1.5 * np.mean(b["forearm_pronation_std"])
+
+
+def test_a_check_filter_that_keeps_restarting_stops_and_says_why(elbow, elbow_recording):
+    rec, truth = elbow_recording
+    tracker = Tracker(elbow, FilterSettings(), dict(zip(elbow.joint_names, truth.q[0])))
+    tracker.process(rec.slice(0, 1000))
+    assert tracker._check.restart_budget == 10  # the default budget of the check's filter
+    tracker._check.restart_budget = 0
+    rest = rec.slice(1000, len(rec))
+    rest.time = rest.time + 1.0  # a 1 s gap: both filters restart after it
+    est = tracker.process(rest)
+    assert len(tracker.restarts) == 1 and est.model_std is None
+    assert tracker.model_check_failed == (
+        "the check filter stopped in rows 1001-2001: 1 restarts by row 1001, more than its "
+        "budget of 0: it cannot follow these readings"
+    )
