@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -165,8 +165,17 @@ class StuckReadings:
                 x[mask] = np.nan
         return stuck
 
-    def warnings(self, imu_names: Sequence[str]) -> list[str]:
-        """One line per IMU with frozen readings."""
+    def warnings(
+        self, imu_names: Sequence[str], alone: Mapping[str, Sequence[str]] | None = None
+    ) -> list[str]:
+        """One line per IMU with frozen readings.
+
+        Args:
+            imu_names: the IMUs, in the readings' order.
+            alone: IMU -> the joints no other IMU sees
+                (:func:`~limbtrack.observability.joints_only_seen_by`): an IMU left with its
+                accelerometer alone is said to leave them in doubt.
+        """
         out = []
         for k, name in enumerate(imu_names):
             which = [w for w, r in zip(("gyro", "accelerometer"), self.rows[k]) if r]
@@ -174,12 +183,21 @@ class StuckReadings:
                 continue
             rows = int(self.rows[k].max())
             t0 = float(np.nanmin(self.first_time[k]))
-            out.append(
+            line = (
                 f"IMU {name!r}: its {' and '.join(which)} repeated one reading exactly, on "
                 f"all three axes, for more than {STUCK_SECONDS:g} s while the IMU moved (a "
                 f"frozen stream or a dead sensor), from t = {t0:.3f} s: {rows} rows taken as "
                 "missing for it and flagged MISSING"
             )
+            joints = list((alone or {}).get(name, ()))
+            if which == ["gyro"] and joints:
+                line += (
+                    f"; from then on its accelerometer alone sees joint"
+                    f"{'s' if len(joints) > 1 else ''} {', '.join(map(repr, joints))}, and an "
+                    "accelerometer cannot tell a turn about gravity: those angles may be far "
+                    "off at a std too small to show it"
+                )
+            out.append(line)
         return out
 
 

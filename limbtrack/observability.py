@@ -249,6 +249,21 @@ class ObservabilityReport:
         return out
 
 
+def joints_only_seen_by(limb: Limb) -> dict[str, list[str]]:
+    """IMU name -> the tracked joints that move it and no other IMU, in chain order (what
+    the limb loses when that IMU stops reading)."""
+    model = limb.model
+    support = {
+        imu.name: [model.names[j] for j in model.supports[imu.parent_joint] if j > 0]
+        for imu in limb.imus
+    }
+    out = {}
+    for name, joints in support.items():
+        others = {j for other, js in support.items() if other != name for j in js}
+        out[name] = [j for j in joints if j not in others]
+    return out
+
+
 def _sample_states(
     limb: Limb, n_samples: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

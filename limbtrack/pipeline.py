@@ -37,6 +37,7 @@ from limbtrack.io import (
     iter_recording_csv,
     prepare_output,
 )
+from limbtrack.observability import joints_only_seen_by
 from limbtrack.tracker import Flag, Tracker
 
 
@@ -371,7 +372,7 @@ def track_file(
             "channels (a dropout written as zeros; no accelerometer reads 0, 0, 0): taken as "
             "missing and flagged MISSING"
         )
-    warnings += stuck.warnings(first.imu_names)
+    warnings += stuck.warnings(first.imu_names, joints_only_seen_by(tracker.limb))
     warnings += mounting_drift(tracker)
     if tracker.mounting_calibration is not None:
         warnings += tracker.mounting_calibration.warnings

@@ -303,10 +303,17 @@ def test_a_frozen_or_dead_sensor_is_missing_and_said(arm, arm_case, case, tmp_pa
     # (the first zero is a reading like any other)
     which, t0 = ("gyro and accelerometer", "10.000") if case == "frozen" else ("gyro", "10.010")
     said = [w for w in report.warnings if w.startswith("IMU 'hand': its ")]
+    # with its gyro dead, the hand's accelerometer alone sees the wrist: said so
+    alone = (
+        "; from then on its accelerometer alone sees joints 'wrist_flexion', "
+        "'wrist_deviation', and an accelerometer cannot tell a turn about gravity: those "
+        "angles may be far off at a std too small to show it"
+    )
     assert said == [
         f"IMU 'hand': its {which} repeated one reading exactly, on all three axes, for more "
         f"than 0.25 s while the IMU moved (a frozen stream or a dead sensor), from t = {t0} "
         f"s: {2001 - int(float(t0) * 100)} rows taken as missing for it and flagged MISSING"
+        + (alone if case == "dead gyro" else "")
     ]
     cols = read_estimates_csv(out)
     flags = cols["flags"].astype(int)

@@ -336,3 +336,16 @@ def test_states_of_the_wrong_shape_raise() -> None:
         ValueError, match=r"must have shape \(N, 2\), rates and accelerations \(N, 2\)"
     ):
         analyze_states(limb, np.zeros((3, 2)), np.zeros((3, 3)), np.zeros((3, 2)))
+
+
+def test_joints_only_one_imu_sees() -> None:
+    from limbtrack.observability import joints_only_seen_by
+
+    arm = Limb("arm", imus={"upper": "upper_arm_imu", "wrist": "wrist_imu", "hand": "hand_imu"})
+    assert joints_only_seen_by(arm) == {
+        "upper": [],  # the shoulder also moves the wrist and hand IMUs
+        "wrist": [],  # the elbow and forearm also move the hand IMU
+        "hand": ["wrist_flexion", "wrist_deviation"],
+    }
+    single = Limb("elbow_forearm", imus={"wrist": "wrist_imu"})
+    assert joints_only_seen_by(single) == {"wrist": ["elbow_flexion", "forearm_pronation"]}
