@@ -165,17 +165,8 @@ class StuckReadings:
                 x[mask] = np.nan
         return stuck
 
-    def warnings(
-        self, imu_names: Sequence[str], alone: Mapping[str, Sequence[str]] | None = None
-    ) -> list[str]:
-        """One line per IMU with frozen readings.
-
-        Args:
-            imu_names: the IMUs, in the readings' order.
-            alone: IMU -> the joints no other IMU sees
-                (:func:`~limbtrack.observability.joints_only_seen_by`): an IMU left with its
-                accelerometer alone is said to leave them in doubt.
-        """
+    def warnings(self, imu_names: Sequence[str]) -> list[str]:
+        """One line per IMU with frozen readings."""
         out = []
         for k, name in enumerate(imu_names):
             which = [w for w, r in zip(("gyro", "accelerometer"), self.rows[k]) if r]
@@ -183,21 +174,75 @@ class StuckReadings:
                 continue
             rows = int(self.rows[k].max())
             t0 = float(np.nanmin(self.first_time[k]))
-            line = (
+            out.append(
                 f"IMU {name!r}: its {' and '.join(which)} repeated one reading exactly, on "
                 f"all three axes, for more than {STUCK_SECONDS:g} s while the IMU moved (a "
                 f"frozen stream or a dead sensor), from t = {t0:.3f} s: {rows} rows taken as "
                 "missing for it and flagged MISSING"
             )
-            joints = list((alone or {}).get(name, ()))
-            if which == ["gyro"] and joints:
-                line += (
-                    f"; from then on its accelerometer alone sees joint"
-                    f"{'s' if len(joints) > 1 else ''} {', '.join(map(repr, joints))}, and an "
-                    "accelerometer cannot tell a turn about gravity: those angles may be far "
-                    "off at a std too small to show it"
-                )
-            out.append(line)
+        return out
+
+
+class AccelerometerAlone:
+    """Runs of rows in which an IMU's accelerometer reads and its gyro does not (missing in
+    the file, or made missing as frozen), chunk by chunk.
+
+    An accelerometer sees the direction of gravity and the limb's accelerations, not a
+    turn about gravity: the joints that only this IMU sees are then tracked from readings
+    that cannot fix them, and the filter's std does not know it (the 3-IMU arm with the
+    hand's gyro dead: wrist 23-104 deg off at up to 20 std). Runs longer than
+    :data:`STUCK_SECONDS` are counted and reported.
+    """
+
+    def __init__(self, n_imu: int) -> None:
+        #: per IMU, the run reaching the last row: when it began [s] (NaN: none), its rows so
+        #: far, and whether it is counted yet
+        self._since = np.full(n_imu, np.nan)
+        self._run = np.zeros(n_imu, dtype=int)
+        self._counted = np.zeros(n_imu, dtype=bool)
+        #: per IMU: rows in runs longer than STUCK_SECONDS, and the first such run's start [s]
+        self.rows = np.zeros(n_imu, dtype=int)
+        self.first_time = np.full(n_imu, np.nan)
+
+    def add(self, recording: Recording) -> None:
+        """The next chunk, after every reading that is not one has been made NaN."""
+        time = recording.time
+        n = len(time)
+        gyro_gone = ~np.isfinite(recording.gyro).any(axis=2)
+        alone = gyro_gone & np.isfinite(recording.accel).all(axis=2)
+        for k in range(alone.shape[1] if n else 0):
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], alone[:, k].astype(int), [0]])))
+            since, run, counted = math.nan, 0, False
+            for start, stop in zip(edges[::2], edges[1::2]):  # runs [start, stop)
+                carried = start == 0 and math.isfinite(self._since[k])
+                since = float(self._since[k]) if carried else float(time[start])
+                run = (int(self._run[k]) if carried else 0) + int(stop - start)
+                counted = bool(self._counted[k]) if carried else False
+                if time[stop - 1] - since >= STUCK_SECONDS:
+                    self.rows[k] += int(stop - start) if counted else run
+                    counted = True
+                    if not math.isfinite(self.first_time[k]):
+                        self.first_time[k] = since
+            ends = len(edges) > 0 and edges[-1] == n
+            self._since[k] = since if ends else math.nan
+            self._run[k] = run if ends else 0
+            self._counted[k] = counted if ends else False
+
+    def warnings(self, imu_names: Sequence[str], alone: Mapping[str, Sequence[str]]) -> list[str]:
+        """One line per IMU whose accelerometer was left alone on joints no other IMU sees
+        (``alone``: :func:`~limbtrack.observability.joints_only_seen_by`)."""
+        out = []
+        for k, name in enumerate(imu_names):
+            joints = list(alone.get(name, ()))
+            if not self.rows[k] or not joints:
+                continue
+            out.append(
+                f"IMU {name!r}: its gyro gave no reading in {int(self.rows[k])} rows (from t = "
+                f"{self.first_time[k]:.3f} s) while its accelerometer did, and it alone sees "
+                f"joint{'s' if len(joints) > 1 else ''} {', '.join(map(repr, joints))}: an "
+                "accelerometer cannot tell a turn about gravity, so those angles may be far "
+                "off there at a std too small to show it"
+            )
         return out
 
 

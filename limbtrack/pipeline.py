@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from limbtrack.errors import interrupted
 from limbtrack.fit import (
+    AccelerometerAlone,
     FitAccumulator,
     FitSummary,
     StuckReadings,
@@ -305,6 +306,7 @@ def track_file(
     zeros = zero_dropouts(first)  # before the checks: a dropout is not a reading
     stuck = StuckReadings(len(first.imu_names))
     stuck.apply(first)  # nor is a frozen sensor's
+    gyro_gone = AccelerometerAlone(len(first.imu_names))
     n_zero = int(zeros.any(axis=1).sum())
     zero_imus = set(np.array(first.imu_names)[zeros.any(axis=0)])
     warnings = check_recording(tracker, first, opts.accel_unit) if opts.check_fit else []
@@ -331,6 +333,7 @@ def track_file(
                 if sat_rows.any():  # left out of the update: a clipped reading is not a reading
                     chunk.gyro[saturated[:, :, :3]] = np.nan
                     chunk.accel[saturated[:, :, 3:]] = np.nan
+                gyro_gone.add(chunk)  # what the filter gets: every non-reading made NaN
                 valid = np.isfinite(chunk.measurements(tracker.limb.imu_names)).sum(axis=1)
                 est = tracker.process(chunk, smooth=smooth)
                 est.flags[sat_rows] |= int(Flag.SATURATED)
@@ -372,7 +375,8 @@ def track_file(
             "channels (a dropout written as zeros; no accelerometer reads 0, 0, 0): taken as "
             "missing and flagged MISSING"
         )
-    warnings += stuck.warnings(first.imu_names, joints_only_seen_by(tracker.limb))
+    warnings += stuck.warnings(first.imu_names)
+    warnings += gyro_gone.warnings(first.imu_names, joints_only_seen_by(tracker.limb))
     warnings += mounting_drift(tracker)
     if tracker.mounting_calibration is not None:
         warnings += tracker.mounting_calibration.warnings

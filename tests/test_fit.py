@@ -303,18 +303,19 @@ def test_a_frozen_or_dead_sensor_is_missing_and_said(arm, arm_case, case, tmp_pa
     # (the first zero is a reading like any other)
     which, t0 = ("gyro and accelerometer", "10.000") if case == "frozen" else ("gyro", "10.010")
     said = [w for w in report.warnings if w.startswith("IMU 'hand': its ")]
-    # with its gyro dead, the hand's accelerometer alone sees the wrist: said so
-    alone = (
-        "; from then on its accelerometer alone sees joints 'wrist_flexion', "
-        "'wrist_deviation', and an accelerometer cannot tell a turn about gravity: those "
-        "angles may be far off at a std too small to show it"
-    )
-    assert said == [
+    stuck = (
         f"IMU 'hand': its {which} repeated one reading exactly, on all three axes, for more "
         f"than 0.25 s while the IMU moved (a frozen stream or a dead sensor), from t = {t0} "
         f"s: {2001 - int(float(t0) * 100)} rows taken as missing for it and flagged MISSING"
-        + (alone if case == "dead gyro" else "")
-    ]
+    )
+    # with its gyro dead, the hand's accelerometer alone sees the wrist: said so
+    alone = (
+        "IMU 'hand': its gyro gave no reading in 1000 rows (from t = 10.010 s) while its "
+        "accelerometer did, and it alone sees joints 'wrist_flexion', 'wrist_deviation': an "
+        "accelerometer cannot tell a turn about gravity, so those angles may be far off there "
+        "at a std too small to show it"
+    )
+    assert said == ([stuck, alone] if case == "dead gyro" else [stuck])
     cols = read_estimates_csv(out)
     flags = cols["flags"].astype(int)
     first = int(round(float(t0) * 100))
@@ -329,6 +330,35 @@ def test_a_frozen_or_dead_sensor_is_missing_and_said(arm, arm_case, case, tmp_pa
         assert report.fit.verdict == "ok" and report.restarts == []
     else:
         assert np.degrees(err[:, :5]).max() < 8.0
+
+
+def test_a_gyro_missing_in_the_file_leaves_the_accelerometer_alone_and_says_so(
+    arm, arm_case, tmp_path
+):
+    """The hand's gyro columns empty from 15 s on (its accelerometer still reads), and the
+    upper arm's gyro empty for 0.2 s only: the hand is said to see the wrist by its
+    accelerometer alone; the brief gap and the shoulder (other IMUs see it) are not."""
+    rec, truth = arm_case
+    rec = copy(rec)
+    rec.gyro[1500:, 2] = np.nan
+    rec.gyro[500:520, 0] = np.nan
+    rec.to_csv(tmp_path / "rec.csv")
+    start = {j: float(truth.q[0, i]) for i, j in enumerate(arm.joint_names)}
+    report = track_file(
+        lt.Tracker(arm, initial_pose=start), tmp_path / "rec.csv", tmp_path / "angles.csv"
+    )
+    said = [w for w in report.warnings if "gyro gave no reading" in w]
+    assert said == [
+        "IMU 'hand': its gyro gave no reading in 501 rows (from t = 15.000 s) while its "
+        "accelerometer did, and it alone sees joints 'wrist_flexion', 'wrist_deviation': an "
+        "accelerometer cannot tell a turn about gravity, so those angles may be far off there "
+        "at a std too small to show it"
+    ]
+    # the run is counted the same when the recording comes in chunks
+    alone = fit.AccelerometerAlone(3)
+    for lo, hi in ((0, 700), (700, 1600), (1600, 2001)):
+        alone.add(rec.slice(lo, hi))
+    assert alone.rows.tolist() == [0, 0, 501] and alone.first_time[2] == pytest.approx(15.0)
 
 
 def test_readings_that_hold_still_are_not_frozen():
