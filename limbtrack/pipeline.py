@@ -267,7 +267,7 @@ def track_file(
         on_chunk: called with the number of rows done after each chunk.
         options: units and sensor ranges of the recording (:class:`InputOptions`).
         smooth: Rauch-Tung-Striebel smoothing within each chunk (chunks shrink so that the
-            covariances fit in :data:`SMOOTHER_BYTES`).
+            covariances, the model check's filter's included, fit in :data:`SMOOTHER_BYTES`).
         fit_json: where to write the fit summary (default ``ESTIMATES.fit.json`` beside
             ``out``, :func:`limbtrack.fit.fit_path`), atomically. A run that stops early
             (any error below, or KeyboardInterrupt) writes it too, for the rows written,
@@ -295,7 +295,8 @@ def track_file(
     tracker.reset()
     if smooth:
         n = tracker.layout.size
-        chunk_rows = max(1000, min(chunk_rows, int(SMOOTHER_BYTES / (16 * n * n))))
+        filters = 2 if tracker.settings.model_check else 1  # the model check smooths too
+        chunk_rows = max(1000, min(chunk_rows, int(SMOOTHER_BYTES / (16 * n * n * filters))))
     report = TrackReport(out=Path(out))
     counts: dict[str, int] = dict.fromkeys((str(f.name) for f in Flag if f.value), 0)
     chunks = iter_recording_csv(recording, tracker.limb.imu_names, chunk_rows, opts.rate_hz)
