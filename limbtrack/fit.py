@@ -866,8 +866,8 @@ class FitAccumulator:
         self.zero_rows = 0
         self._quantiles: dict[int, float] = {}
         #: joint -> [sum of the added variance, sum of the reported variance, rows, largest
-        #: added std, unit scale] over its tangent coordinates (the model check)
-        self._model: dict[str, list[float]] = {}
+        #: added std, unit] over its tangent coordinates (the model check)
+        self._model: dict[str, list] = {}
 
     def add(self, estimates: Estimates, valid_channels: np.ndarray) -> None:
         """One chunk: its estimates and the number of finite channels per row, (N,)."""
@@ -900,8 +900,8 @@ class FitAccumulator:
                 cols = slice(j.idx_v, j.idx_v + j.nv)
                 added, std = estimates.model_std[:, cols], estimates.q_std[:, cols]
                 ok = np.isfinite(added).all(axis=1) & np.isfinite(std).all(axis=1)
-                scale = 1000.0 if j.kind == "prismatic" else 180.0 / math.pi
-                acc = self._model.setdefault(j.name, [0.0, 0.0, 0, 0.0, scale])
+                unit = "mm" if j.kind == "prismatic" else "deg"
+                acc = self._model.setdefault(j.name, [0.0, 0.0, 0, 0.0, unit])
                 acc[0] += float((added[ok] ** 2).mean(axis=1).sum())
                 acc[1] += float((std[ok] ** 2).mean(axis=1).sum())
                 acc[2] += int(ok.sum())
@@ -914,13 +914,14 @@ class FitAccumulator:
     def model_check(self) -> dict[str, dict[str, float | str]]:
         """Per joint, what the model check added to its std (see FitSummary.model_check)."""
         out: dict[str, dict[str, float | str]] = {}
-        for name, (added, total, rows, peak, scale) in self._model.items():
+        for name, (added, total, rows, peak, unit) in self._model.items():
             if rows:
+                scale = 1000.0 if unit == "mm" else 180.0 / math.pi  # from m or rad
                 out[name] = {
                     "added_std_rms": scale * math.sqrt(added / rows),
                     "added_std_max": scale * peak,
                     "std_rms": scale * math.sqrt(total / rows),
-                    "unit": "mm" if scale == 1000.0 else "deg",
+                    "unit": unit,
                 }
         return out
 

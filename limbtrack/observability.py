@@ -518,13 +518,16 @@ def analyze_states(
     names = [name for name, ok in zip(limb.tangent_names, seen) if ok]
     joint_of = {t: owner[i] for i, t in enumerate(limb.tangent_names)}
     directions: list[UnobservableDirection] = []
-    if names:
-        directions = _directions(limb, jac_h, theta, dtheta, ddtheta, seen, names, tol, loose)
-        directions = [replace(d, joint_of=joint_of) for d in directions]
-
     lever: list[UnobservableDirection] = []
     if names:
-        lever = _lever_arm_only(limb, theta, seen, names, directions, tol)
+        kin = _ImuKinematics(limb, seen)
+        # per state, every IMU's twist [v; omega] per seen joint: (N, 6 n_imu, n_seen)
+        imu_twists = np.stack([kin.twists(t)[0].reshape(-1, len(names)) for t in theta])
+        directions = _directions(
+            limb, kin, imu_twists, jac_h, theta, dtheta, ddtheta, seen, names, tol, loose
+        )
+        lever = _lever_arm_only(limb, imu_twists, names, directions, tol)
+        directions = [replace(d, joint_of=joint_of) for d in directions]
         lever = [replace(d, joint_of=joint_of) for d in lever]
     child, distal = _links(limb)
     return ObservabilityReport(
@@ -539,20 +542,21 @@ def analyze_states(
     )
 
 
+def _omega_rows(n_imu: int) -> np.ndarray:
+    """Rows of the angular rates in a stack of IMU twists [v; omega] per IMU."""
+    return (np.arange(n_imu)[:, None] * 6 + np.arange(3, 6)).reshape(-1)
+
+
 def _lever_arm_only(
     limb: Limb,
-    theta: np.ndarray,
-    seen: np.ndarray,
+    imu_twists: np.ndarray,
     names: list[str],
     reported: list[UnobservableDirection],
     tol: float,
 ) -> list[UnobservableDirection]:
     """Fixed combinations of the seen joints' angles that turn no IMU at any state (the
     null space of the stacked IMU angular Jacobians), less those already reported."""
-    kin = _ImuKinematics(limb, seen)
-    n_imu = len(limb.imus)
-    omega_rows = (np.arange(n_imu)[:, None] * 6 + np.arange(3, 6)).reshape(-1)
-    omega = np.concatenate([kin.twists(t)[0].reshape(-1, len(names))[omega_rows] for t in theta])
+    omega = imu_twists[:, _omega_rows(len(limb.imus)), :].reshape(-1, len(names))
     blind = _null_space(omega, tol)
     known = [np.array([d.weights[n] for n in names]) for d in reported if not d.pose_dependent]
     if known:
@@ -569,6 +573,8 @@ def _lever_arm_only(
 
 def _directions(
     limb: Limb,
+    kin: _ImuKinematics,
+    imu_twists: np.ndarray,
     jac_h: np.ndarray,
     theta: np.ndarray,
     dtheta: np.ndarray,
@@ -580,9 +586,7 @@ def _directions(
 ) -> list[UnobservableDirection]:
     """The unobservable angle combinations of the seen joints (see analyze_observability)."""
     nv = limb.nv
-    kin = _ImuKinematics(limb, seen)
     h_theta = jac_h[:, :, :nv][:, :, seen]  # (N, rows, n_seen)
-    imu_twists = np.stack([kin.twists(t)[0].reshape(-1, len(names)) for t in theta])
     twist_scale = max(float(np.abs(imu_twists).max()), 1e-300)
     out: list[UnobservableDirection] = []
 
@@ -595,8 +599,7 @@ def _directions(
     constant_heading = np.zeros((len(names), 0))
     if common.shape[1]:
         n_imu = len(limb.imus)
-        omega_rows = (np.arange(n_imu)[:, None] * 6 + np.arange(3, 6)).reshape(-1)
-        a = imu_twists[:, omega_rows, :].reshape(-1, len(names)) @ common
+        a = imu_twists[:, _omega_rows(n_imu), :].reshape(-1, len(names)) @ common
         target = np.tile(kin.up, n_imu * len(theta))
         c, *_ = np.linalg.lstsq(a, target, rcond=None)
         if np.linalg.norm(a @ c - target) <= loose * np.linalg.norm(target):
