@@ -300,7 +300,7 @@ def whitened_jacobians(
     n, nv, n_imu = len(motion.time), limb.nv, len(limb.imus)
     shared = 3 * nv + (6 if limb.floating else 0)
     m = shared + (3 if gyro_bias else 0)
-    scale = 1.0 / np.sqrt(noise.variances(1))[:, None]  # (6, 1)
+    scale = 1.0 / np.sqrt(noise.for_limb(limb).variances(1))[:, None]  # (6, 1)
     data = limb.model.createData()
     base = motion.base_accel if limb.floating else None
     out = np.zeros((n, n_imu, 6, m))
@@ -810,7 +810,7 @@ def joint_angle_bound(
     if average not in AVERAGES:
         raise LimbtrackError(f"average must be one of {', '.join(AVERAGES)}; got {average!r}")
     rotations = [j.name for j in limb.joints if j.is_rotation]
-    noise = noise or SensorNoise()
+    noise = (noise or SensorNoise()).for_limb(limb)
     process = process or ProcessModel()
     motions = _check_motions(motions, limb)
     if average == "information" and rotations and len(motions) > 1:

@@ -93,7 +93,7 @@ def _positive(text: str) -> float:
 NOISE_RANGES = {"--gyro-noise": (1e-5, 10.0, "rad/s"), "--accel-noise": (1e-4, 100.0, "m/s^2")}
 
 
-def _noise(value: float | None, option: str, default: float) -> float:
+def _noise(value: float | None, option: str, default: float | None) -> float | None:
     """A noise level from the command line, checked against :data:`NOISE_RANGES`."""
     if value is None:
         return default
@@ -158,7 +158,7 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
         "--accel-noise",
         type=float,
         metavar="M_S2",
-        help="accelerometer noise std per sample [m/s^2], 1e-4 to 100 (default: 0.3)",
+        help="accelerometer noise std per sample [m/s^2], 1e-4 to 100 (default: 0.3 with a floating root, whose linear acceleration is estimated; 2.0 otherwise, covering the root's sway and vibration)",
     )
     p.add_argument(
         "--rate",
@@ -484,7 +484,7 @@ def _settings(args: argparse.Namespace) -> FilterSettings:
     defaults = SensorNoise()
     noise = SensorNoise(
         _noise(args.gyro_noise, "--gyro-noise", defaults.gyro),
-        _noise(args.accel_noise, "--accel-noise", defaults.accel),
+        _noise(args.accel_noise, "--accel-noise", defaults.accel),  # None: by the root
     )
     return FilterSettings(
         noise=noise,
@@ -781,7 +781,7 @@ def _add_plan_options(p: argparse.ArgumentParser) -> None:
         "--accel-noise",
         type=_positive,
         metavar="M_S2",
-        help="accelerometer noise std (default 0.3)",
+        help="accelerometer noise std (default 0.3 with a floating root, 2.0 otherwise)",
     )
     p.add_argument(
         "--motion",
@@ -897,7 +897,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     limb = Limb(imus=candidates, **limb_args)
     limb_args["joints"] = limb.joint_names
     defaults = SensorNoise()
-    noise = SensorNoise(args.gyro_noise or defaults.gyro, args.accel_noise or defaults.accel)
+    noise = SensorNoise(args.gyro_noise or defaults.gyro, args.accel_noise).for_limb(limb)
     spec = MotionSpec(
         motion=Path(args.motion) if args.motion else None,
         truth=Path(args.truth) if args.truth else None,

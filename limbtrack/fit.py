@@ -725,7 +725,10 @@ class FitSummary:
         along x 19 and 81 %, gyro x/y swapped 47 and 94 % (the fraction alone cannot tell
         them from soft tissue: poor); accel x/y swapped 106, gravity up 300, accel flipped
         376, gyro in deg/s 335, noise 530, accel in g twice 10,600, all with 99-100 % beyond
-        and 4-9 restarts (does not fit).
+        and 4-9 restarts (does not fit). Those figures are with an accelerometer noise of
+        0.3 m/s^2; with the fixed root's default of 2.0 the accelerometer's share falls
+        (accel flipped: 10.6, x/y swapped on one of two IMUs: 3.0, both poor), and the
+        checks before the run are what refuse them.
         """
         causes = []
         if not self.updated_rows:

@@ -15,7 +15,7 @@ The measurement vector stacks, IMU after IMU, ``[gyr_x, gyr_y, gyr_z, acc_x, acc
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -25,20 +25,45 @@ from limbtrack.limb import Limb
 CHANNELS = ("gyr_x", "gyr_y", "gyr_z", "acc_x", "acc_y", "acc_z")
 
 
+#: Default accelerometer noise [m/s^2] of a limb whose root is floating: the root's linear
+#: acceleration is a state there, so what the body's own motion adds to the readings is
+#: estimated, not noise. On the real RING chain and BROAD body (floating roots, optical
+#: truth) more costs accuracy: at 3.0 RING's hinge 3 went from 3.27 to 4.42 deg RMSE and
+#: BROAD's tilt from 0.63 / 1.88 to 1.09 / 2.68 deg.
+ACCEL_NOISE_FLOATING = 0.3
+#: Default accelerometer noise [m/s^2] of a limb on a fixed (or ``ball``) root. No state
+#: there holds a linear acceleration the chain's joints do not make: the root's own sway
+#: (a trunk, a robot's mount), vibration, lever arms a centimetre off. The noise must
+#: cover it, or the filter bends the angles to explain it. On the real UR5 of OpenAXES
+#: the accelerometers depart from the chain's prediction at the encoders' angles by
+#: 0.4-1.0 m/s^2 rms per axis, 0.1-0.4 of it constant; with 0.3 the filter was 1.15 deg
+#: off in the shoulder lift and 0.74 in wrist 1 on circle-100 at a std covering 13 and
+#: 37 % of the rows within 2 std (82 / 88 % with the model check), with 2.0 0.51 and
+#: 0.43 deg covering 89 and 100 % (97 / 100 %); 1.0 gave 0.62 / 0.69, 3.0 0.49 / 0.41.
+#: What it costs where the model is exact (simulations with 0.01 rad/s, 0.05 m/s^2 of
+#: noise): the elbow 0.06 -> 0.15 deg, the 7-joint arm's shoulder 0.32 -> 0.66 deg. On
+#: the real Xsens knee (skin straps, no angle truth) the estimated knee rate's correlation
+#: with the rate the two gyros measure went 0.82 -> 0.78 filtered, 0.91 -> 0.92 smoothed.
+ACCEL_NOISE_FIXED = 2.0
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """White measurement noise, one standard deviation per sample and axis.
 
     Attributes:
         gyro: gyroscope noise [rad/s].
-        accel: accelerometer noise [m/s^2].
+        accel: accelerometer noise [m/s^2], or None (default): chosen by the limb's root
+            by :meth:`for_limb`, :data:`ACCEL_NOISE_FLOATING` for a floating root,
+            :data:`ACCEL_NOISE_FIXED` otherwise.
 
-    The defaults are for skin-mounted sensors on a moving limb, where soft tissue, joints
-    that are not quite hinges and mounting error make the readings depart from the model
-    far more than a datasheet's noise: on a real Xsens knee recording, 0.01 rad/s and
-    0.1 m/s^2 gave a median NIS of 184 for 12 channels and 4 restarts; 0.03 and 0.3 none.
-    For bench rigs and simulations, give the sensors' own values (on simulated data the
-    defaults cost little: elbow 0.03 -> 0.04 deg RMSE).
+    The defaults are for sensors on a moving limb or a real rig, where soft tissue, joints
+    that are not quite hinges, mounting error and a root that is not quite still make the
+    readings depart from the model far more than a datasheet's noise: on a real Xsens knee
+    recording, 0.01 rad/s and 0.1 m/s^2 gave a median NIS of 184 for 12 channels and 4
+    restarts; 0.03 and 0.3 none. For simulations that share the filter's model, give the
+    sensors' own values (on simulated data the defaults cost little: the elbow's RMSE goes
+    from 0.06 to 0.15 deg, with the noise as simulated against the defaults).
 
     ``gyro_rest`` [rad/s] is the gyro noise while the limb is at rest (zero-velocity
     updates): no motion, no soft tissue, so the gyro reads its bias plus the sensor's own
@@ -49,19 +74,30 @@ class SensorNoise:
     """
 
     gyro: float = 0.03
-    accel: float = 0.3
+    accel: float | None = None
     gyro_rest: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("gyro", "accel", "gyro_rest"):
             value = getattr(self, name)
-            if value is None and name == "gyro_rest":
+            if value is None and name in ("accel", "gyro_rest"):
                 continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SensorNoise.{name} must be a positive number, got {value!r}")
 
+    def for_limb(self, limb: Limb) -> SensorNoise:
+        """This noise with the accelerometer's default chosen by ``limb``'s root."""
+        if self.accel is not None:
+            return self
+        floating = limb.floating
+        return replace(self, accel=ACCEL_NOISE_FLOATING if floating else ACCEL_NOISE_FIXED)
+
     def variances(self, n_imu: int) -> np.ndarray:
         """Diagonal of the measurement covariance R, shape (6 n_imu,)."""
+        if self.accel is None:
+            raise ValueError(
+                "SensorNoise.accel is None (chosen by the limb): call for_limb(limb) first"
+            )
         per_imu = [self.gyro**2] * 3 + [self.accel**2] * 3
         return np.array(per_imu * n_imu, dtype=float)
 

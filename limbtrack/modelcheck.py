@@ -5,11 +5,12 @@ are slow, not white: an accelerometer a degree off its gyroscope's axes, a lever
 centimetres off, a base that is not level, soft tissue. The filter cannot see them in its
 innovations (a slow error looks like motion), so it counts hundreds of readings a second
 as independent evidence and its std shrinks far below the error: on the real UR5 of
-OpenAXES the shoulder lift was 1.4 deg off at a std of 0.16 deg, and on the RING chain
-half the errors lay beyond 2 std.
+OpenAXES, with an accelerometer noise of 0.3 m/s^2, the shoulder lift was 1.4 deg off at a
+std of 0.16 deg, and on the RING chain half the errors lay beyond 2 std.
 
-The check runs a second filter beside the first, over the same readings, with the gyro
-trusted more and the accelerometer less (:func:`check_noise`), and no restart on a high NIS
+The check runs a second filter beside the first, over the same readings, weighing gyro and
+accelerometer the other way (:func:`check_noise`): where the tracker leans on the
+accelerometer, the check leans on the gyro, and the reverse. It does not restart on a high NIS
 (:data:`CHECK_RESTART_BUDGET`). Where the model holds, both are estimators of the same
 angles and, as in Hausman's specification test, their difference ``d`` has the variance
 ``|P_check - P|`` (the efficient one's error is uncorrelated with the difference). Where
@@ -24,10 +25,11 @@ The estimates are the first filter's; only their std changes. Measured (with the
 defaults; ``benchmarks/bench_model_check.py``, ``tests/test_consistency.py``): on 50
 simulated elbows, where the model holds, the NEES of the angles stays in its chi-square
 band (filtered 2.01 -> 1.97, smoothed 2.00 -> 1.86); on the real recordings the share of
-errors within 2 std goes from 13 / 37 % to 82 / 88 % (OpenAXES circle-100, lift and wrist
-1), 46 / 45 % to 72 / 71 % (circle-250), and on the RING hinges from 35-61 % to 46-99 %.
-What both filters share (a constant accelerometer misalignment on a single IMU, an IMU
-turning with the skin, which its gyro sees too) the check cannot see.
+errors within 2 std goes from 89 / 100 % to 97 / 100 % (OpenAXES circle-100, lift and
+wrist 1, the fixed root's accelerometer noise of 2.0 m/s^2), 85 / 95 % to 95 / 100 %
+(circle-250), and on the RING hinges (floating, 0.3) from 35-61 % to 46-99 %.
+What both filters share (a constant accelerometer misalignment on a single IMU) the check
+cannot see.
 """
 
 from __future__ import annotations
@@ -48,6 +50,18 @@ from limbtrack.measurement import SensorNoise
 #: 78/68 % against 83/87 and 79/72 %, RING rigid 59/86/46 against 64/91/46 %.
 GYRO_FACTOR = 0.5
 ACCEL_FACTOR = 10.0
+#: A tracker whose accelerometer noise is this or more [m/s^2] already leans on the gyro
+#: (the fixed root's default of 2.0, :data:`~limbtrack.measurement.ACCEL_NOISE_FIXED`):
+#: its check leans on the accelerometer instead, gyro noise times :data:`LEAN_GYRO_FACTOR`
+#: and accelerometer noise times :data:`LEAN_ACCEL_FACTOR` (0.03 / 2.0 becomes 0.06 / 0.2).
+#: A check leaning further on the gyro would share the gyro-led error: on a simulated
+#: elbow whose IMU turns 6 deg on the skin (the gyro reads the turn), a check at x1/2,
+#: x10 left the forearm's errors 25 / 2 % within 2 std (seeds 0, 1); this one 72 / 89 %.
+#: On OpenAXES (lift, circle-100 / 250): 97 / 95 %, mean std 0.80 / 0.63 deg at an error
+#: of 0.51 / 0.39; a check at x1, x0.15 gave 91 / 92 % and 64 / 59 % on the skin.
+LEAN_ACCEL_NOISE = 1.0
+LEAN_GYRO_FACTOR = 2.0
+LEAN_ACCEL_FACTOR = 0.1
 #: The check filter does not restart when its NIS runs high (it trusts the gyros more than
 #: the readings may warrant: on the foam-mounted RING IMUs it restarted 19 times, each a new
 #: start-up); it stops, and says so, after this many restarts of other kinds (gaps, a lost
@@ -65,12 +79,16 @@ CHECK_EXCESS = 6.0
 
 
 def check_noise(noise: SensorNoise) -> SensorNoise:
-    """The check filter's sensor noise: the gyro trusted more, the accelerometer less."""
-    return SensorNoise(
-        gyro=noise.gyro * GYRO_FACTOR,
-        accel=noise.accel * ACCEL_FACTOR,
-        gyro_rest=noise.gyro_rest,
+    """The check filter's sensor noise, weighing the sensors the other way from ``noise``
+    (the tracker's, its accelerometer default filled in): the gyro trusted more and the
+    accelerometer less, or, from an accelerometer noise of :data:`LEAN_ACCEL_NOISE` up,
+    the reverse."""
+    gyro, accel = (
+        (LEAN_GYRO_FACTOR, LEAN_ACCEL_FACTOR)
+        if noise.accel >= LEAN_ACCEL_NOISE
+        else (GYRO_FACTOR, ACCEL_FACTOR)
     )
+    return SensorNoise(gyro=noise.gyro * gyro, accel=noise.accel * accel, gyro_rest=noise.gyro_rest)
 
 
 @njit(cache=True)

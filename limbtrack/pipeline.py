@@ -63,7 +63,9 @@ class TrackReport:
         warnings: one line each: what the checks before the run suspect, dropouts read as
             zeros, and a fit verdict other than ok.
         settings_used: what the filter ran with where the defaults depend on the
-            recording: ``gyro_noise`` [rad/s], ``accel_noise`` [m/s^2], ``gyro_noise_at_rest``
+            recording or the limb: ``gyro_noise`` [rad/s], ``accel_noise`` [m/s^2] and
+            ``accel_noise_source`` (``"given"``, ``"fixed root"`` or ``"floating root"``:
+            :meth:`~limbtrack.measurement.SensorNoise.for_limb`), ``gyro_noise_at_rest``
             per IMU [rad/s] and ``still_samples`` it was measured from (0: not measured),
             ``mounting_calibrated`` (bool: estimated throughout, or calibrated at the start
             and held), ``model_check`` (``"on"``, ``"off"`` or why its filter stopped) and
@@ -126,9 +128,11 @@ class TrackReport:
                 if used["still_samples"]
                 else "no still period measured: the motion noise"
             )
+            source = used.get("accel_noise_source", "given")
+            why = "" if source == "given" else f" (the default for a {source})"
             out.append(
                 f"  noise: gyro {used['gyro_noise']:g} rad/s, accel {used['accel_noise']:g} "
-                f"m/s^2 in motion; gyro at rest {rest} rad/s ({where})"
+                f"m/s^2{why} in motion; gyro at rest {rest} rad/s ({where})"
             )
             out.append(f"  mounting: {used['mounting_line']}")
             if used.get("start_line"):
@@ -150,6 +154,7 @@ def settings_used(tracker: Tracker) -> dict:
     return {
         "gyro_noise": noise.gyro,
         "accel_noise": noise.accel,
+        "accel_noise_source": tracker.accel_noise_source,
         "gyro_noise_at_rest": {n: float(v) for n, v in zip(tracker.limb.imu_names, rest)},
         "still_samples": int(tracker.rest_gyro_samples),
         **_mounting_used(tracker),

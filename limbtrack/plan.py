@@ -400,7 +400,7 @@ def plan_placement(
     evaluate = _Evaluator(
         limb,
         motions,
-        noise or SensorNoise(),
+        (noise or SensorNoise()).for_limb(limb),
         process or ProcessModel(),
         gyro_bias,
         known_start,

@@ -203,7 +203,8 @@ def imu_readings(
     Args:
         limb: the limb and its IMUs.
         trajectory: joint motion.
-        noise: white noise per sample (None: noise-free).
+        noise: white noise per sample (None: noise-free; an accelerometer noise of None is
+            the limb's default, :meth:`~limbtrack.measurement.SensorNoise.for_limb`).
         seed: random seed of the noise.
         gyro_bias: constant gyro bias per IMU axis [rad/s], shape (n_imu, 3).
 
@@ -223,6 +224,7 @@ def imu_readings(
     if gyro_bias is not None:
         z[:, :, :3] += np.asarray(gyro_bias, dtype=float).reshape(n_imu, 3)
     if noise is not None:
+        noise = noise.for_limb(limb)
         rng = np.random.default_rng(seed)
         z[:, :, :3] += rng.normal(0.0, noise.gyro, (n, n_imu, 3))
         z[:, :, 3:] += rng.normal(0.0, noise.accel, (n, n_imu, 3))

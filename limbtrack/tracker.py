@@ -402,7 +402,15 @@ class Tracker:
         initial_pose: Mapping[str, float] | None = None,
     ) -> None:
         self.limb = limb
-        self.settings = s = settings or FilterSettings()
+        s = settings or FilterSettings()
+        #: Where the accelerometer noise came from: ``"given"``, or the default for the
+        #: limb's root, ``"floating root"`` or ``"fixed root"`` (:meth:`SensorNoise.for_limb`).
+        self.accel_noise_source = (
+            "given" if s.noise.accel is not None else "floating root" if limb.floating
+            else "fixed root"
+        )  # fmt: skip
+        #: The settings used: as given, with the noise's limb-dependent defaults filled in.
+        self.settings = s = replace(s, noise=s.noise.for_limb(limb))
         self.h = MeasurementModel(limb)
         #: Whether the mounting is estimated throughout (``settings.mounting`` True).
         self.calibrates_mounting = s.mounting is True

@@ -166,7 +166,7 @@ def test_mounting_calibrated_from_a_stated_pose_and_motion_by_default(seed):
     """The IMU 5 deg off about each axis and 2 cm away, gyro bias up to 0.02 rad/s, the
     starting pose stated and no other flag: the default calibrates the mounting from the
     first 120 s, keeps it and tracks with it held. Elbow <= 1 deg, forearm <= 1.5 deg,
-    with or without accelerometer biases estimated too (measured 0.09-0.21 / 0.06-0.09
+    with or without accelerometer biases estimated too (measured 0.11-0.15 / 0.07-0.08
     deg); the sites as given are 5 deg off; estimating the mounting throughout
     (--calibrate-mounting) still meets the bounds."""
     limb, truth, rec = _mounting_case(seed)

@@ -331,9 +331,11 @@ def test_tracking_with_in_filter_mounting_calibration(trial):
 # Through the CLI with the documented workflow for sensors placed by hand: the starting
 # pose stated (--initial), the defaults otherwise, the nominal mounting as IMU sites. The
 # default then calibrates the mounting from the start and holds it. Measured: wrist_1
-# 0.74 deg (circle-100), 0.48 deg (circle-250); with the mounting estimated throughout
-# (--calibrate-mounting) 1.24 / 0.55, with the sites as given 1.52 / 1.07.
-CLI_WORKFLOW_BOUND_DEG = {"circle-100": 0.9, "circle-250": 0.6}
+# 0.43 deg (circle-100), 0.41 deg (circle-250), 100 / 100 % of the rows within 2 std;
+# with the mounting estimated throughout (--calibrate-mounting) 0.51 / 0.40, with the
+# sites as given 0.86 / 0.39. The settings above, tuned for the rig: 0.35 / 0.42. With
+# the accelerometer noise of 0.3 m/s^2 that was the fixed root's default: 0.74 / 0.48.
+CLI_WORKFLOW_BOUND_DEG = {"circle-100": 0.55, "circle-250": 0.5}
 
 
 @pytest.mark.slow
@@ -363,6 +365,9 @@ def test_cli_with_the_documented_workflow(trial, tmp_path):
     est = read_estimates_csv(tmp_path / "est.csv")
     limb = openaxes_limb("nominal")
     truth = trial.truth_for(limb)[:, limb.joint_names.index("wrist_1_joint")]
-    rmse = float(np.degrees(np.sqrt(np.mean((est["wrist_1_joint"] - truth) ** 2))))
-    print(trial.name, "CLI, documented workflow: wrist_1", round(rmse, 2), "deg")
+    err = est["wrist_1_joint"] - truth
+    rmse = float(np.degrees(np.sqrt(np.mean(err**2))))
+    inside = float(np.mean(np.abs(err) < 2.0 * est["wrist_1_joint_std"]))
+    print(trial.name, "CLI, documented workflow: wrist_1", round(rmse, 2), "deg", inside)
     assert rmse < CLI_WORKFLOW_BOUND_DEG[trial.name]
+    assert inside > 0.9  # the std covers the error

@@ -105,9 +105,11 @@ def test_summary_says_what_noise_was_used_and_the_gyro_noise_measured_at_rest(el
     res = cli_track(path, tmp_path / "angles.csv")
     assert res.returncode == 0, res.stderr
     line = next(x for x in res.stdout.splitlines() if x.startswith("  noise:"))
-    assert "gyro 0.03 rad/s, accel 0.3 m/s^2 in motion" in line, line
+    # the elbow's root is fixed: the accelerometer's default is the fixed root's, and said
+    assert "gyro 0.03 rad/s, accel 2 m/s^2 (the default for a fixed root) in motion" in line, line
     used = json.loads((tmp_path / "angles.fit.json").read_text())["settings_used"]
-    assert used["gyro_noise"] == 0.03 and used["accel_noise"] == 0.3
+    assert used["gyro_noise"] == 0.03 and used["accel_noise"] == 2.0
+    assert used["accel_noise_source"] == "fixed root"
     assert 150 < used["still_samples"] < still
     assert used["gyro_noise_at_rest"]["wrist"] == pytest.approx(0.003)  # floor: 0.03 / 10
     assert used["mounting_calibrated"] is False
@@ -178,8 +180,12 @@ def test_no_fit_check_still_warns_through_the_cli(elbow_case, tmp_path):
     rec.to_csv(path)
     res = cli_track(path, tmp_path / "angles.csv", "--no-fit-check")
     assert res.returncode == 0, res.stderr
-    assert "limbtrack: warning: the recording does not fit the model" in res.stderr
-    assert json.loads((tmp_path / "angles.fit.json").read_text())["verdict"] == "does not fit"
+    # The elbow's fixed root has an accelerometer noise of 2 m/s^2: the flipped gravity's
+    # NIS per channel has a median of 10.6 (376 at 0.3), past the poor verdict's 2, and
+    # every row is beyond its 99 % quantile.
+    assert "limbtrack: warning: the recording fits the model poorly" in res.stderr
+    assert "the angles and their std are not to be trusted" in res.stderr
+    assert json.loads((tmp_path / "angles.fit.json").read_text())["verdict"] == "poor"
 
 
 # ---------------------------------------------------------------- swapped axes
@@ -459,8 +465,8 @@ def test_a_noisier_imu_is_singled_out_and_the_other_fits(two_imus, tmp_path):
 
 def test_swapped_accelerometer_axes_on_one_imu_name_that_imu(two_imus):
     """The check before the run refuses this swap; past it (--no-fit-check), the summary
-    still says which IMU and which sensor: 'fore' accelerometer NIS per axis ~200, the
-    others ~15 (the filter is dragged, 3 restarts)."""
+    still says which IMU and which sensor: 'fore' accelerometer NIS per axis 12 (x 17,
+    y 20) with the fixed root's accelerometer noise of 2 m/s^2, the others 0.06-0.14."""
     limb, rec = two_imus
     rec = copy(rec)
     rec.accel[:, 1, [0, 1]] = rec.accel[:, 1, [1, 0]]
@@ -471,10 +477,11 @@ def test_swapped_accelerometer_axes_on_one_imu_name_that_imu(two_imus):
     s = acc.summary(len(tracker.restarts))
     assert s.worst_imu == "fore" and s.verdict != "ok"
     bad = s.imus["fore"]["accel"].mean_nis_per_axis
-    assert bad > 50
-    assert all(bad > 5 * s.imus["wrist"][k].mean_nis_per_axis for k in ("gyro", "accel"))
-    assert s.imus["fore"]["accel"].axis_mean_nis[1] > 100  # y reads x: the worst axis
-    assert (s.brief() or "").startswith("does not fit the model: NIS per channel median")
+    assert bad > 8
+    assert all(bad > 20 * s.imus["wrist"][k].mean_nis_per_axis for k in ("gyro", "accel"))
+    x, y, z = s.imus["fore"]["accel"].axis_mean_nis
+    assert min(x, y) > 10 * z  # the swapped axes, not the third
+    assert (s.brief() or "").startswith("fits the model poorly: NIS per channel median")
     assert "worst IMU 'fore': accel NIS per axis" in (s.brief() or "")
 
 

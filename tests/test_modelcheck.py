@@ -106,17 +106,20 @@ def test_only_the_excess_over_the_expected_difference_is_added():
     assert np.all(np.isfinite(with_nan))
 
 
-def test_check_noise_leans_on_the_gyros():
+def test_check_noise_leans_the_other_way():
     noise = check_noise(SensorNoise(gyro=0.03, accel=0.3, gyro_rest=0.004))
     assert noise.gyro == pytest.approx(0.015) and noise.accel == pytest.approx(3.0)
     assert noise.gyro_rest == 0.004
+    # a tracker that leans on the gyro already (the fixed root's default) gets the reverse
+    lean = check_noise(SensorNoise(gyro=0.03, accel=2.0))
+    assert lean.gyro == pytest.approx(0.06) and lean.accel == pytest.approx(0.2)
 
 
 def _wobbling(limb: Limb, seed: int, amplitude_deg: float):
     """The elbow's wrist IMU turning slowly on the skin: phi(t) = A sin(2 pi 0.1 t) about a
     fixed axis of the IMU (the gyro reads the wobble's rate too)."""
     truth = random_trajectory(limb, 20.0, 100.0, seed=seed)
-    rec = imu_readings(limb, truth, FilterSettings().noise, seed=100 + seed)
+    rec = imu_readings(limb, truth, SensorNoise(0.03, 0.3), seed=100 + seed)
     axis = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
     w = 2 * math.pi * 0.1
     phi = math.radians(amplitude_deg) * np.sin(w * rec.time)
@@ -139,7 +142,7 @@ def test_a_slow_model_error_widens_the_std_and_leaves_the_estimates(elbow, seed)
     err = np.abs(checked.angle - truth.q)[200:]
     inside_plain = np.mean(err < 2 * plain.q_std[200:], axis=0)
     inside = np.mean(err < 2 * checked.q_std[200:], axis=0)
-    # measured (seeds 0, 1): forearm 26 % and 0 % -> 92 % and 61 % within 2 std
+    # measured (seeds 0, 1): forearm 20 % and 1 % -> 72 % and 89 % within 2 std
     print(f"seed {seed}: within 2 std {inside_plain.round(2)} -> {inside.round(2)}")
     assert inside[1] > inside_plain[1] + 0.2
     assert np.all(inside >= inside_plain)

@@ -8,7 +8,8 @@ from conftest import rmse_deg
 
 from limbtrack.demo import PAPER_RMSE_DEG, run_demo
 from limbtrack.errors import JointNotFound, LimbtrackError
-from limbtrack.measurement import SensorNoise
+from limbtrack.limb import Limb
+from limbtrack.measurement import ACCEL_NOISE_FIXED, ACCEL_NOISE_FLOATING, SensorNoise
 from limbtrack.process import ProcessModel
 from limbtrack.simulate import imu_readings, random_trajectory
 from limbtrack.tracker import FilterSettings, Tracker
@@ -110,6 +111,24 @@ def test_settings_validate_themselves():
         FilterSettings(gyro_biass=False)  # a misspelled setting raises
 
 
+def test_the_accelerometer_noise_defaults_by_the_limbs_root():
+    """Unset, the accelerometer noise is the root's default, and the tracker says which."""
+    fixed = Limb("elbow_forearm", {"wrist": "wrist_imu"})
+    floating = Limb("arm", {"trunk": "trunk_imu", "wrist": "wrist_imu"}, base="floating")
+    for limb, noise, source in [
+        (fixed, SensorNoise(), "fixed root"),
+        (floating, SensorNoise(), "floating root"),
+        (floating, SensorNoise(accel=0.7), "given"),
+    ]:
+        tracker = Tracker(limb, FilterSettings(noise=noise))
+        expected = {"fixed root": ACCEL_NOISE_FIXED, "floating root": ACCEL_NOISE_FLOATING}
+        assert tracker.settings.noise.accel == expected.get(source, 0.7)
+        assert tracker.accel_noise_source == source
+    assert (ACCEL_NOISE_FIXED, ACCEL_NOISE_FLOATING) == (2.0, 0.3)
+    with pytest.raises(ValueError, match=r"SensorNoise.accel is None .*call for_limb"):
+        SensorNoise().variances(1)
+
+
 def test_process_model_from_paper_round_trip():
     pm = ProcessModel.from_paper(alpha=0.9, u_std=2.0, rate_hz=100.0)
     assert np.isclose(pm.alpha(0.01), 0.9)
@@ -196,8 +215,11 @@ def test_unknown_start_of_a_multi_imu_arm_finds_the_pose(arm3, seed):
         j = arm3.joints[i]
         mid = 0.5 * (j.lower + j.upper)
         assert (np.abs(est.angle[:, i] - mid) <= np.pi + 1e-9).all(), j.name
-    if seed == 9:  # measured: elbow 1.0 deg RMSE and 17.7 std from the best fit alone
-        alone = Tracker(arm3, FilterSettings(start_window=None)).track(rec)
+    if seed == 9:  # measured: elbow 1.0 deg RMSE and 17.7 std from the best fit alone,
+        # with an accelerometer noise of 0.3 (with the fixed root's 2.0 it stays within 2 std)
+        alone = Tracker(
+            arm3, FilterSettings(start_window=None, noise=SensorNoise(accel=0.3))
+        ).track(rec)
         z = np.abs(alone.angle - truth.q)[200:, seen] / alone.angle_std[200:, seen]
         assert z.max() > 5.0
 
