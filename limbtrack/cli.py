@@ -158,7 +158,9 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
         "--accel-noise",
         type=float,
         metavar="M_S2",
-        help="accelerometer noise std per sample [m/s^2], 1e-4 to 100 (default: 0.3 with a floating root, whose linear acceleration is estimated; 2.0 otherwise, covering the root's sway and vibration)",
+        help="accelerometer noise std per sample [m/s^2], 1e-4 to 100 (default: 2.0 with a fixed "
+        "or ball root, covering its sway and vibration; 0.3 with a floating root, whose linear "
+        "acceleration is estimated, or where only lever arms tell joints apart)",
     )
     p.add_argument(
         "--rate",
@@ -781,7 +783,8 @@ def _add_plan_options(p: argparse.ArgumentParser) -> None:
         "--accel-noise",
         type=_positive,
         metavar="M_S2",
-        help="accelerometer noise std (default 0.3 with a floating root, 2.0 otherwise)",
+        help="accelerometer noise std (default: as for track, 2.0 or 0.3 by the root and the "
+        "full candidate set)",
     )
     p.add_argument(
         "--motion",

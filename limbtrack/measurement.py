@@ -29,9 +29,14 @@ CHANNELS = ("gyr_x", "gyr_y", "gyr_z", "acc_x", "acc_y", "acc_z")
 #: acceleration is a state there, so what the body's own motion adds to the readings is
 #: estimated, not noise. On the real RING chain and BROAD body (floating roots, optical
 #: truth) more costs accuracy: at 3.0 RING's hinge 3 went from 3.27 to 4.42 deg RMSE and
-#: BROAD's tilt from 0.63 / 1.88 to 1.09 / 2.68 deg.
+#: BROAD's tilt from 0.63 / 1.88 to 1.09 / 2.68 deg. Also the default of a fixed root
+#: where only the accelerometers' lever arms tell some joints apart
+#: (``ObservabilityReport.lever_arm_only``): a noise that hides the lever arms leaves those
+#: joints unseen (a simulated UR5 with forearm and tool IMUs, lift and elbow: 0.8-1.2 deg
+#: RMSE at 0.3, 18-26 deg at 2.0).
 ACCEL_NOISE_FLOATING = 0.3
-#: Default accelerometer noise [m/s^2] of a limb on a fixed (or ``ball``) root. No state
+#: Default accelerometer noise [m/s^2] of a limb on a fixed (or ``ball``) root whose joints
+#: the IMUs' turns tell apart. No state
 #: there holds a linear acceleration the chain's joints do not make: the root's own sway
 #: (a trunk, a robot's mount), vibration, lever arms a centimetre off. The noise must
 #: cover it, or the filter bends the angles to explain it. On the real UR5 of OpenAXES
@@ -53,9 +58,10 @@ class SensorNoise:
 
     Attributes:
         gyro: gyroscope noise [rad/s].
-        accel: accelerometer noise [m/s^2], or None (default): chosen by the limb's root
-            by :meth:`for_limb`, :data:`ACCEL_NOISE_FLOATING` for a floating root,
-            :data:`ACCEL_NOISE_FIXED` otherwise.
+        accel: accelerometer noise [m/s^2], or None (default): chosen by the limb by
+            :meth:`for_limb`, :data:`ACCEL_NOISE_FIXED` for a fixed or ball root,
+            :data:`ACCEL_NOISE_FLOATING` for a floating root or where only lever arms tell
+            some joints apart.
 
     The defaults are for sensors on a moving limb or a real rig, where soft tissue, joints
     that are not quite hinges, mounting error and a root that is not quite still make the
@@ -85,12 +91,16 @@ class SensorNoise:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SensorNoise.{name} must be a positive number, got {value!r}")
 
-    def for_limb(self, limb: Limb) -> SensorNoise:
-        """This noise with the accelerometer's default chosen by ``limb``'s root."""
+    def for_limb(self, limb: Limb, lever_arms_needed: bool | None = None) -> SensorNoise:
+        """This noise with the accelerometer's default chosen for ``limb`` (see
+        :func:`accel_noise_source`); ``lever_arms_needed``: whether some joints are told
+        apart by the accelerometers' lever arms alone (None: analysed here, about 0.1 s)."""
         if self.accel is not None:
             return self
-        floating = limb.floating
-        return replace(self, accel=ACCEL_NOISE_FLOATING if floating else ACCEL_NOISE_FIXED)
+        source = accel_noise_source(limb, lever_arms_needed)
+        return replace(
+            self, accel=ACCEL_NOISE_FIXED if source == "fixed root" else ACCEL_NOISE_FLOATING
+        )
 
     def variances(self, n_imu: int) -> np.ndarray:
         """Diagonal of the measurement covariance R, shape (6 n_imu,)."""
@@ -104,6 +114,21 @@ class SensorNoise:
 
 #: Still periods must hold this many samples in all before their noise is trusted.
 MIN_STILL_SAMPLES = 50
+
+
+def accel_noise_source(limb: Limb, lever_arms_needed: bool | None = None) -> str:
+    """Which default accelerometer noise ``limb`` gets: ``"floating root"``,
+    ``"lever arms"`` (a fixed or ball root with joints only lever arms tell apart; both
+    :data:`ACCEL_NOISE_FLOATING`) or ``"fixed root"`` (:data:`ACCEL_NOISE_FIXED`)."""
+    if limb.floating:
+        return "floating root"
+    if lever_arms_needed is None:
+        from limbtrack.observability import analyze_observability
+
+        lever_arms_needed = bool(analyze_observability(limb).lever_arm_only)
+    return "lever arms" if lever_arms_needed else "fixed root"
+
+
 #: At rest the gyro is trusted at most this many times more (in std) than in motion: a
 #: slow motion taken for rest must not pin the bias to it.
 MAX_REST_TRUST = 10.0

@@ -64,8 +64,9 @@ class TrackReport:
             zeros, and a fit verdict other than ok.
         settings_used: what the filter ran with where the defaults depend on the
             recording or the limb: ``gyro_noise`` [rad/s], ``accel_noise`` [m/s^2] and
-            ``accel_noise_source`` (``"given"``, ``"fixed root"`` or ``"floating root"``:
-            :meth:`~limbtrack.measurement.SensorNoise.for_limb`), ``gyro_noise_at_rest``
+            ``accel_noise_source`` (``"given"``, ``"fixed root"``, ``"floating root"`` or
+            ``"lever arms"``:
+            :func:`~limbtrack.measurement.accel_noise_source`), ``gyro_noise_at_rest``
             per IMU [rad/s] and ``still_samples`` it was measured from (0: not measured),
             ``mounting_calibrated`` (bool: estimated throughout, or calibrated at the start
             and held), ``model_check`` (``"on"``, ``"off"`` or why its filter stopped) and
@@ -128,8 +129,7 @@ class TrackReport:
                 if used["still_samples"]
                 else "no still period measured: the motion noise"
             )
-            source = used.get("accel_noise_source", "given")
-            why = "" if source == "given" else f" (the default for a {source})"
+            why = ACCEL_NOISE_WHY[used.get("accel_noise_source", "given")]
             out.append(
                 f"  noise: gyro {used['gyro_noise']:g} rad/s, accel {used['accel_noise']:g} "
                 f"m/s^2{why} in motion; gyro at rest {rest} rad/s ({where})"
@@ -142,6 +142,15 @@ class TrackReport:
         if self.fit_json is not None:
             out.append(f"  fit summary: {self.fit_json}")
         return out
+
+
+#: What the summary's ``noise:`` line says of the accelerometer noise, by its source.
+ACCEL_NOISE_WHY = {
+    "given": "",
+    "fixed root": " (the default for a fixed root)",
+    "floating root": " (the default for a floating root)",
+    "lever arms": " (the default where only lever arms tell joints apart)",
+}
 
 
 def settings_used(tracker: Tracker) -> dict:

@@ -31,6 +31,7 @@ from limbtrack.measurement import (
     MAX_REST_TRUST,
     MeasurementModel,
     SensorNoise,
+    accel_noise_source,
     quiet_rows,
     still_gyro_noise,
 )
@@ -403,14 +404,19 @@ class Tracker:
     ) -> None:
         self.limb = limb
         s = settings or FilterSettings()
-        #: Where the accelerometer noise came from: ``"given"``, or the default for the
-        #: limb's root, ``"floating root"`` or ``"fixed root"`` (:meth:`SensorNoise.for_limb`).
+        from limbtrack.observability import analyze_observability
+
+        #: What the IMUs cannot see (:class:`~limbtrack.observability.ObservabilityReport`).
+        self.observability = analyze_observability(limb)
+        lever_arms = bool(self.observability.lever_arm_only)
+        #: Where the accelerometer noise came from: ``"given"``, or the limb's default,
+        #: ``"fixed root"``, ``"floating root"`` or ``"lever arms"``
+        #: (:func:`~limbtrack.measurement.accel_noise_source`).
         self.accel_noise_source = (
-            "given" if s.noise.accel is not None else "floating root" if limb.floating
-            else "fixed root"
-        )  # fmt: skip
+            "given" if s.noise.accel is not None else accel_noise_source(limb, lever_arms)
+        )
         #: The settings used: as given, with the noise's limb-dependent defaults filled in.
-        self.settings = s = replace(s, noise=s.noise.for_limb(limb))
+        self.settings = s = replace(s, noise=s.noise.for_limb(limb, lever_arms))
         self.h = MeasurementModel(limb)
         #: Whether the mounting is estimated throughout (``settings.mounting`` True).
         self.calibrates_mounting = s.mounting is True
@@ -449,10 +455,6 @@ class Tracker:
         self.divergence_nis = math.inf if s.divergence_nis is None else s.divergence_nis
         #: (sample index, reason) of every restart since the last reset.
         self.restarts: list[tuple[int, str]] = []
-        from limbtrack.observability import analyze_observability
-
-        #: What the IMUs cannot see (:class:`~limbtrack.observability.ObservabilityReport`).
-        self.observability = analyze_observability(limb)
         #: Configuration directions the accelerometers fix at rest: fewer than nv means the
         #: starting pose is ambiguous without ``initial_pose``.
         self.model = CompiledModel(limb)

@@ -8,7 +8,7 @@ from conftest import rmse_deg
 
 from limbtrack.demo import PAPER_RMSE_DEG, run_demo
 from limbtrack.errors import JointNotFound, LimbtrackError
-from limbtrack.limb import Limb
+from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import ACCEL_NOISE_FIXED, ACCEL_NOISE_FLOATING, SensorNoise
 from limbtrack.process import ProcessModel
 from limbtrack.simulate import imu_readings, random_trajectory
@@ -115,15 +115,19 @@ def test_the_accelerometer_noise_defaults_by_the_limbs_root():
     """Unset, the accelerometer noise is the root's default, and the tracker says which."""
     fixed = Limb("elbow_forearm", {"wrist": "wrist_imu"})
     floating = Limb("arm", {"trunk": "trunk_imu", "wrist": "wrist_imu"}, base="floating")
+    # a UR5 with IMUs beyond both the lift and the elbow: only lever arms split them
+    lever = Limb("ur5", {"fore": ImuSite("forearm_link"), "tool": ImuSite("wrist_3_link")})
     for limb, noise, source in [
         (fixed, SensorNoise(), "fixed root"),
         (floating, SensorNoise(), "floating root"),
+        (lever, SensorNoise(), "lever arms"),
         (floating, SensorNoise(accel=0.7), "given"),
     ]:
         tracker = Tracker(limb, FilterSettings(noise=noise))
-        expected = {"fixed root": ACCEL_NOISE_FIXED, "floating root": ACCEL_NOISE_FLOATING}
-        assert tracker.settings.noise.accel == expected.get(source, 0.7)
+        expected = {"fixed root": ACCEL_NOISE_FIXED, "given": 0.7}.get(source, ACCEL_NOISE_FLOATING)
+        assert tracker.settings.noise.accel == expected
         assert tracker.accel_noise_source == source
+        assert noise.for_limb(limb).accel == expected  # the same without a tracker
     assert (ACCEL_NOISE_FIXED, ACCEL_NOISE_FLOATING) == (2.0, 0.3)
     with pytest.raises(ValueError, match=r"SensorNoise.accel is None .*call for_limb"):
         SensorNoise().variances(1)
