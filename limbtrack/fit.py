@@ -190,8 +190,10 @@ class AccelerometerAlone:
     An accelerometer sees the direction of gravity and the limb's accelerations, not a
     turn about gravity: the joints that only this IMU sees are then tracked from readings
     that cannot fix them, and the filter's std does not know it (the 3-IMU arm with the
-    hand's gyro dead: wrist 23-104 deg off at up to 20 std). Runs longer than
-    :data:`STUCK_SECONDS` are counted and reported.
+    hand's gyro dead: wrist 23-104 deg off at up to 20 std with an accelerometer noise
+    of 0.3 m/s^2, up to 6.6 std with the fixed root's 2.0). Runs longer than
+    :data:`STUCK_SECONDS` are counted and reported; when the gyro reads again after more
+    than ``max_gap``, the tracker restarts what it alone saw, as after a dropout.
     """
 
     def __init__(self, n_imu: int) -> None:

@@ -1020,7 +1020,7 @@ class Tracker:
         if back:
             gone = float(monitor[6:].max())
             why = (
-                f"{', '.join(back)} read again after {gone:.3f} s without a reading (t = "
+                f"{', '.join(back)} read again after {gone:.3f} s without a gyro reading (t = "
                 f"{time[k]:.3f} s), longer than max_gap = {gap} s"
             )
             return why, "dropout"

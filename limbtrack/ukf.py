@@ -374,7 +374,7 @@ def run(
     since its last reading (6 + n_imu values).
 
     Returns (DONE, N), (RESTART, k): restart before sample k (a time gap, or an IMU read
-    again after more than ``max_gap`` seconds without a reading), or (FAILED, k).
+    again after more than ``max_gap`` seconds without a gyro reading), or (FAILED, k).
     """
     n, nx, m = lay.n, lay.nx, lay.m
     if monitor.shape[0] != 6 + lay.n_imu:  # compiled code does not check its indices
@@ -490,13 +490,16 @@ def run(
                 mv += 1
         if mv < m:
             flags |= MISSING
-        # An IMU back after a dropout longer than a gap: restart from these readings, as
-        # after a gap (the prediction across it is worth less than a fresh start, and an
-        # update from a covariance that wide collapses faster than the error).
+        # An IMU's gyro back after a dropout longer than a gap: restart from these
+        # readings, as after a gap (the prediction across it is worth less than a fresh
+        # start, and an update from a covariance that wide collapses faster than the
+        # error). The clock runs while the gyro is missing, whether or not the
+        # accelerometer reads: an accelerometer alone does not see a turn about gravity,
+        # and the joints only it saw came back up to 80 deg off at 11-16 std.
         back = False
         for j in range(lay.n_imu):
             seen = False
-            for c in range(6):
+            for c in range(3):
                 if math.isfinite(Z[k, 6 * j + c]):
                     seen = True
             if not seen:
@@ -506,7 +509,7 @@ def run(
         if back:
             return _returning(isums, out, RESTART, k)
         for j in range(lay.n_imu):
-            for c in range(6):
+            for c in range(3):
                 if math.isfinite(Z[k, 6 * j + c]):
                     monitor[6 + j] = 0.0
         nis = math.nan

@@ -283,7 +283,7 @@ def test_dropout_written_as_zeros_is_missing_and_flagged(elbow_case, elbow_track
     # it are neither off (an update from a 60 deg spread lands 20-40 deg off) nor confident
     assert flags[900] & Flag.REINITIALIZED and not (flags[1:900] & Flag.REINITIALIZED).any()
     assert [(k, r.split(", longer")[0]) for k, r in elbow_tracker.restarts] == [
-        (900, "IMU 'wrist' read again after 1.000 s without a reading (t = 9.000 s)")
+        (900, "IMU 'wrist' read again after 1.000 s without a gyro reading (t = 9.000 s)")
     ]
     for i, name in enumerate(["elbow_flexion", "forearm_pronation"]):
         err = np.abs(cols[name] - truth.q[:, i])
