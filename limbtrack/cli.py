@@ -184,7 +184,8 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-model-check",
         action="store_true",
-        help="skip the second filter that trusts the gyros more and widens the std by the "
+        help="skip the second filter that weighs gyro and accelerometer the other way and "
+        "widens the std by the "
         "disagreement the sensor noise does not explain (twice as fast; the std is then the "
         "filter's own, which slow model errors can make far too small)",
     )

@@ -789,15 +789,16 @@ class FitSummary:
                     for n in widened
                 )
                 out.append(
-                    "  model check: a second filter trusting the gyros more disagrees beyond "
-                    f"the sensor noise: {each}, added to their std. The readings depart from "
+                    "  model check: a second filter weighing the sensors the other way "
+                    f"disagrees beyond the sensor noise: {each}, added to their std. The "
+                    "readings depart from "
                     "the model slowly (IMU misalignment, lever arms, a tilted base, soft "
                     "tissue), which the innovations cannot show"
                 )
             else:
                 out.append(
-                    "  model check: a second filter trusting the gyros more agrees within the "
-                    "sensor noise"
+                    "  model check: a second filter weighing the sensors the other way agrees "
+                    "within the sensor noise"
                 )
         return out
 

@@ -62,7 +62,7 @@ ACCEL_FACTOR = 10.0
 LEAN_ACCEL_NOISE = 1.0
 LEAN_GYRO_FACTOR = 2.0
 LEAN_ACCEL_FACTOR = 0.1
-#: The check filter does not restart when its NIS runs high (it trusts the gyros more than
+#: The check filter does not restart when its NIS runs high (it trusts one sensor more than
 #: the readings may warrant: on the foam-mounted RING IMUs it restarted 19 times, each a new
 #: start-up); it stops, and says so, after this many restarts of other kinds (gaps, a lost
 #: covariance).

@@ -1,5 +1,5 @@
-"""The model check (limbtrack.modelcheck): a second filter trusting the gyros more, and the
-std widened by the disagreement the sensor noise does not explain.
+"""The model check (limbtrack.modelcheck): a second filter weighing the sensors the other way,
+and the std widened by the disagreement the sensor noise does not explain.
 
 Its pieces against hand-made inputs (the tangent difference against Pinocchio, the excess
 over the expected variance, chunks that continue each other), then the whole: a simulated
@@ -202,7 +202,9 @@ def test_the_cli_reports_the_check_and_can_skip_it(elbow, tmp_path):
     common = ["--urdf", ROOT / "urdf" / "elbow_forearm.urdf", "--imu", "wrist=wrist_imu"]
     res = _run("track", tmp_path / "rec.csv", *common, "--out", tmp_path / "a.csv")
     assert res.returncode == 0, res.stderr
-    assert "  model check: a second filter trusting the gyros more disagrees" in res.stdout
+    assert (
+        "  model check: a second filter weighing the sensors the other way disagrees" in res.stdout
+    )
     fit = json.loads((tmp_path / "a.fit.json").read_text())
     assert fit["settings_used"]["model_check"] == "on"
     joint = fit["model_check"]["forearm_pronation"]
