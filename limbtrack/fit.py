@@ -71,6 +71,13 @@ BAD_MEDIAN_NIS = 100.0
 #: poor (1 % expected). No fraction means "does not fit": soft tissue (real RING,
 #: non-rigid mounting: 98 %) reaches what a wrong model does.
 POOR_FRACTION = 0.2
+#: RMS accelerometer innovation [m/s^2] of any IMU above which the fit is poor, whatever
+#: the NIS: a noise setting as large as the fixed root's default (2 m/s^2) makes a
+#: misfit's NIS small (gravity along the elbow's wrong axis past --no-fit-check: median
+#: 0.94, RMS 2.5 m/s^2). The start-up's bound (:data:`START_RESIDUAL`): no pose explains
+#: more. Measured RMS: clean simulations 0.12-0.32, OpenAXES 0.33-0.42, BROAD 0.16-0.35,
+#: the Xsens knee 0.8-1.3, RING rigid 1.0-1.6 and foam 2.0-4.0 (both already poor).
+ACCEL_MISFIT = START_RESIDUAL
 #: Histogram of NIS per channel: log10 bins from 1e-4 to 1e6.
 _EDGES = np.linspace(-4.0, 6.0, 201)
 FIT_WORDS = {"poor": "fits the model poorly", "does not fit": "does not fit the model"}
@@ -711,13 +718,28 @@ class FitSummary:
             + (f"; worst {worst}" if worst else "")
         )
 
+    def _accel_misfit(self) -> tuple[str, float] | None:
+        """The IMU whose accelerometer's RMS innovation is largest, with it [m/s^2], when
+        above :data:`ACCEL_MISFIT`; None otherwise."""
+        rms = {
+            name: per["accel"].rms_innovation
+            for name, per in self.imus.items()
+            if "accel" in per and per["accel"].samples
+            and math.isfinite(per["accel"].rms_innovation)
+        }  # fmt: skip
+        if not rms:
+            return None
+        name = max(rms, key=rms.get)
+        return (name, float(rms[name])) if rms[name] > ACCEL_MISFIT else None
+
     def judge(self) -> None:
         """Set :attr:`verdict` and :attr:`causes`.
 
         ``does not fit``: median NIS per channel above :data:`BAD_MEDIAN_NIS`, or more than
         one restart per 1000 updated rows (the filter keeps losing the limb). ``poor``:
-        median above :data:`POOR_MEDIAN_NIS` or more than :data:`POOR_FRACTION` of the rows
-        beyond their 99 % quantile (the noise settings or the model are off). Measured on
+        median above :data:`POOR_MEDIAN_NIS`, more than :data:`POOR_FRACTION` of the rows
+        beyond their 99 % quantile (the noise settings or the model are off), or an IMU's
+        accelerometer innovations above :data:`ACCEL_MISFIT` RMS. Measured on
         20 s simulations (benchmarks/bench_bad_inputs.py --no-fit-check, tests/test_fit.py)
         and the real RING chain (66 s, 5 IMUs): clean elbow and arm with the default noise
         have a median 0.04-0.2 and 0-3 % beyond; the elbow with noise settings 2x too small
@@ -748,8 +770,15 @@ class FitSummary:
                 "unit, a wrong --gravity or --imu frame, an IMU on another segment, readings "
                 "that are noise, or --gyro-noise / --accel-noise far too small"
             )
-        elif med > POOR_MEDIAN_NIS or frac > POOR_FRACTION:
+        elif med > POOR_MEDIAN_NIS or frac > POOR_FRACTION or self._accel_misfit():
             self.verdict = "poor"
+            imu, rms = self._accel_misfit() or (None, 0.0)
+            if imu is not None:
+                causes.append(
+                    f"IMU {imu!r}: its accelerometer departs from the model by {rms:.2g} m/s^2 "
+                    f"RMS, more than any pose explains ({ACCEL_MISFIT:g} allowed): a wrong "
+                    "--gravity or --imu frame, an axis, a unit"
+                )
             causes.append(
                 "the readings depart from the model far more than the noise settings allow: "
                 "soft tissue or mounting (try --calibrate-mounting), noise settings too small "

@@ -188,6 +188,23 @@ def test_no_fit_check_still_warns_through_the_cli(elbow_case, tmp_path):
     assert json.loads((tmp_path / "angles.fit.json").read_text())["verdict"] == "poor"
 
 
+def test_gravity_along_the_wrong_axis_past_the_checks_is_poor_by_its_accelerometer(
+    elbow_case, tmp_path
+):
+    """Past --no-fit-check, gravity given along x: the elbow's wrist IMU reads 2.5 m/s^2 RMS
+    more than the model explains, but at the fixed root's accelerometer noise of 2 m/s^2
+    its NIS is small (median 0.94: 'ok' before). The accelerometer's RMS innovation, above
+    what any pose explains, makes it poor and names the IMU."""
+    path = tmp_path / "rec.csv"
+    elbow_case[0].to_csv(path)
+    res = cli_track(path, tmp_path / "angles.csv", "--no-fit-check", "--gravity", "9.81,0,0")
+    assert res.returncode == 0, res.stderr
+    assert "limbtrack: warning: the recording fits the model poorly" in res.stderr
+    assert "IMU 'wrist': its accelerometer departs from the model by 2.5 m/s^2 RMS" in res.stderr
+    summary = json.loads((tmp_path / "angles.fit.json").read_text())
+    assert summary["verdict"] == "poor"
+
+
 # ---------------------------------------------------------------- swapped axes
 @pytest.mark.parametrize("sensor", ["gyro", "accel"])
 def test_two_axes_swapped_on_one_sensor_are_refused(elbow_case, elbow_tracker, sensor):
