@@ -36,10 +36,10 @@ CHANNELS = ("gyr_x", "gyr_y", "gyr_z", "acc_x", "acc_y", "acc_z")
 #: RMSE at 0.3, 18-26 deg at 2.0).
 ACCEL_NOISE_FLOATING = 0.3
 #: Default accelerometer noise [m/s^2] of a limb on a fixed (or ``ball``) root whose joints
-#: the IMUs' turns tell apart. No state
-#: there holds a linear acceleration the chain's joints do not make: the root's own sway
-#: (a trunk, a robot's mount), vibration, lever arms a centimetre off. The noise must
-#: cover it, or the filter bends the angles to explain it. On the real UR5 of OpenAXES
+#: the IMUs' turns tell apart. No state there holds a linear acceleration the chain's
+#: joints do not make: the root's own sway (a trunk, a robot's mount), vibration, lever
+#: arms a centimetre off. The noise must cover it, or the filter bends the angles to
+#: explain it. On the real UR5 of OpenAXES
 #: the accelerometers depart from the chain's prediction at the encoders' angles by
 #: 0.4-1.0 m/s^2 rms per axis, 0.1-0.4 of it constant; with 0.3 the filter was 1.15 deg
 #: off in the shoulder lift and 0.74 in wrist 1 on circle-100 at a std covering 13 and
