@@ -487,7 +487,7 @@ def _settings(args: argparse.Namespace) -> FilterSettings:
     defaults = SensorNoise()
     noise = SensorNoise(
         _noise(args.gyro_noise, "--gyro-noise", defaults.gyro),
-        _noise(args.accel_noise, "--accel-noise", defaults.accel),  # None: by the root
+        _noise(args.accel_noise, "--accel-noise", None),  # None: the limb's default
     )
     return FilterSettings(
         noise=noise,

@@ -763,6 +763,7 @@ class FitSummary:
             return
         med, frac = self.median_nis_per_channel, self.fraction_above_99
         restart_rate = self.restarts / max(self.updated_rows, 1) * 1000
+        misfit = self._accel_misfit()
         if med > BAD_MEDIAN_NIS or restart_rate > 1.0:
             self.verdict = "does not fit"
             causes.append(
@@ -770,10 +771,10 @@ class FitSummary:
                 "unit, a wrong --gravity or --imu frame, an IMU on another segment, readings "
                 "that are noise, or --gyro-noise / --accel-noise far too small"
             )
-        elif med > POOR_MEDIAN_NIS or frac > POOR_FRACTION or self._accel_misfit():
+        elif med > POOR_MEDIAN_NIS or frac > POOR_FRACTION or misfit:
             self.verdict = "poor"
-            imu, rms = self._accel_misfit() or (None, 0.0)
-            if imu is not None:
+            if misfit:
+                imu, rms = misfit
                 causes.append(
                     f"IMU {imu!r}: its accelerometer departs from the model by {rms:.2g} m/s^2 "
                     f"RMS, more than any pose explains ({ACCEL_MISFIT:g} allowed): a wrong "
