@@ -53,7 +53,9 @@ them out.
 ``mounting=True`` (``--calibrate-mounting``) estimates the mounting throughout instead;
 ``False`` (``--no-calibrate-mounting``) takes the sites as given. Without a stated pose
 ``"auto"`` takes them as given: a turn of an IMU about its segment's hinge would read as
-that joint's angle.
+that joint's angle, which no reading can show, so the angles' std carries the mounting prior
+for it (:func:`unknown_turn_std`; the same for the turns of IMUs on a ball joint or a moving
+root, which are never calibrated). ``False`` vouches for the sites: nothing is added.
 """
 
 from __future__ import annotations
@@ -217,6 +219,7 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
     none = np.zeros((len(names), 3))
     seconds = float(window.time[-1] - window.time[0])
     free = tracker.with_settings(mounting=True, model_check=False)
+    free.carries_held_turns = False
     try:
         free.track(window)
     except FilterDivergence as e:
@@ -354,3 +357,106 @@ def judge(
                 "mm): the site's position, the model's lever arm or the accelerometers' "
                 "error was absorbed there; held because it fits the readings better"
             )
+
+
+# ---------------------------------------------------------------- what no reading can tell
+#: The readings' Jacobians for :func:`unknown_turn_std` are taken every this long [s] ...
+TURN_STEP = 0.2
+#: ... and their information summed over this long a window centred on each row [s].
+TURN_WINDOW = 10.0
+
+
+def held_turns(tracker: Tracker) -> list[tuple[int, np.ndarray]]:
+    """The mounting directions ``tracker`` holds at the site because no reading tells them
+    from a joint's angle (:meth:`Tracker.mount_rotation_prior`), each as the tangent
+    direction of the joint it reads as.
+
+    Returns:
+        Per held direction, the IMU's index and the tangent (nv,) that a turn of the IMU by
+        1 rad about that direction reads as: for a hinge, +-1 on its angle; for a ball
+        joint or a moving root, the turn in the joint's child axes.
+    """
+    limb, std = tracker.limb, tracker.settings.process.mount_std
+    out = []
+    for k, (imu, prior) in enumerate(zip(limb.imus, tracker.mount_rotation_prior())):
+        joint = limb.joints[imu.parent_joint - 1]
+        R_joint_imu = imu.T_joint_imu.rotation
+        w, U = np.linalg.eigh(prior)
+        for u in U.T[w < 0.01 * std**2]:
+            t = np.zeros(limb.nv)
+            if joint.nv == 1:
+                axis = tracker.model.chain.axis[imu.parent_joint]
+                t[joint.idx_v] = float(u @ (R_joint_imu.T @ axis))
+            else:
+                t[joint.idx_v : joint.idx_v + 3] = R_joint_imu @ u
+            out.append((k, t))
+    return out
+
+
+def unknown_turn_std(tracker: Tracker, estimates: Estimates) -> np.ndarray | None:
+    """The std [rad] per row and tangent coordinate (N, nv) that the turns of the IMUs held
+    at their sites (:func:`held_turns`) leave in the angles, or None when none is held.
+
+    A turn of an IMU about its own hinge's axis changes its readings exactly as that joint's
+    angle does: the filter reads the turn as angle, and neither its covariance nor any
+    innovation can show it. Only the prior on the mounting (``ProcessModel.mount_std``)
+    says how large it may be, so its effect is carried into the std as a consider
+    covariance (Schmidt): with ``H_k`` IMU ``k``'s whitened Jacobian in the angles at the
+    estimates (:func:`limbtrack.bound.imu_jacobians`; the rates and accelerations as
+    estimated: the gyros and the process model fix them, and a floating root's
+    acceleration, free in any one row, averages out over the window), a turn ``e`` of IMU
+    ``k`` about a held direction reading as the tangent ``t`` moves the angles that fit
+    the readings of a window best by ::
+
+        dq = (sum H^T H)^-1 (sum H_k^T H_k t) e         (sums over the window, all IMUs)
+        added variance = mount_std^2 * sum over held directions of dq dq^T (diagonal)
+
+    One IMU alone on a hinge: the joint's angle moves by the whole turn (5.2 deg at the
+    default prior); two on the same segment share it; a joint between two IMUs carries
+    both. Measured on the real UR5 of OpenAXES without a stated pose (sites as given, lift
+    and wrist 1 off by 1.4 / 0.9 deg on circle-100): errors within 2 std went from 59 / 58
+    % to 100 / 100 % (added 5.2 / 7.3 deg). With a stated starting pose every hinge's turn
+    is calibrated instead; ball joints and a moving root keep theirs.
+    """
+    from limbtrack.bound import imu_jacobians
+
+    held = held_turns(tracker)
+    n = len(estimates)
+    if not held or n == 0:
+        return None
+    limb, nv = tracker.limb, tracker.limb.nv
+    t = estimates.time
+    span = float(t[-1] - t[0]) if n > 1 else 0.0
+    step = max(1, int(round(TURN_STEP * (n - 1) / span))) if span > 0 else 1
+    rows = np.arange(0, n, step)
+    whiten = 1.0 / np.sqrt(tracker.settings.noise.variances(1))[None, :, None]
+    base = estimates.sensors.get("base_accel")
+    data = limb.model.createData()
+    info = np.zeros((len(rows), nv, nv))
+    moved = np.zeros((len(rows), nv, len(held)))
+    for r, i in enumerate(rows):
+        J = imu_jacobians(
+            limb,
+            estimates.q[i],
+            estimates.velocity[i],
+            estimates.acceleration[i],
+            data,
+            None if base is None else base[i, 0],
+        )
+        if not np.isfinite(J).all():
+            continue
+        Jq = J[:, :, :nv] * whiten  # the rates and accelerations as estimated
+        info[r] = np.einsum("kri,krj->ij", Jq, Jq)
+        for c, (k, tangent) in enumerate(held):
+            moved[r, :, c] = Jq[k].T @ (Jq[k] @ tangent)
+    half = max(1, int(round(0.5 * TURN_WINDOW / (TURN_STEP if span > 0 else 1.0))))
+    idx = np.arange(len(rows))
+    lo, hi = np.clip(idx - half, 0, len(rows)), np.clip(idx + half + 1, 0, len(rows))
+
+    def window(a: np.ndarray) -> np.ndarray:
+        c = np.concatenate([np.zeros((1, *a.shape[1:])), np.cumsum(a, axis=0)])
+        return c[hi] - c[lo]
+
+    S = np.linalg.pinv(window(info), rcond=1e-9, hermitian=True) @ window(moved)
+    var = tracker.settings.process.mount_std**2 * np.einsum("rjc,rjc->rj", S, S)
+    return np.sqrt(var[np.minimum(np.arange(n) // step, len(rows) - 1)])

@@ -129,7 +129,8 @@ def run_demo(
     limb = Limb(DEMO_URDF, imus={"wrist": "wrist_imu"})
     truth = random_trajectory(limb, duration, rate_hz, seed=seed, start=START_POSE)
     recording = imu_readings(limb, truth, noise, seed=seed + 1)
-    tracker = Tracker(limb, FilterSettings(noise=noise))
+    # the simulated IMU sits exactly at its site: vouched for, its turn adds nothing
+    tracker = Tracker(limb, FilterSettings(noise=noise, mounting=False))
     start = time.perf_counter()
     tracker.track(recording.slice(0, 10))  # compiles the filter (first run) or loads it
     warm_up = time.perf_counter() - start
@@ -187,6 +188,7 @@ def next_command(paths: dict[str, Path]) -> str:
             f"{DEMO_NOISE.gyro:g}",
             "--accel-noise",
             f"{DEMO_NOISE.accel:g}",
+            "--no-calibrate-mounting",
             "--out",
             str(out / "estimates.csv"),
         ]

@@ -935,6 +935,9 @@ class FitAccumulator:
             for j in estimates.joints:
                 cols = slice(j.idx_v, j.idx_v + j.nv)
                 added, std = estimates.model_std[:, cols], estimates.q_std[:, cols]
+                if estimates.mounting_std is not None:  # the check's share of the rest
+                    held = estimates.mounting_std[:, cols]
+                    std = np.sqrt(np.clip(std**2 - held**2, 0.0, None))
                 ok = np.isfinite(added).all(axis=1) & np.isfinite(std).all(axis=1)
                 unit = "mm" if j.kind == "prismatic" else "deg"
                 acc = self._model.setdefault(j.name, [0.0, 0.0, 0, 0.0, unit])

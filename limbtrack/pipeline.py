@@ -72,7 +72,9 @@ class TrackReport:
             and held), ``model_check`` (``"on"``, ``"off"`` or why its filter stopped) and
             ``mounting`` (``"given"``, ``"estimated throughout"`` or the
             start calibration's record,
-            :meth:`~limbtrack.calibration.MountingCalibration.as_dict`).
+            :meth:`~limbtrack.calibration.MountingCalibration.as_dict`), and where the
+            turns of IMUs held at their sites widened the std, ``held_turn_std_deg`` per
+            joint (RMS [deg]; ``Estimates.mounting_std``).
     """
 
     rows: int = 0
@@ -193,6 +195,36 @@ def _start_used(tracker: Tracker) -> dict:
 
 
 def _mounting_used(tracker: Tracker) -> dict:
+    held = _held_turns_used(tracker)
+    used = _mounting_kind(tracker)
+    if held:
+        used["mounting_line"] += "; " + held.pop("held_line")
+    return {**used, **held}
+
+
+def _held_turns_used(tracker: Tracker) -> dict:
+    """What the turns of the IMUs held at their sites added to the std (see
+    :func:`limbtrack.calibration.unknown_turn_std`)."""
+    added = tracker.held_turn_std
+    if not added:
+        return {}
+    prior = np.degrees(tracker.settings.process.mount_std)
+    remedy = (
+        "state the starting pose (--initial) to calibrate a hinge's, or pass "
+        "--no-calibrate-mounting if the sites are exact"
+    )
+    return {
+        "held_turn_std_deg": {k: float(np.degrees(v)) for k, v in added.items()},
+        "held_line": (
+            "a turn of an IMU about its own joint reads as that joint's angle, and no reading "
+            f"tells them apart: the std carries the mounting prior ({prior:.1f} deg), "
+            + ", ".join(f"{k} +{np.degrees(v):.1f} deg" for k, v in added.items())
+            + f" rms ({remedy})"
+        ),
+    }
+
+
+def _mounting_kind(tracker: Tracker) -> dict:
     cal = tracker.mounting_calibration
     if tracker.calibrates_mounting:
         return {

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.special import gammaincinv
 
 from limbtrack import ukf
-from limbtrack.calibration import MountingCalibration, calibrate_mounting
+from limbtrack.calibration import MountingCalibration, calibrate_mounting, unknown_turn_std
 from limbtrack.errors import FilterDivergence, JointNotFound, LimbtrackError
 from limbtrack.io import Recording
 from limbtrack.kinematics import CompiledModel, scratch
@@ -57,6 +57,8 @@ ZUPT_BASE_STD = 0.05
 #: (a uniformly unknown angle has a std of pi / sqrt(3) = 1.8 rad; one radian already says
 #: "unknown" without swamping plots).
 UNKNOWN_HEADING_STD = 1.0
+#: A joint whose std the held turns of IMUs widen by less than this [rad] is not named.
+HELD_TURN_NOTED = 1e-4
 #: A restart (after a gap, a dropout or divergence) whose joints of the heading about
 #: gravity come out with a std above this [rad] has lost the heading (the stated starting
 #: pose no longer fixes it): from there on it is treated as unknown, as without a stated
@@ -92,11 +94,14 @@ class FilterSettings:
             IMU's mounting rotation and offset from the first
             :data:`~limbtrack.calibration.CALIBRATION_WINDOW` seconds, keep it when it
             holds (significant, fitting the readings better, plausible) and track the
-            recording with it fixed; without a stated pose, the sites as given (a turn of
-            an IMU about its own hinge would read as that joint's angle). ``True``:
+            recording with it fixed; without a stated pose, the sites as given. A turn of
+            an IMU about its own hinge reads as that joint's angle, so a hinge whose angle
+            is not stated, a ball joint and a moving root hold it at the site, and the std
+            carries it (``ProcessModel.mount_std``, ``Estimates.mounting_std``). ``True``:
             estimate the mounting throughout, as near constant states with the priors of
             :class:`~limbtrack.process.ProcessModel` (about 2.5 times the time).
-            ``False``: the sites as given.
+            ``False``: the sites as given and vouched for: exact (a simulation, a
+            machined rig), so their turns add nothing to the std.
         zupt: zero-velocity updates while the limb is at rest (every IMU's gyro, less its
             bias estimate, below ``rest_gyro`` [rad/s] and accelerometer magnitude within
             ``rest_accel`` [m/s^2] of g, for ``rest_duration`` [s]).
@@ -270,6 +275,11 @@ class Estimates:
         model_std: per row and tangent coordinate, the std [rad] the model check added
             to ``q_std`` in quadrature (:mod:`limbtrack.modelcheck`; 0 where the check
             filter agrees within the noise), or None without the check.
+        mounting_std: per row and tangent coordinate, the std [rad] added to ``q_std`` in
+            quadrature for the turns of the IMUs that no reading tells from a joint's angle
+            and that are held at their sites (a hinge whose starting angle is not stated,
+            a ball joint, a moving root: :func:`limbtrack.calibration.unknown_turn_std`),
+            or None where none is held or the sites are vouched for (``mounting=False``).
         innovation_sums: per reading channel (6 n_imu: gyro x, y, z then accelerometer x, y,
             z per IMU), sums over the rows of its innovation, shape (6 n_imu, 4): rows
             updated with it, sum of its normalised innovation squared, rows beyond 3 sigma,
@@ -291,6 +301,7 @@ class Estimates:
     misfit: np.ndarray | None = None
     innovation_sums: np.ndarray | None = None
     model_std: np.ndarray | None = None
+    mounting_std: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.time)
@@ -378,6 +389,7 @@ class Estimates:
             None if first.misfit is None else cat("misfit"),
             np.sum(sums, axis=0) if len(sums) == len(parts) else None,
             None if first.model_std is None else cat("model_std"),
+            None if first.mounting_std is None else cat("mounting_std"),
         )
 
 
@@ -420,6 +432,11 @@ class Tracker:
         self.h = MeasurementModel(limb)
         #: Whether the mounting is estimated throughout (``settings.mounting`` True).
         self.calibrates_mounting = s.mounting is True
+        #: Widen the angles' std by the turns of the IMUs held at their sites
+        #: (``Estimates.mounting_std``); off for the filters that serve this one (the model
+        #: check, the calibration), whose stds are compared, not reported.
+        self.carries_held_turns = True
+        self._held_turn_sums = np.zeros(1 + limb.nv)  # rows, sums of squares
         #: The sites as given; :attr:`limb` is remounted when a calibration is kept.
         self.given_limb = limb
         #: The mounting calibrated at the start of the recording (``mounting="auto"`` with
@@ -688,7 +705,9 @@ class Tracker:
         move along those directions (it would soak up the angle). What is left is the tilt
         of the IMU off the hinge axis, which the readings do see. A hinge whose starting
         angle is stated (``initial_pose``) is the exception: the stated angle tells the two
-        apart, and the whole mounting is calibrated from it and the motion.
+        apart, and the whole mounting is calibrated from it and the motion. What the
+        directions held here may leave in the angles is carried in their std
+        (:func:`~limbtrack.calibration.unknown_turn_std`).
         """
         std = self.settings.process.mount_std
         fixed = (1e-4 * std) ** 2
@@ -737,6 +756,7 @@ class Tracker:
         self.state = None
         self.samples_done = 0
         self.restarts = []
+        self._held_turn_sums[:] = 0.0
         if self.heading_lost_at is not None:
             self.heading_lost_at = None
             self._set_heading_limits(self.unknown_heading)
@@ -751,6 +771,23 @@ class Tracker:
         self.h = MeasurementModel(limb)
         self.model = CompiledModel(limb)
         self._scratch = scratch(self.model.chain)
+
+    @property
+    def held_turn_std(self) -> dict[str, float]:
+        """Per joint whose std carries the turns of IMUs held at their sites, the std
+        added, RMS over the rows tracked since :meth:`reset` [rad] (``Estimates.mounting_std``;
+        a ball joint or a moving root: over its three coordinates)."""
+        rows, sums = self._held_turn_sums[0], self._held_turn_sums[1:]
+        if rows == 0:
+            return {}
+        out = {}
+        for j in self.limb.joints:
+            if j.kind == "prismatic":
+                continue
+            ms = float(sums[j.idx_v : j.idx_v + j.nv].mean() / rows)
+            if ms > HELD_TURN_NOTED**2:
+                out[j.name] = math.sqrt(ms)
+        return out
 
     @property
     def calibrates_at_start(self) -> bool:
@@ -798,6 +835,13 @@ class Tracker:
                 self.last_out = None
         if self.settings.model_check and self.model_check_failed is None:
             self._cross_check(recording, estimates, smooth, state_before)
+        if self.settings.mounting is not False and self.carries_held_turns:
+            turn = unknown_turn_std(self, estimates)
+            if turn is not None:
+                estimates.q_std = np.sqrt(estimates.q_std**2 + turn**2)
+                estimates.mounting_std = turn
+                ok = np.isfinite(turn).all(axis=1)
+                self._held_turn_sums += np.array([ok.sum(), *np.sum(turn[ok] ** 2, axis=0)])
         return estimates
 
     def _cross_check(
@@ -823,6 +867,7 @@ class Tracker:
                 divergence_nis=None,
             )
             check._start_choice, check._first_fit = self._start_choice, self._first_fit
+            check.carries_held_turns = False
             check.restart_budget = CHECK_RESTART_BUDGET
             if self.limb is not self.given_limb:
                 check._use_limb(self.limb)

@@ -407,3 +407,93 @@ def test_a_turn_about_the_imus_own_hinge_is_reported_and_avoidable(elbow):
     err = rmse_deg(known.track(rec).angle, truth.q, 500)
     print("only the elbow stated:", err.round(2), known.mounting_calibration.describe())
     assert err.max() < 1.0
+
+
+def _turned_about_pronation(deg: float) -> Limb:
+    """The elbow/forearm with its wrist IMU turned ``deg`` about its own hinge (pronation)."""
+    nominal = Limb("elbow_forearm", {"wrist": "wrist_imu"})
+    imu = nominal.imus[0]
+    axis = imu.T_joint_imu.rotation.T @ np.array([0.0, 0.0, 1.0])  # the URDF's pronation z
+    T = imu.T_joint_imu
+    turned = pin.SE3(T.rotation @ pin.exp3(np.radians(deg) * axis), T.translation)
+    return nominal.remounted({"wrist": turned})
+
+
+def test_held_turns_are_the_directions_no_reading_tells_from_an_angle():
+    """The directions the tracker holds at the site: the pronation hinge's axis for the
+    wrist IMU (reading as +-1 rad of pronation per rad), none once its angle is stated; on
+    the RING chain three for the IMU on the moving root, three on the ball joint, one on
+    each hinge."""
+    from limbtrack.calibration import held_turns
+
+    limb = Limb("elbow_forearm", {"wrist": "wrist_imu"})
+    ((k, t),) = held_turns(Tracker(limb))
+    assert k == 0 and np.allclose(np.abs(t), [0.0, 1.0])
+    assert held_turns(Tracker(limb, initial_pose={"forearm_pronation": 0.0})) == []
+    ring = Limb("ring_chain", imus={f"seg{k}": ImuSite(f"imu{k}") for k in range(1, 6)})
+    held = held_turns(Tracker(ring))
+    assert [k for k, _ in held] == [0, 0, 0, 1, 1, 1, 2, 3, 4]
+    assert np.allclose(sum(np.abs(t) for _, t in held), 1.0)  # each tangent coordinate once
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_turn_about_the_imus_own_hinge_is_in_the_std_without_a_stated_pose(seed):
+    """Without a starting pose, an IMU turned 6 deg about its own hinge reads as 6 deg of
+    that joint's angle, and nothing shows it. With the defaults the pronation's std carries
+    the mounting prior (the IMU alone on the hinge: all of it, 5.2 deg) and covers the
+    error; with the sites vouched for (``mounting=False``) the same error stands at many
+    std. The elbow, whose axis the turn is not about, is tracked as before."""
+    true_limb = _turned_about_pronation(6.0)
+    nominal = Limb("elbow_forearm", {"wrist": "wrist_imu"})
+    truth = random_trajectory(true_limb, 60.0, 100.0, seed=seed)
+    noise = SensorNoise(0.01, 0.05)
+    rec = imu_readings(true_limb, truth, noise, seed=10 + seed)
+    est = Tracker(nominal, FilterSettings(noise=noise)).track(rec)
+    vouched = Tracker(nominal, FilterSettings(noise=noise, mounting=False)).track(rec)
+    err = np.abs(np.angle(np.exp(1j * (est.angle - truth.q))))[500:]
+    std = est.angle_std[500:]
+    print("error (deg)", np.degrees(err.mean(axis=0)).round(2), "std", np.degrees(std.mean(axis=0)))
+    assert 5.0 < np.degrees(err[:, 1].mean()) < 7.0  # the turn, read as pronation
+    prior = FilterSettings().process.mount_std
+    assert np.allclose(est.mounting_std[:, 1], prior, rtol=1e-6)  # one IMU: all of it
+    assert np.all(est.mounting_std[:, 0] < 0.01 * prior)
+    assert np.mean(err[:, 1] < 2 * std[:, 1]) > 0.95
+    assert np.mean(err[:, 1] < 3 * vouched.angle_std[500:, 1]) < 0.05  # the lie it was
+    assert vouched.mounting_std is None
+    assert np.allclose(est.angle, vouched.angle)  # only the std changes
+
+
+def test_the_cli_says_what_the_held_turns_add(tmp_path):
+    """The summary's mounting line and fit.json say how much the held turns add per joint
+    and how to avoid it; --no-calibrate-mounting vouches for the sites and adds nothing."""
+    import json
+    import subprocess
+    import sys
+
+    limb = Limb("elbow_forearm", {"wrist": "wrist_imu"})
+    truth = random_trajectory(limb, 20.0, 100.0, seed=5)
+    imu_readings(limb, truth, SensorNoise(0.01, 0.05), seed=6).to_csv(tmp_path / "rec.csv")
+
+    def track(out, *flags):
+        return subprocess.run(
+            [sys.executable, "-m", "limbtrack", "track", str(tmp_path / "rec.csv"), "--urdf",
+             "elbow_forearm", "--imu", "wrist=wrist_imu", *flags, "--out", str(tmp_path / out)],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+
+    res = track("auto.csv")
+    assert res.returncode == 0, res.stderr
+    line = next(x for x in res.stdout.splitlines() if x.startswith("  mounting:"))
+    assert line.startswith("  mounting: taken as given (no starting pose stated (--initial)); ")
+    assert "the std carries the mounting prior (5.2 deg), forearm_pronation +5.2 deg rms" in line
+    assert "elbow_flexion" not in line and "--no-calibrate-mounting if the sites" in line
+    used = json.loads((tmp_path / "auto.fit.json").read_text())["settings_used"]
+    assert list(used["held_turn_std_deg"]) == ["forearm_pronation"]
+    assert abs(used["held_turn_std_deg"]["forearm_pronation"] - 5.157) < 0.01
+    res = track("given.csv", "--no-calibrate-mounting")
+    assert res.returncode == 0, res.stderr
+    assert "  mounting: taken as given (--no-calibrate-mounting)\n" in res.stdout
+    assert (
+        "held_turn_std_deg"
+        not in json.loads((tmp_path / "given.fit.json").read_text())["settings_used"]
+    )

@@ -243,7 +243,7 @@ def test_demo_writes_data_to_try_and_the_command_it_prints_tracks_it(tmp_path):
     command = [line.strip() for line in res.stdout.splitlines() if "limbtrack track" in line]
     assert command == [
         "limbtrack track demo/recording.csv --urdf demo/elbow_forearm.urdf --imu wrist=wrist_imu "
-        "--gyro-noise 0.01 --accel-noise 0.05 --out demo/estimates.csv"
+        "--gyro-noise 0.01 --accel-noise 0.05 --no-calibrate-mounting --out demo/estimates.csv"
     ]
     tracked = run(*command[0].split()[1:], cwd=tmp_path)
     assert tracked.returncode == 0, tracked.stderr
