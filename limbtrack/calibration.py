@@ -416,7 +416,10 @@ def unknown_turn_std(tracker: Tracker, estimates: Estimates) -> np.ndarray | Non
     both. Measured on the real UR5 of OpenAXES without a stated pose (sites as given, lift
     and wrist 1 off by 1.4 / 0.9 deg on circle-100): errors within 2 std went from 59 / 58
     % to 100 / 100 % (added 5.2 / 7.3 deg). With a stated starting pose every hinge's turn
-    is calibrated instead; ball joints and a moving root keep theirs.
+    is calibrated instead; ball joints and a moving root keep theirs. A moving root's own
+    orientation carries none: nothing but its IMU's site defines its axes (one IMU on a
+    free body is the body), but the joints next to it carry what its IMU's turn does to
+    them.
     """
     from limbtrack.bound import imu_jacobians
 
@@ -459,4 +462,7 @@ def unknown_turn_std(tracker: Tracker, estimates: Estimates) -> np.ndarray | Non
 
     S = np.linalg.pinv(window(info), rcond=1e-9, hermitian=True) @ window(moved)
     var = tracker.settings.process.mount_std**2 * np.einsum("rjc,rjc->rj", S, S)
+    for joint in limb.joints:
+        if joint.kind == "floating":  # the root's axes are where its IMU's site puts them
+            var[:, joint.idx_v : joint.idx_v + 3] = 0.0
     return np.sqrt(var[np.minimum(np.arange(n) // step, len(rows) - 1)])

@@ -497,3 +497,28 @@ def test_the_cli_says_what_the_held_turns_add(tmp_path):
         "held_turn_std_deg"
         not in json.loads((tmp_path / "given.fit.json").read_text())["settings_used"]
     )
+
+
+def test_a_free_body_is_its_imu_and_its_neighbours_carry_the_roots_turn():
+    """One IMU on a free body: the body's axes are the IMU's site, and nothing is added to
+    its orientation's std. On the RING chain the root IMU's turn reads as a turn of the
+    ball joint next to it, which carries it, while the root itself carries none."""
+    from limbtrack.calibration import unknown_turn_std
+
+    body = Limb("ring_chain", joints=["seg1_free"], imus={"imu1": ImuSite("seg1")})
+    truth = random_trajectory(body, 5.0, 100.0, seed=0, max_frequency=0.5)
+    rec = imu_readings(body, truth, SensorNoise(0.01, 0.05), seed=1)
+    tracker = Tracker(body)
+    est = tracker.track(rec)
+    assert np.all(est.mounting_std == 0.0) and tracker.held_turn_std == {}
+    ring = Limb("ring_chain", imus={f"seg{k}": ImuSite(f"imu{k}") for k in range(1, 6)})
+    truth = random_trajectory(ring, 5.0, 100.0, seed=0, max_frequency=0.5)
+    rec = imu_readings(ring, truth, SensorNoise(0.01, 0.05), seed=1)
+    tracker = Tracker(ring, FilterSettings(model_check=False))
+    est = tracker.track(rec)
+    added = unknown_turn_std(tracker, est)
+    root, ball = ring.joints[0], ring.joints[1]
+    assert np.all(added[:, root.idx_v : root.idx_v + 3] == 0.0)
+    prior = FilterSettings().process.mount_std
+    assert np.all(added[:, ball.idx_v : ball.idx_v + 3].max(axis=1) > 0.3 * prior)
+    assert set(tracker.held_turn_std) == {"seg2_ball", "seg3_rx", "seg4_ry", "seg5_rz"}
