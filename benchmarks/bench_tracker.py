@@ -17,8 +17,9 @@ What is measured, in one process pinned to one core:
   agree (exit 1 if the angles differ by 1e-6 rad or more);
 * end to end: ``limbtrack track`` in a subprocess on an elbow recording of ``--e2e-seconds``
   (default 1800: 30 min) written as CSV: interpreter start, imports, numba cache load, CSV
-  read, start-up fit, filtering (and the model check's second filter), CSV write; RTF =
-  recording seconds / wall seconds; then the same with ``--no-model-check``.
+  read, start-up fit, filtering and smoothing (and the model check's second filter), CSV
+  write; RTF = recording seconds / wall seconds; then the same with ``--no-smooth``, and
+  with ``--no-smooth --no-model-check``.
 
     python benchmarks/bench_tracker.py             # ~2 min
     python benchmarks/bench_tracker.py --quick     # ~30 s
@@ -168,9 +169,12 @@ def main() -> int:
         misses.append("e2e_elbow")
     print(f"end to end: limbtrack track, elbow {args.e2e_seconds:g} s recording: {wall:.2f} s, "
           f"{rtf_e2e:.0f}x real time (target {TARGETS['e2e_elbow']:.0f}x)")  # fmt: skip
-    rtf_plain, wall_plain = end_to_end(args.e2e_seconds, "--no-model-check")
-    print(f"  the same with --no-model-check (one filter, not two): {wall_plain:.2f} s, "
-          f"{rtf_plain:.0f}x real time")  # fmt: skip
+    for flags, what in (
+        (["--no-smooth"], "--no-smooth (filtered, as in real time)"),
+        (["--no-smooth", "--no-model-check"], "--no-smooth --no-model-check (one filter)"),
+    ):
+        rtf_plain, wall_plain = end_to_end(args.e2e_seconds, *flags)
+        print(f"  the same with {what}: {wall_plain:.2f} s, {rtf_plain:.0f}x real time")
     print("targets missed: " + (", ".join(misses) if misses else "none"))
     if worst >= 1e-6:
         print(f"FAIL: the compiled filter and the reference differ by {worst:.1e}")

@@ -19,7 +19,9 @@ Two points it makes:
 The same recording is then tracked by the command line: the script writes it with
 ``Recording.to_csv``, runs ``limbtrack track`` in a subprocess, reads the estimates back
 with :func:`limbtrack.io.read_estimates_csv` and prints the largest difference from the
-Python API's estimates (the CSV keeps 8 significant digits). The command it runs::
+Python API's estimates (the CSV keeps 8 significant digits). Both smooth: the command line
+does by default, a recording analysed after the fact, and the API with ``smooth=True``
+(``--no-smooth`` and the API's default filter, as in real time). The command it runs::
 
     SHOULDER=left_shoulder_Z,left_shoulder_X,left_shoulder_Y
     START=left_shoulder_Z=0,left_shoulder_X=0.1,left_shoulder_Y=0,left_elbow_Z=1.57
@@ -116,7 +118,7 @@ def main(fast: bool = False, out_dir: Path | None = None) -> dict:
     truth = random_trajectory(limb, duration, 100.0, seed=1, start=START_POSE)
     recording = imu_readings(limb, truth, NOISE, seed=2)
     t0 = time.perf_counter()
-    est = tracker.track(recording)
+    est = tracker.track(recording, smooth=True)  # offline, as `limbtrack track` by default
     seconds = time.perf_counter() - t0
     rmse, mean_std = report(est, truth, f"{duration:g} s at 100 Hz, 2 IMUs, known starting pose")
     print(f"tracked in {seconds:.2f} s, {len(tracker.restarts)} restarts")

@@ -199,8 +199,11 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--smooth",
-        action="store_true",
-        help="Rauch-Tung-Striebel smoothing (offline: each estimate also uses later samples)",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="Rauch-Tung-Striebel smoothing, the default for a recording analysed after the "
+        "fact: each estimate also uses the samples after it; --no-smooth: the filter alone, "
+        "each estimate from the samples up to it, as in real time",
     )
     mount = p.add_mutually_exclusive_group()
     mount.add_argument(

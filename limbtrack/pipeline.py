@@ -69,7 +69,8 @@ class TrackReport:
             :func:`~limbtrack.measurement.accel_noise_source`), ``gyro_noise_at_rest``
             per IMU [rad/s] and ``still_samples`` it was measured from (0: not measured),
             ``mounting_calibrated`` (bool: estimated throughout, or calibrated at the start
-            and held), ``model_check`` (``"on"``, ``"off"`` or why its filter stopped) and
+            and held), ``smoothed`` (bool: Rauch-Tung-Striebel smoothed, or filtered),
+            ``model_check`` (``"on"``, ``"off"`` or why its filter stopped) and
             ``mounting`` (``"given"``, ``"estimated throughout"`` or the
             start calibration's record,
             :meth:`~limbtrack.calibration.MountingCalibration.as_dict`), and where the
@@ -136,6 +137,13 @@ class TrackReport:
                 f"  noise: gyro {used['gyro_noise']:g} rad/s, accel {used['accel_noise']:g} "
                 f"m/s^2{why} in motion; gyro at rest {rest} rad/s ({where})"
             )
+            if "smoothed" in used:
+                out.append(
+                    "  estimates: smoothed (each row also uses the rows after it; --no-smooth: "
+                    "the filter alone, as in real time)"
+                    if used["smoothed"]
+                    else "  estimates: filtered (each row from the rows up to it, as in real time)"
+                )
             out.append(f"  mounting: {used['mounting_line']}")
             if used.get("start_line"):
                 out.append(f"  start: {used['start_line']}")
@@ -432,7 +440,7 @@ def track_file(
             f"model check: {tracker.model_check_failed}; from there on the stds are the "
             "filter's own, without what the check would add"
         )
-    report.settings_used = settings_used(tracker)
+    report.settings_used = {**settings_used(tracker), "smoothed": bool(smooth)}
     report.fit = fit.summary(len(tracker.restarts), warnings)
     report.fit.settings_used = report.settings_used
     verdict = report.fit.warning()

@@ -18,10 +18,11 @@ keep two n x n covariances per sample, so :mod:`limbtrack.pipeline` smooths chun
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from numba import njit
 
 from limbtrack import ukf
 from limbtrack.process import transition
@@ -41,28 +42,81 @@ def rts_smooth(tracker: Tracker, time: np.ndarray, out: dict) -> tuple[np.ndarra
         out: the filter's record: ``x``, ``P`` (posterior), ``xp``, ``Pp`` (predicted),
             ``flags`` (a restart cuts the pass).
     """
-    x, P, x_pred, P_pred, flags = out["x"], out["P"], out["xp"], out["Pp"], out["flags"]
-    chain, lay, pp = tracker.model.chain, tracker._layout_c, tracker._pp
+    x = np.ascontiguousarray(out["x"], dtype=float)
+    P = np.ascontiguousarray(out["P"], dtype=float)
+    xs, Ps = x.copy(), P.copy()
+    _backward_pass(
+        tracker.model.chain,
+        tracker._layout_c,
+        tracker._pp,
+        np.ascontiguousarray(time, dtype=float),
+        np.ascontiguousarray(out["flags"], dtype=np.int64),
+        x,
+        P,
+        np.ascontiguousarray(out["xp"], dtype=float),
+        np.ascontiguousarray(out["Pp"], dtype=float),
+        xs,
+        Ps,
+    )
+    tracker.clamp_many(xs)
+    return xs, Ps
+
+
+@njit(cache=True)
+def _cholesky_solve(A, B, L, out):  # pragma: no cover - compiled
+    """out = A^-1 B for a symmetric positive definite A (L: scratch); False if A is not."""
+    n, m = A.shape[0], B.shape[1]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    for i in range(n):  # L Y = B, row by row
+        for c in range(m):
+            out[i, c] = B[i, c]
+        for k in range(i):
+            f = L[i, k]
+            for c in range(m):
+                out[i, c] -= f * out[k, c]
+        f = 1.0 / L[i, i]
+        for c in range(m):
+            out[i, c] *= f
+    for i in range(n - 1, -1, -1):  # L^T Z = Y
+        for k in range(i + 1, n):
+            f = L[k, i]
+            for c in range(m):
+                out[i, c] -= f * out[k, c]
+        f = 1.0 / L[i, i]
+        for c in range(m):
+            out[i, c] *= f
+    return True
+
+
+@njit(cache=True)
+def _backward_pass(chain, lay, pp, time, flags, x, P, x_pred, P_pred, xs, Ps):  # pragma: no cover
+    """The RTS recursion of the module docstring, in place on ``xs`` and ``Ps`` (which
+    start as the filter's posterior)."""
     n = lay.n
     F = np.empty((n, n))
     Q = np.empty((n, n))
+    L = np.zeros((n, n))
+    G = np.empty((n, n))
     d = np.empty(n)
-    xs = x.copy()
-    Ps = P.copy()
     for k in range(len(time) - 2, -1, -1):
         if flags[k + 1] & REINITIALIZED:
             continue  # the next sample was not predicted from this one
-        transition(
-            chain.kind, chain.iq, chain.iv, lay, pp, x[k], float(time[k + 1] - time[k]), F, Q
-        )
-        try:
-            factor = cho_factor(P_pred[k + 1], lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
+        transition(chain.kind, chain.iq, chain.iv, lay, pp, x[k], time[k + 1] - time[k], F, Q)
+        if not _cholesky_solve(P_pred[k + 1], F @ P[k], L, G):
             continue
-        C = cho_solve(factor, F @ P[k], check_finite=False).T
+        C = G.T.copy()  # P_k F^T (P^-_{k+1})^-1
         ukf.mean_difference(chain, lay, x_pred[k + 1], xs[k + 1], d)
         ukf.apply_step(chain, lay, x[k], C @ d, xs[k])
-        Ps[k] = P[k] + C @ (Ps[k + 1] - P_pred[k + 1]) @ C.T
-        Ps[k] = 0.5 * (Ps[k] + Ps[k].T)
-    tracker.clamp_many(xs)
-    return xs, Ps
+        S = P[k] + C @ (Ps[k + 1] - P_pred[k + 1]) @ C.T
+        Ps[k] = 0.5 * (S + S.T)

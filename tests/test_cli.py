@@ -12,6 +12,7 @@ import pytest
 from conftest import ROOT, rmse_deg
 
 from limbtrack.io import read_estimates_csv
+from limbtrack.measurement import SensorNoise
 
 
 def run(*args, cwd=None):
@@ -69,6 +70,38 @@ def test_track_writes_one_row_per_input_row(recording, tmp_path):
     est = np.column_stack([cols["elbow_flexion"], cols["forearm_pronation"]])
     assert np.all(rmse_deg(est, truth.theta, skip=100) < 0.5)
     assert "wrote 2001 rows" in res.stdout
+
+
+def test_track_smooths_by_default_and_no_smooth_gives_the_filter_alone(recording, tmp_path):
+    """A recording file is analysed after the fact: the default estimates are the API's
+    smoothed ones, --no-smooth its filtered ones, and the summary and fit.json say which."""
+    from limbtrack.io import read_recording_csv
+    from limbtrack.limb import Limb
+    from limbtrack.tracker import FilterSettings, Tracker
+
+    path, truth = recording
+    noise = ["--gyro-noise", "0.01", "--accel-noise", "0.05", "--no-calibrate-mounting"]
+    res = _track(path, tmp_path / "s.csv", *noise)
+    assert res.returncode == 0, res.stderr
+    assert "  estimates: smoothed (each row also uses the rows after it; --no-smooth" in res.stdout
+    assert json.loads((tmp_path / "s.fit.json").read_text())["settings_used"]["smoothed"] is True
+    res = _track(path, tmp_path / "f.csv", *noise, "--no-smooth")
+    assert res.returncode == 0, res.stderr
+    assert "  estimates: filtered (each row from the rows up to it" in res.stdout
+    assert json.loads((tmp_path / "f.fit.json").read_text())["settings_used"]["smoothed"] is False
+    limb = Limb(ROOT / "urdf" / "elbow_forearm.urdf", {"wrist": "wrist_imu"})
+    rec = read_recording_csv(path, ["wrist"])
+    settings = FilterSettings(noise=SensorNoise(0.01, 0.05), mounting=False)
+    for name, smooth in (("s.csv", True), ("f.csv", False)):
+        api = Tracker(limb, settings).track(rec, smooth=smooth)
+        cols = read_estimates_csv(tmp_path / name)
+        cli = np.column_stack([cols[j] for j in limb.joint_names])
+        assert np.abs(cli - api.angle).max() < 1e-6, name
+    smoothed, filtered = (
+        read_estimates_csv(tmp_path / "s.csv"),
+        read_estimates_csv(tmp_path / "f.csv"),
+    )
+    assert np.abs(smoothed["elbow_flexion"] - filtered["elbow_flexion"]).max() > 1e-4
 
 
 def test_a_reader_that_leaves_stops_the_summary_quietly(recording, tmp_path):

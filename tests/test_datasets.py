@@ -330,16 +330,23 @@ def test_tracking_with_in_filter_mounting_calibration(trial):
 
 # Through the CLI with the documented workflow for sensors placed by hand: the starting
 # pose stated (--initial), the defaults otherwise, the nominal mounting as IMU sites. The
-# default then calibrates the mounting from the start and holds it. Measured: wrist_1
-# 0.43 deg (circle-100), 0.41 deg (circle-250), 100 / 100 % of the rows within 2 std;
-# with the mounting estimated throughout (--calibrate-mounting) 0.51 / 0.40, with the
-# sites as given 0.86 / 0.39. The settings above, tuned for the rig: 0.35 / 0.42. With
-# the accelerometer noise of 0.3 m/s^2 that was the fixed root's default: 0.74 / 0.48.
-CLI_WORKFLOW_BOUND_DEG = {"circle-100": 0.55, "circle-250": 0.5}
+# default then calibrates the mounting from the start and holds it, and smooths. Measured:
+# wrist_1 0.29 deg (circle-100), 0.32 deg (circle-250), 98 / 100 % of the rows within 2
+# std; filtered (--no-smooth) 0.43 / 0.41, 100 / 100 %; filtered with the mounting
+# estimated throughout (--calibrate-mounting) 0.51 / 0.40, with the sites as given 0.86 /
+# 0.39. With the accelerometer noise of 0.3 m/s^2 that was the fixed root's default:
+# 0.74 / 0.48. The defaults must be at least as accurate as the settings above, tuned for
+# the rig (filtered, 0.35 / 0.42); the filter alone stays within the bound it had.
+TUNED_DEG = {"circle-100": 0.35, "circle-250": 0.42}
+CLI_WORKFLOW_BOUND_DEG = {
+    "smoothed": TUNED_DEG,
+    "filtered": {"circle-100": 0.55, "circle-250": 0.5},
+}
 
 
 @pytest.mark.slow
-def test_cli_with_the_documented_workflow(trial, tmp_path):
+@pytest.mark.parametrize("mode", ["smoothed", "filtered"])
+def test_cli_with_the_documented_workflow(trial, mode, tmp_path):
     import subprocess
     import sys
 
@@ -357,17 +364,18 @@ def test_cli_with_the_documented_workflow(trial, tmp_path):
     res = subprocess.run(
         [sys.executable, "-m", "limbtrack", "track", str(tmp_path / "rec.csv"), "--urdf", "ur5",
          "--joints", ",".join(joints), *imus, "--initial", initial,
-         "--out", str(tmp_path / "est.csv")],
+         "--out", str(tmp_path / "est.csv"), *(["--no-smooth"] if mode == "filtered" else [])],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "  mounting: calibrated over the first" in res.stdout, res.stdout
+    assert f"  estimates: {mode} (" in res.stdout, res.stdout
     est = read_estimates_csv(tmp_path / "est.csv")
     limb = openaxes_limb("nominal")
     truth = trial.truth_for(limb)[:, limb.joint_names.index("wrist_1_joint")]
     err = est["wrist_1_joint"] - truth
     rmse = float(np.degrees(np.sqrt(np.mean(err**2))))
     inside = float(np.mean(np.abs(err) < 2.0 * est["wrist_1_joint_std"]))
-    print(trial.name, "CLI, documented workflow: wrist_1", round(rmse, 2), "deg", inside)
-    assert rmse < CLI_WORKFLOW_BOUND_DEG[trial.name]
+    print(trial.name, mode, "CLI, documented workflow: wrist_1", round(rmse, 2), "deg", inside)
+    assert rmse < CLI_WORKFLOW_BOUND_DEG[mode][trial.name]
     assert inside > 0.9  # the std covers the error

@@ -7,9 +7,9 @@ user would otherwise take: each IMU's 6D orientation from VQF (Laidig & Seel), t
 orientation of neighbours, and its twist about the hinge axis. RMSE after the first 5 s,
 against the twist of the optical ``seg(k)^-1 seg(k+1)`` slerped onto the IMU times.
 
-Measured here (deg, seg3_rx / seg4_ry / seg5_rz):
-  rigid IMUs:  limbtrack 3.3 / 1.7 / 2.0,  VQF 6D 7.5 / 3.7 / 9.3
-  foam IMUs:   limbtrack 6.1 / 4.2 / 6.7,  VQF 6D 6.6 / 7.1 / 11.2
+Measured here (deg, seg3_rx / seg4_ry / seg5_rz; smoothed, the command line's default):
+  rigid IMUs:  limbtrack 2.7 / 1.6 / 2.0,  VQF 6D 7.5 / 3.7 / 9.3   (filtered 3.3 / 1.7 / 2.0)
+  foam IMUs:   limbtrack 5.0 / 3.3 / 5.7,  VQF 6D 6.6 / 7.1 / 11.2  (filtered 6.0 / 4.2 / 6.7)
 """
 
 from __future__ import annotations
