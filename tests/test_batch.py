@@ -229,6 +229,8 @@ def test_cli_batch_tracks_good_recordings_and_reports_the_bad_one(tmp_path, elbo
 
     cols = read_estimates_csv(tmp_path / "out" / "good_angles.csv")
     assert len(cols["time"]) == len(rec)
+    fit = json.loads((tmp_path / "out" / "good_angles.fit.json").read_text())
+    assert fit["settings_used"]["smoothed"] is True  # as `limbtrack track`, by default
 
 
 def _cli_batch(*args):
