@@ -219,7 +219,7 @@ def calibrate_mounting(tracker: Tracker, recording: Recording) -> MountingCalibr
     none = np.zeros((len(names), 3))
     seconds = float(window.time[-1] - window.time[0])
     free = tracker.with_settings(mounting=True, model_check=False)
-    free.carries_held_turns = False
+    free.reports_std = False
     try:
         free.track(window)
     except FilterDivergence as e:

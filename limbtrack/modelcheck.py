@@ -76,6 +76,18 @@ CHECK_TIME = 5.0
 #: allowed): 3 s and 3x 11.5 % (smoothed), 3 s and 6x 9.6 % (filtered), 5 s and 6x 8.3 /
 #: 7.9 %; the real recordings' coverage moves by a few points between them.
 CHECK_EXCESS = 6.0
+#: The smoothed estimates are checked the same way against the filter's own (the filter
+#: is the less efficient of the two): where the process model fails for a moment (a joint
+#: stopping dead at its limit, an impact), the smoother pulls the rows around it by more
+#: than ``P_filtered - P_smoothed`` allows, and the excess is added to the smoothed
+#: variance, after the model check (which compares the two filters' own). Its averaging
+#: time [s] is short and its threshold lower, since such a failure is brief. Measured on
+#: 50 simulated elbows moving into hard stops at their limits (``tests/test_consistency.py``,
+#: NEES of the reported stds): smoothed 4.8 overall and 12.6 within 5 deg of a limit
+#: without it, 1.63 and 2.26 with it (filtered 2.17 and 2.34); where the model holds,
+#: 1.93 -> 1.90. Tried: 0.5 s and x6 (the model check's): 1.98 and 2.78.
+SMOOTH_CHECK_TIME = 0.2
+SMOOTH_CHECK_EXCESS = 4.0
 
 
 def check_noise(noise: SensorNoise) -> SensorNoise:
@@ -136,11 +148,24 @@ class ModelCheck:
         kind, iq, iv: the compiled chain's joint kinds and configuration / tangent starts
             (:attr:`limbtrack.kinematics.CompiledModel.chain`).
         nv: tangent size of the configuration.
+        time_constant: averaging time of the running means [s] (:data:`CHECK_TIME`; the
+            smoother's own check, :data:`SMOOTH_CHECK_TIME`).
     """
 
-    def __init__(self, kind: np.ndarray, iq: np.ndarray, iv: np.ndarray, nv: int) -> None:
+    def __init__(
+        self,
+        kind: np.ndarray,
+        iq: np.ndarray,
+        iv: np.ndarray,
+        nv: int,
+        time_constant: float = CHECK_TIME,
+        excess: float = CHECK_EXCESS,
+    ) -> None:
         self._chain = (kind, iq, iv)
         self.nv = nv
+        #: the averaging time of the running means [s], and the factor beyond which a
+        #: squared difference counts
+        self.time_constant, self.excess = time_constant, excess
         #: the running means: [time of the last row, any row yet, <d^2> (nv), <|dP|> (nv)]
         self.means = np.zeros(2 + 2 * nv)
 
@@ -170,8 +195,8 @@ class ModelCheck:
             np.ascontiguousarray(q_var),
             np.ascontiguousarray(q_check_var),
             self.means,
-            CHECK_TIME,
-            CHECK_EXCESS,
+            self.time_constant,
+            self.excess,
             added,
         )
         return added

@@ -35,7 +35,13 @@ from limbtrack.measurement import (
     quiet_rows,
     still_gyro_noise,
 )
-from limbtrack.modelcheck import CHECK_RESTART_BUDGET, ModelCheck, check_noise
+from limbtrack.modelcheck import (
+    CHECK_RESTART_BUDGET,
+    SMOOTH_CHECK_EXCESS,
+    SMOOTH_CHECK_TIME,
+    ModelCheck,
+    check_noise,
+)
 from limbtrack.process import (
     ProcessModel,
     StateLayout,
@@ -432,10 +438,11 @@ class Tracker:
         self.h = MeasurementModel(limb)
         #: Whether the mounting is estimated throughout (``settings.mounting`` True).
         self.calibrates_mounting = s.mounting is True
-        #: Widen the angles' std by the turns of the IMUs held at their sites
-        #: (``Estimates.mounting_std``); off for the filters that serve this one (the model
-        #: check, the calibration), whose stds are compared, not reported.
-        self.carries_held_turns = True
+        #: Report the std: widened by the turns of the IMUs held at their sites
+        #: (``Estimates.mounting_std``) and, smoothed, by the smoother's own check; off for
+        #: the filters that serve this one (the model check, the calibration), whose stds
+        #: are compared, not reported.
+        self.reports_std = True
         self._held_turn_sums = np.zeros(1 + limb.nv)  # rows, sums of squares
         #: The sites as given; :attr:`limb` is remounted when a calibration is kept.
         self.given_limb = limb
@@ -475,6 +482,11 @@ class Tracker:
         #: Configuration directions the accelerometers fix at rest: fewer than nv means the
         #: starting pose is ambiguous without ``initial_pose``.
         self.model = CompiledModel(limb)
+        c = self.model.chain
+        #: the smoothed estimates against the filtered ones (see :meth:`process`)
+        self._smooth_check = ModelCheck(
+            c.kind, c.iq, c.iv, limb.nv, SMOOTH_CHECK_TIME, SMOOTH_CHECK_EXCESS
+        )
         self.gravity_rank = gravity_rank(self.model)
         #: Tangent coordinates of a heading no reading fixes and no starting pose states:
         #: their reported std is at least :data:`UNKNOWN_HEADING_STD` (see _estimates).
@@ -757,6 +769,7 @@ class Tracker:
         self.samples_done = 0
         self.restarts = []
         self._held_turn_sums[:] = 0.0
+        self._smooth_check.means[:] = 0.0
         if self.heading_lost_at is not None:
             self.heading_lost_at = None
             self._set_heading_limits(self.unknown_heading)
@@ -830,12 +843,19 @@ class Tracker:
                 raise RuntimeError("the filter did not record its covariances")
             xs, Ps = rts_smooth(self, recording.time, out)
             smoothed = {**out, "x": xs, "var": np.diagonal(Ps, axis1=1, axis2=2)}
-            estimates = self._estimates(recording.time, smoothed)
+            filtered, estimates = estimates, self._estimates(recording.time, smoothed)
+            # the smoother against the filter: a difference beyond what their covariances
+            # allow is a moment the process model failed (modelcheck.SMOOTH_CHECK_TIME)
+            smoother_added = self._smooth_check.added_variance(
+                recording.time, estimates.q, estimates.q_std**2, filtered.q, filtered.q_std**2
+            )
             if not record_before:
                 self.last_out = None
         if self.settings.model_check and self.model_check_failed is None:
             self._cross_check(recording, estimates, smooth, state_before)
-        if self.settings.mounting is not False and self.carries_held_turns:
+        if smooth and self.reports_std:  # after the model check, which compares own stds
+            estimates.q_std = np.sqrt(estimates.q_std**2 + smoother_added)
+        if self.settings.mounting is not False and self.reports_std:
             turn = unknown_turn_std(self, estimates)
             if turn is not None:
                 estimates.q_std = np.sqrt(estimates.q_std**2 + turn**2)
@@ -867,7 +887,7 @@ class Tracker:
                 divergence_nis=None,
             )
             check._start_choice, check._first_fit = self._start_choice, self._first_fit
-            check.carries_held_turns = False
+            check.reports_std = False
             check.restart_budget = CHECK_RESTART_BUDGET
             if self.limb is not self.given_limb:
                 check._use_limb(self.limb)

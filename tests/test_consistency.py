@@ -1,6 +1,6 @@
 """Uncertainty that means what it says: the normalised estimation error squared (NEES) of the
 tracked angles over many seeded simulations falls in its chi-square band, filtered and
-smoothed, across a gap in the recording.
+smoothed, across a gap in the recording and where the joints stop hard at their limits.
 
 For each seed the elbow/forearm moves randomly for
 20 s (sensor noise as the filter is told, gyro biases within the filter's prior), a 0.2 s
@@ -71,3 +71,50 @@ def test_nees_of_the_angles_is_in_its_chi_square_band(smooth):
     )
     assert lo < average < hi
     assert outside < 0.10
+
+
+#: How far past its limits the motion of the hard-stop case would go [rad].
+OVERSHOOT = np.radians(30.0)
+
+
+def hard_stop_runs(smooth: bool) -> tuple[np.ndarray, np.ndarray]:
+    """NEES of the reported angles' stds (seeds, N), ``sum_i (e_i / std_i)^2`` (2 expected),
+    and the rows within 5 deg of a limit, for an elbow whose motion would go 30 deg past its
+    limits and stops dead at them (angle held, rate and acceleration zero: about 9 % of the
+    rows near a limit), tracked with the joint limits respected, as by default."""
+    limb = Limb("elbow_forearm", {"wrist": "wrist_imu"})
+    lower, upper = limb.lower, limb.upper
+    nees, near = [], []
+    for seed in range(N_SEEDS):
+        ranges = {j.name: (j.lower - OVERSHOOT, j.upper + OVERSHOOT) for j in limb.joints}
+        truth = random_trajectory(limb, 20.0, 100.0, seed=seed, ranges=ranges)
+        stop = (truth.q < lower) | (truth.q > upper)
+        truth.q = np.clip(truth.q, lower, upper)
+        truth.v[stop], truth.a[stop] = 0.0, 0.0
+        bias = np.random.default_rng(seed).normal(0.0, 0.01, (1, 3))
+        rec = imu_readings(limb, truth, NOISE, seed=1000 + seed, gyro_bias=bias)
+        start = dict(zip(limb.joint_names, truth.q[0]))
+        est = Tracker(limb, FilterSettings(noise=NOISE), start).track(rec, smooth=smooth)
+        nees.append(np.sum(((est.q - truth.q) / est.q_std) ** 2, axis=1))
+        near.append(np.minimum(truth.q - lower, upper - truth.q).min(axis=1) < np.radians(5.0))
+    return np.array(nees), np.array(near)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("smooth", [False, True], ids=["filtered", "smoothed"])
+def test_nees_at_hard_joint_limits_is_in_its_band(smooth):
+    """A joint that stops dead at its limit breaks the process model for a step. The
+    filter's std covers it; the smoother, which pulls the rows around the stop, carries
+    the excess of its difference from the filter (``modelcheck.SMOOTH_CHECK_TIME``).
+    Measured: filtered NEES 2.17 overall, 2.34 within 5 deg of a limit; smoothed 1.63 and
+    2.26 (4.8 and 12.6 before the smoother's check)."""
+    nees, near = hard_stop_runs(smooth)
+    nees, near = nees[:, 100:], near[:, 100:]
+    assert 0.05 < near.mean() < 0.2  # the case does reach its limits
+    lo, hi = chi2.ppf([0.025, 0.975], N_SEEDS * 2) / N_SEEDS
+    overall, at_limits = float(nees.mean()), float(nees[near].mean())
+    print(
+        f"mean NEES {overall:.2f}, within 5 deg of a limit {at_limits:.2f}, band {lo:.2f}-{hi:.2f}"
+    )
+    assert lo < overall < hi
+    assert lo < at_limits < hi

@@ -200,7 +200,8 @@ def test_the_cli_reports_the_check_and_can_skip_it(elbow, tmp_path):
     rec, _ = _wobbling(elbow, 0, 6.0)
     rec.to_csv(tmp_path / "rec.csv")
     common = ["--urdf", ROOT / "urdf" / "elbow_forearm.urdf", "--imu", "wrist=wrist_imu"]
-    common.append("--no-calibrate-mounting")  # the std here is the filter's and the check's
+    # the std here is the filter's and the check's alone
+    common += ["--no-calibrate-mounting", "--no-smooth"]
     res = _run("track", tmp_path / "rec.csv", *common, "--out", tmp_path / "a.csv")
     assert res.returncode == 0, res.stderr
     assert (
