@@ -846,9 +846,10 @@ class Tracker:
             filtered, estimates = estimates, self._estimates(recording.time, smoothed)
             # the smoother against the filter: a difference beyond what their covariances
             # allow is a moment the process model failed (modelcheck.SMOOTH_CHECK_TIME)
-            smoother_added = self._smooth_check.added_variance(
-                recording.time, estimates.q, estimates.q_std**2, filtered.q, filtered.q_std**2
-            )
+            if self.reports_std:
+                smoother_added = self._smooth_check.added_variance(
+                    recording.time, estimates.q, estimates.q_std**2, filtered.q, filtered.q_std**2
+                )
             if not record_before:
                 self.last_out = None
         if self.settings.model_check and self.model_check_failed is None:
