@@ -452,7 +452,7 @@ def unknown_turn_std(tracker: Tracker, estimates: Estimates) -> np.ndarray | Non
         info[r] = np.einsum("kri,krj->ij", Jq, Jq)
         for c, (k, tangent) in enumerate(held):
             moved[r, :, c] = Jq[k].T @ (Jq[k] @ tangent)
-    half = max(1, int(round(0.5 * TURN_WINDOW / (TURN_STEP if span > 0 else 1.0))))
+    half = max(1, int(round(0.5 * TURN_WINDOW / TURN_STEP)))  # rows TURN_STEP apart
     idx = np.arange(len(rows))
     lo, hi = np.clip(idx - half, 0, len(rows)), np.clip(idx + half + 1, 0, len(rows))
 

@@ -18,7 +18,6 @@ keep two n x n covariances per sample, so :mod:`limbtrack.pipeline` smooths chun
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -64,38 +63,23 @@ def rts_smooth(tracker: Tracker, time: np.ndarray, out: dict) -> tuple[np.ndarra
 
 @njit(cache=True)
 def _cholesky_solve(A, B, L, out):  # pragma: no cover - compiled
-    """out = A^-1 B for a symmetric positive definite A (L: scratch); False if A is not."""
+    """out = A^-1 B for a symmetric positive definite A (L: its Cholesky factor, scratch);
+    False if A is not positive definite. Scalar loops: no temporaries per row."""
     n, m = A.shape[0], B.shape[1]
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return False
-        L[j, j] = math.sqrt(s)
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / L[j, j]
-    for i in range(n):  # L Y = B, row by row
+    if not ukf.cholesky_lower(A, L, n):
+        return False
+    for i in range(n):  # L Y = B
         for c in range(m):
-            out[i, c] = B[i, c]
-        for k in range(i):
-            f = L[i, k]
-            for c in range(m):
-                out[i, c] -= f * out[k, c]
-        f = 1.0 / L[i, i]
-        for c in range(m):
-            out[i, c] *= f
+            s = B[i, c]
+            for k in range(i):
+                s -= L[i, k] * out[k, c]
+            out[i, c] = s / L[i, i]
     for i in range(n - 1, -1, -1):  # L^T Z = Y
-        for k in range(i + 1, n):
-            f = L[k, i]
-            for c in range(m):
-                out[i, c] -= f * out[k, c]
-        f = 1.0 / L[i, i]
         for c in range(m):
-            out[i, c] *= f
+            s = out[i, c]
+            for k in range(i + 1, n):
+                s -= L[k, i] * out[k, c]
+            out[i, c] = s / L[i, i]
     return True
 
 
