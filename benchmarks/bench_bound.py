@@ -16,12 +16,20 @@ gravity (no reading tells it: its bound is the start-up prior, and the filter's 
 whatever the start-up guessed) and its tilt; there is no E[J] column (a rotation's F
 depends on the motion, so the motions share no transition).
 
+``--motion model`` draws the motions from the tracker's own process model instead
+(``model_motions``: every joint's acceleration Gauss-Markov, 3 rad/s^2 over 0.3 s, a moving
+root's 1 m/s^2 over 0.3 s; from the first pose of a smooth motion, inside the limits; tracked
+without joint limits, which these random walks of the rates leave): the bound's own
+assumptions. There the E[J] column is Tichavsky's Bayesian bound proper, which the RMSE must
+not go below.
+
 A printed figure, not a test. Run::
 
     python benchmarks/bench_bound.py                  # 6 motions x 30 s per case
     python benchmarks/bench_bound.py --fast           # 3 x 10 s
     python benchmarks/bench_bound.py --cases elbow,leg --motions 8 --duration 20
     python benchmarks/bench_bound.py --cases moving_base_arm --duration 40 --skip 10
+    python benchmarks/bench_bound.py --motion model --motions 8 --duration 10 --skip 3
 """
 
 from __future__ import annotations
@@ -34,7 +42,8 @@ import numpy as np
 
 import limbtrack as lt
 from limbtrack.bound import joint_angle_bound
-from limbtrack.plan import FilterComparison, filter_against_bound, synthetic_motions
+from limbtrack.plan import FilterComparison, filter_against_bound, model_motions, synthetic_motions
+from limbtrack.simulate import Trajectory
 
 HUMAN_ARM = [
     "left_shoulder_Z",
@@ -98,15 +107,48 @@ CASES: dict[str, tuple[Callable[[], lt.Limb], lt.SensorNoise, bool]] = {
 }
 
 
+#: The process model the ``--motion model`` motions are drawn from and tracked with.
+MODEL_PROCESS = lt.ProcessModel(
+    accel_std=3.0, accel_time_constant=0.3, base_accel_std=1.0, base_accel_time_constant=0.3
+)
+
+
+def case_motions(
+    limb: lt.Limb, kind: str, n_motions: int, duration: float, seed: int
+) -> list[Trajectory]:
+    """Smooth random motions, or (``kind="model"``) motions drawn from MODEL_PROCESS."""
+    if kind == "model":
+        start = synthetic_motions(limb, 1.0, 100.0, n_motions=1, seed=seed)[0].q[0]
+        return model_motions(
+            limb, duration, 100.0, MODEL_PROCESS, n_motions=n_motions, seed=seed, start=start
+        )
+    return synthetic_motions(limb, duration, 100.0, n_motions=n_motions, seed=seed)
+
+
 def run_case(
-    name: str, n_motions: int, duration: float, seed: int, skip_s: float = 1.0
-) -> FilterComparison:
+    name: str,
+    n_motions: int,
+    duration: float,
+    seed: int,
+    skip_s: float = 1.0,
+    kind: str = "smooth",
+) -> tuple[FilterComparison, list[Trajectory]]:
     make, noise, known = CASES[name]
     limb = make()
-    motions = synthetic_motions(limb, duration, 100.0, n_motions=n_motions, seed=seed)
-    return filter_against_bound(
-        limb, motions, noise, known_start=known, seed=seed, skip_s=skip_s, exclude_restarted=True
+    motions = case_motions(limb, kind, n_motions, duration, seed)
+    model = kind == "model"
+    c = filter_against_bound(
+        limb,
+        motions,
+        noise,
+        MODEL_PROCESS if model else None,
+        known_start=known,
+        seed=seed,
+        skip_s=skip_s,
+        joint_limits=not model,
+        exclude_restarted=True,
     )
+    return c, motions
 
 
 def main() -> None:
@@ -119,14 +161,21 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--fast", action="store_true", help="3 motions x 10 s")
     parser.add_argument(
+        "--motion",
+        choices=("smooth", "model"),
+        default="smooth",
+        help="smooth random motions (default) or motions drawn from the process model",
+    )
+    parser.add_argument(
         "--skip", type=float, default=1.0, help="seconds left out of RMSE and bound (default 1)"
     )
     args = parser.parse_args()
     if args.fast:
         args.motions, args.duration = 3, 10.0
+    what = "drawn from the process model" if args.motion == "model" else "smooth random"
     print(
-        f"{args.motions} motions x {args.duration:g} s per case, 100 Hz; RMSE and bound over "
-        f"t >= {args.skip:g} s [deg]; +- is the Monte-Carlo standard error"
+        f"{args.motions} {what} motions x {args.duration:g} s per case, 100 Hz; RMSE and "
+        f"bound over t >= {args.skip:g} s [deg]; +- is the Monte-Carlo standard error"
     )
     w = max(len(n) for n in CASES)
     print(
@@ -136,18 +185,16 @@ def main() -> None:
     for name in args.cases.split(","):
         name = name.strip()
         t0 = time.perf_counter()
-        c = run_case(name, args.motions, args.duration, args.seed, args.skip)
+        c, motions = run_case(name, args.motions, args.duration, args.seed, args.skip, args.motion)
         make, noise, known = CASES[name]
         limb = make()
-        motions = synthetic_motions(
-            limb, args.duration, 100.0, n_motions=args.motions, seed=args.seed
-        )
+        process = MODEL_PROCESS if args.motion == "model" else None
         motions = [m for m, r in zip(motions, c.restarted) if not r] or motions
         rotations = any(j.is_rotation for j in limb.joints)
         tb = ["n/a"] * len(c.joint_names)  # a rotation's F depends on the motion: no E[J]
         if not rotations:
             textbook = joint_angle_bound(
-                limb, motions, noise, known_start=known, average="information"
+                limb, motions, noise, process, known_start=known, average="information"
             )
             tb = [f"{v:.3f}" for v in textbook.rms_deg(args.skip)]
         rows = list(zip(c.joint_names, c.rmse_deg, c.rmse_se_deg, c.bound_deg, c.ratio, tb))

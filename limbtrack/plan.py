@@ -110,6 +110,7 @@ def model_motions(
     n_motions: int = 4,
     seed: int = 0,
     start_rate_std: float = 0.5,
+    start: np.ndarray | None = None,
 ) -> list[Trajectory]:
     """Motions drawn from the tracker's own process model: ``x' = f(x) (+) w, w ~ N(0, Q)``.
 
@@ -118,10 +119,17 @@ def model_motions(
     (``q exp(w_q)`` for a rotation), as the filter's covariance assumes. Every tangent
     coordinate's acceleration is the Gauss-Markov process of :mod:`limbtrack.process`,
     started at its stationary std, and so are a floating root's linear velocity and
-    acceleration (world frame); the
-    configuration starts at the reference pose (``Limb.reference``: identity rotations), rates from
-    N(0, start_rate_std^2). Along these motions the bound is a lower bound of the tracker's
-    mean square error without any model mismatch. The angles leave the joint limits (a
+    acceleration (world frame). The configuration starts at ``start`` (shape (nq,); default
+    the reference pose, ``Limb.reference``: zero angles, identity rotations; a chain whose
+    reference is a kinematic singularity, as the UR5's stretched arm with parallel wrist
+    axes, should start elsewhere), the rates from N(0, start_rate_std^2).
+
+    Along these motions there is no model mismatch, and Tichavsky's bound proper
+    (:func:`~limbtrack.bound.joint_angle_bound` with ``average="information"``) is a lower
+    bound of the tracker's mean square error. The per-motion bound (the default average)
+    is the better guide to what a filter reaches, but not a strict floor: where a motion
+    passes a singularity (a hip or shoulder at gimbal lock) it rises further than a
+    filter's error does. The angles leave the joint limits (a
     random walk of the rate); track them with ``joint_limits=False``.
     """
     from limbtrack.bound import _transition, state_layout
@@ -129,6 +137,10 @@ def model_motions(
 
     nq, nv, dt = limb.nq, limb.nv, 1.0 / rate_hz
     n = int(round(duration * rate_hz)) + 1
+    if start is not None:
+        start = np.asarray(start, dtype=float)
+        if start.shape != (nq,) or not np.all(np.isfinite(start)):
+            raise LimbtrackError(f"start must be {nq} finite configuration values, got {start!r}")
     layout = state_layout(limb, 0, False)
     chain = (limb.kind_codes, limb.iq, limb.iv)
     lay, pp = layout.compiled(), process_params(layout, process)
@@ -141,7 +153,7 @@ def model_motions(
     for i in range(n_motions):
         rng = np.random.default_rng(seed + i)
         x = np.zeros((n, layout.mean_size))
-        x[0, :nq] = limb.reference()
+        x[0, :nq] = limb.reference() if start is None else start
         x[0, nq : nq + nv] = rng.normal(0.0, start_rate_std, nv)
         x[0, nq + nv : nq + 2 * nv] = rng.normal(0.0, process.accel_std, nv)
         x[0, base] = rng.normal(0.0, process.base_accel_std, base.stop - base.start)

@@ -263,6 +263,60 @@ def test_bound_is_below_the_filter_rmse_when_the_motion_follows_the_process_mode
     assert np.all(c.rmse_deg + 3 * c.rmse_se_deg >= c.bound_deg)
 
 
+#: A chain whose reference pose is no kinematic singularity, and the UR5, whose stretched
+#: reference has its lift and elbow and its wrist 1 and 3 axes parallel.
+UR5 = Limb(
+    "ur5",
+    imus={
+        "forearm": ImuSite("forearm_link", xyz=(0.0, 0.0, 0.2)),
+        "wrist": ImuSite("wrist_3_link", xyz=(0.0, 0.06, 0.0)),
+    },
+)
+
+
+@pytest.mark.parametrize("name", ["human", "leg", "ur5"])
+def test_filter_rmse_is_at_least_the_bound_on_the_process_models_motion(name):
+    """Every fixed-base case under the bound's own assumptions: motions drawn from the process
+    model (from a pose inside the limits), readings with the noise and gyro biases it assumes,
+    a start given with the tracker's error; RMSE and bounds after the start-up's transient
+    (3 s: in the first second the UR5's start-up still splits the rates of its parallel
+    axes, at up to 5x the bound).
+
+    - RMSE >= Tichavsky's bound (the information averaged over the motions) within 3
+      Monte-Carlo standard errors: the Bayesian lower bound of the mean square error.
+    - RMSE <= 1.5 x the per-motion bound that plan reports (the default average).
+
+    The per-motion bound is not below the RMSE everywhere: these motions are random walks of
+    the rates, and one whose hip or shoulder passes X = 90 deg (gimbal lock) has its
+    per-motion bound rise at the singularity further than a filter's error does (measured,
+    leg: hip 0.37-0.45 deg against an RMSE of 0.07-0.12 deg on that motion)."""
+    limb = UR5 if name == "ur5" else LIMBS[name]
+    process = ProcessModel(accel_std=3.0, accel_time_constant=0.3)
+    noise = SensorNoise(0.005, 0.03)
+    start = synthetic_motions(limb, 1.0, 100.0, n_motions=1, seed=0)[0].q[0]
+    motions = model_motions(limb, 10.0, 100.0, process, n_motions=8, seed=3, start=start)
+    c = filter_against_bound(
+        limb, motions, noise, process, known_start=True, joint_limits=False, skip_s=3.0
+    )
+    textbook = joint_angle_bound(
+        limb, motions, noise, process, known_start=True, average="information"
+    ).rms_deg(3.0)
+    print(f"model-drawn {name}: RMSE/bound", dict(zip(c.joint_names, c.ratio.round(2))))
+    print("  RMSE/Tichavsky bound", (c.rmse_deg / textbook).round(2))
+    assert c.restarts == 0
+    assert np.all(c.rmse_deg + 3 * c.rmse_se_deg >= textbook)
+    assert np.all(c.ratio <= 1.5)
+
+
+def test_model_motions_start_where_they_are_told_and_refuse_a_wrong_start():
+    start = synthetic_motions(UR5, 1.0, 100.0, n_motions=1, seed=0)[0].q[0]
+    process = ProcessModel(accel_std=3.0, accel_time_constant=0.3)
+    (m,) = model_motions(UR5, 1.0, 100.0, process, n_motions=1, start=start)
+    assert np.array_equal(m.q[0], start)
+    with pytest.raises(LimbtrackError, match="start must be 6 finite configuration values"):
+        model_motions(UR5, 1.0, 100.0, process, start=np.zeros(5))
+
+
 @pytest.mark.parametrize(
     "name, noise, known, n_motions, duration",
     [
