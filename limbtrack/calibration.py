@@ -60,7 +60,7 @@ root, which are never calibrated). ``False`` vouches for the sites: nothing is a
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -428,15 +428,12 @@ def unknown_turn_std(tracker: Tracker, estimates: Estimates) -> np.ndarray | Non
     if not held or n == 0:
         return None
     limb, nv = tracker.limb, tracker.limb.nv
-    t = estimates.time
-    span = float(t[-1] - t[0]) if n > 1 else 0.0
-    step = max(1, int(round(TURN_STEP * (n - 1) / span))) if span > 0 else 1
+    step = turn_rows(estimates.time)
     rows = np.arange(0, n, step)
     whiten = 1.0 / np.sqrt(tracker.settings.noise.variances(1))[None, :, None]
     base = estimates.sensors.get("base_accel")
     data = limb.model.createData()
-    info = np.zeros((len(rows), nv, nv))
-    moved = np.zeros((len(rows), nv, len(held)))
+    jacobians = np.full((len(rows), len(limb.imus), 6, nv), np.nan)
     for r, i in enumerate(rows):
         J = imu_jacobians(
             limb,
@@ -446,23 +443,55 @@ def unknown_turn_std(tracker: Tracker, estimates: Estimates) -> np.ndarray | Non
             data,
             None if base is None else base[i, 0],
         )
-        if not np.isfinite(J).all():
-            continue
-        Jq = J[:, :, :nv] * whiten  # the rates and accelerations as estimated
-        info[r] = np.einsum("kri,krj->ij", Jq, Jq)
-        for c, (k, tangent) in enumerate(held):
-            moved[r, :, c] = Jq[k].T @ (Jq[k] @ tangent)
+        jacobians[r] = J[:, :, :nv] * whiten  # the rates and accelerations as estimated
+    var = turn_variance(limb, jacobians, held, tracker.settings.process.mount_std)
+    return np.sqrt(var[np.minimum(np.arange(n) // step, len(rows) - 1)])
+
+
+def turn_rows(time: np.ndarray) -> int:
+    """Every how many samples of ``time`` [s] :func:`turn_variance` takes a row (about
+    ``TURN_STEP`` apart)."""
+    n = len(time)
+    span = float(time[-1] - time[0]) if n > 1 else 0.0
+    return max(1, int(round(TURN_STEP * (n - 1) / span))) if span > 0 else 1
+
+
+def turn_variance(
+    limb: Limb,
+    jacobians: np.ndarray,
+    held: Sequence[tuple[int, np.ndarray]],
+    mount_std: float,
+) -> np.ndarray:
+    """The variance [rad^2] per row and tangent coordinate, shape (R, nv), that the held
+    turns leave in the angles (the equation of :func:`unknown_turn_std`).
+
+    Args:
+        limb: the limb (its joints: a floating root's own coordinates carry none).
+        jacobians: per row (about ``TURN_STEP`` apart) and IMU, the whitened Jacobian of
+            its six readings in the angles, shape (R, n_imu, 6, nv); a row with a
+            non-finite entry is left out of the windows.
+        held: per held direction, the IMU's index into ``jacobians`` and the tangent (nv,)
+            its turn reads as (:func:`held_turns`).
+        mount_std: the prior std of the mounting turn [rad].
+    """
+    nv = jacobians.shape[-1]
+    ok = np.isfinite(jacobians).all(axis=(1, 2, 3))
+    Jq = np.where(ok[:, None, None, None], jacobians, 0.0)
+    info = np.einsum("rkai,rkaj->rij", Jq, Jq)
+    moved = np.zeros((len(Jq), nv, len(held)))
+    for c, (k, tangent) in enumerate(held):
+        moved[:, :, c] = np.einsum("rai,ra->ri", Jq[:, k], Jq[:, k] @ tangent)
     half = max(1, int(round(0.5 * TURN_WINDOW / TURN_STEP)))  # rows TURN_STEP apart
-    idx = np.arange(len(rows))
-    lo, hi = np.clip(idx - half, 0, len(rows)), np.clip(idx + half + 1, 0, len(rows))
+    idx = np.arange(len(Jq))
+    lo, hi = np.clip(idx - half, 0, len(Jq)), np.clip(idx + half + 1, 0, len(Jq))
 
     def window(a: np.ndarray) -> np.ndarray:
         c = np.concatenate([np.zeros((1, *a.shape[1:])), np.cumsum(a, axis=0)])
         return c[hi] - c[lo]
 
     S = np.linalg.pinv(window(info), rcond=1e-9, hermitian=True) @ window(moved)
-    var = tracker.settings.process.mount_std**2 * np.einsum("rjc,rjc->rj", S, S)
+    var = mount_std**2 * np.einsum("rjc,rjc->rj", S, S)
     for joint in limb.joints:
         if joint.kind == "floating":  # the root's axes are where its IMU's site puts them
             var[:, joint.idx_v : joint.idx_v + 3] = 0.0
-    return np.sqrt(var[np.minimum(np.arange(n) // step, len(rows) - 1)])
+    return var

@@ -227,6 +227,13 @@ class SetBound:
             uncertainty whatever the set), in the score and in ``weak``.
         angle_std_deg: the bound per sample [deg], shape (N, nv).
         root_deg: a ball or floating root's (heading, tilt) bound [deg], or None.
+        mounting_deg: what the set's unstated mounting turns add to the tracker's std per
+            joint (RMS after the start) [deg], shape (nv,), or None when the set holds none:
+            a turn of an IMU about its own hinge (every turn, on a ball joint or a moving
+            root) reads as that joint's angle, so no estimator can tell it, and the
+            tracker carries its mounting prior instead
+            (:func:`~limbtrack.calibration.unknown_turn_std`). Not in the bound, the score
+            or ``weak``: it is the sites' uncertainty, not the readings'.
     """
 
     imus: tuple[str, ...]
@@ -235,6 +242,7 @@ class SetBound:
     score: float
     angle_std_deg: np.ndarray = field(repr=False)
     root_deg: tuple[float, float] | None = None
+    mounting_deg: np.ndarray | None = None
 
     @property
     def key(self) -> tuple[int, float, int]:
@@ -253,6 +261,8 @@ class PlanResult:
     seconds: float
     heading_joints: tuple[str, ...] = ()
     root: str | None = None
+    mount_std_deg: float = 0.0
+    known_start: bool = False
 
     def lines(self, columns: int = 8) -> list[str]:
         """The table ``limbtrack plan`` prints: the ranked sets, then the bound per joint
@@ -297,6 +307,32 @@ class PlanResult:
                     + "".join(f"{_fmt(s.root_deg[i]) if s.root_deg else '-':>8}" for s in shown)
                 )
         out.append(f"  {'score (RMS)':<{width}}" + "".join(f"{_fmt(s.score):>8}" for s in shown))
+        out.extend(self._mounting_lines(shown, width))
+        return out
+
+    def _mounting_lines(self, shown: Sequence[SetBound], width: int) -> list[str]:
+        """The std the unstated mounting turns add, per joint of the shown sets."""
+        added = [s.mounting_deg for s in shown]
+        if all(m is None for m in added):
+            return []
+        table = np.array([np.zeros(len(self.joint_names)) if m is None else m for m in added])
+        last = (
+            "  a hinge's turn is calibrated, a ball joint's or a moving root's is not."
+            if self.known_start
+            else "  (--known-start here, --initial in track) a hinge's turn is calibrated."
+        )
+        out = [
+            "unstated mounting: a turn of an IMU about its own joint reads as that joint's"
+            " angle, so the",
+            f"  tracker's std carries its prior ({self.mount_std_deg:.1f} deg) there on top"
+            " of the bound; with a stated pose",
+            last,
+            f"  {'added std [deg]':<{width}}"
+            + "".join(f"{'#' + str(r):>8}" for r in range(1, len(shown) + 1)),
+        ]
+        for j, name in enumerate(self.joint_names):
+            if table[:, j].max() > 1e-3:
+                out.append(f"  {name:<{width}}" + "".join(f"{v:>8.3f}" for v in table[:, j]))
         return out
 
 
@@ -330,6 +366,19 @@ class _Evaluator:
         self.root = limb.joints[0].name if limb.joints[0].is_rotation else None
         self.weak_deg, self.skip_s = weak_deg, skip_s
         self._cache: dict[tuple[int, ...], SetBound] = {}
+        # The mounting turns the tracker holds at the site (no reading tells them from an
+        # angle), as it would with these sites and this start.
+        from limbtrack.calibration import held_turns, turn_rows
+        from limbtrack.tracker import FilterSettings, Tracker
+
+        stated = {
+            j.name: float(self.motions[0].q[0, j.idx_q])
+            for j in limb.joints
+            if j.nv == 1 and self.known[j.idx_v]
+        }
+        tracker = Tracker(limb, FilterSettings(noise=noise, process=process), initial_pose=stated)
+        self.held = held_turns(tracker)
+        self.turn_step = turn_rows(self.time)
 
     def __call__(self, imus: tuple[int, ...]) -> SetBound:
         imus = tuple(sorted(imus))
@@ -368,8 +417,30 @@ class _Evaluator:
                 score,
                 bound.angle_std_deg,
                 bound.root_rms_deg(self.skip_s),
+                self._mounting_deg(imus),
             )
         return self._cache[imus]
+
+    def _mounting_deg(self, imus: tuple[int, ...]) -> np.ndarray | None:
+        """What the set's held mounting turns add to the std per joint, RMS after the start
+        [deg], along the true motions; None when the set holds none."""
+        from limbtrack.calibration import turn_variance
+
+        held = [(imus.index(k), t) for k, t in self.held if k in imus]
+        if not held:
+            return None
+        nv, rows = self.limb.nv, slice(None, None, self.turn_step)
+        var = np.mean(
+            [
+                turn_variance(
+                    self.limb, w[rows][:, list(imus), :, :nv], held, self.process.mount_std
+                )
+                for w in self.white
+            ],
+            axis=0,
+        )
+        keep = self.time[rows] >= self.time[0] + self.skip_s
+        return np.degrees(np.sqrt(var[keep].mean(axis=0)))
 
 
 def plan_placement(
@@ -463,6 +534,8 @@ def plan_placement(
         time.perf_counter() - t0,
         heading,
         evaluate.root,
+        math.degrees((process or ProcessModel()).mount_std),
+        bool(evaluate.known.any()),
     )
 
 

@@ -46,7 +46,8 @@ from limbtrack.plan import (
     synthetic_motions,
 )
 from limbtrack.process import ProcessModel, process_params, transition
-from limbtrack.simulate import random_trajectory
+from limbtrack.simulate import imu_readings, random_trajectory
+from limbtrack.tracker import FilterSettings, Tracker
 
 HUMAN_ARM = [
     "left_shoulder_Z",
@@ -374,6 +375,36 @@ def test_plan_ranks_three_imus_at_least_as_good_as_any_two_of_them():
         rank2, two = by_name[pair]
         assert rank3 < rank2 and three.key <= two.key
         assert np.all(three.rms_deg <= two.rms_deg * (1 + 1e-9))
+
+
+def test_plan_says_what_the_unstated_mounting_adds_as_the_tracker_carries_it():
+    """A turn of an IMU about its own hinge reads as that joint's angle: the bound cannot
+    show it, so plan reports what the tracker's std carries for it (its mounting prior),
+    per set, by the tracker's own equation; with a stated start a hinge's turn is
+    calibrated and nothing is added."""
+    limb = Limb(
+        "elbow_forearm", imus={"wrist": "wrist_imu", "mid": ImuSite("forearm", (0, 0, -0.1))}
+    )
+    motion = random_trajectory(limb, 20.0, 100.0, seed=3)
+    noise = SensorNoise(0.01, 0.05)
+    result = plan_placement(limb, motion, noise)
+    prior = np.degrees(ProcessModel().mount_std)
+    sets = {s.imus: s for s in result.sets}
+    pronation = limb.joint_names.index("forearm_pronation")
+    alone = sets[("wrist",)].mounting_deg
+    assert np.isclose(alone[pronation], prior, rtol=1e-3) and alone[1 - pronation] < 1e-6
+    both = sets[("wrist", "mid")].mounting_deg  # two IMUs on one segment share the turn
+    assert np.isclose(both[pronation], prior / np.sqrt(2), rtol=0.01)
+    # the tracker, run on the set's readings, carries the same std
+    tracker = Tracker(limb, FilterSettings(noise=noise))
+    est = tracker.track(imu_readings(limb, motion, noise, seed=4))
+    tracked = np.degrees(np.sqrt((est.mounting_std[100:, pronation] ** 2).mean()))
+    assert np.isclose(tracked, both[pronation], rtol=1e-3)
+    text = "\n".join(result.lines())
+    assert "unstated mounting" in text and "--initial in track" in text
+    stated = plan_placement(limb, motion, noise, known_start=True)
+    assert all(s.mounting_deg is None for s in stated.sets)
+    assert "unstated mounting" not in "\n".join(stated.lines())
 
 
 def test_plan_with_a_budget_searches_greedily_when_the_subsets_are_many():
