@@ -30,6 +30,7 @@ A printed figure, not a test. Run::
     python benchmarks/bench_bound.py --cases elbow,leg --motions 8 --duration 20
     python benchmarks/bench_bound.py --cases moving_base_arm --duration 40 --skip 10
     python benchmarks/bench_bound.py --motion model --motions 8 --duration 10 --skip 3
+    python benchmarks/bench_bound.py --smoothed        # the smoother against its bound
 """
 
 from __future__ import annotations
@@ -132,6 +133,7 @@ def run_case(
     seed: int,
     skip_s: float = 1.0,
     kind: str = "smooth",
+    smooth: bool = False,
 ) -> tuple[FilterComparison, list[Trajectory]]:
     make, noise, known = CASES[name]
     limb = make()
@@ -147,6 +149,7 @@ def run_case(
         skip_s=skip_s,
         joint_limits=not model,
         exclude_restarted=True,
+        smooth=smooth,
     )
     return c, motions
 
@@ -167,12 +170,20 @@ def main() -> None:
         help="smooth random motions (default) or motions drawn from the process model",
     )
     parser.add_argument(
+        "--smoothed",
+        action="store_true",
+        help="the tracker's smoothed estimates against the smoother's bound (default: the "
+        "filter against the filter's bound)",
+    )
+    parser.add_argument(
         "--skip", type=float, default=1.0, help="seconds left out of RMSE and bound (default 1)"
     )
     args = parser.parse_args()
     if args.fast:
         args.motions, args.duration = 3, 10.0
     what = "drawn from the process model" if args.motion == "model" else "smooth random"
+    if args.smoothed:
+        print("smoothed: the tracker's smoothed estimates against the smoother's bound")
     print(
         f"{args.motions} {what} motions x {args.duration:g} s per case, 100 Hz; RMSE and "
         f"bound over t >= {args.skip:g} s [deg]; +- is the Monte-Carlo standard error"
@@ -185,7 +196,9 @@ def main() -> None:
     for name in args.cases.split(","):
         name = name.strip()
         t0 = time.perf_counter()
-        c, motions = run_case(name, args.motions, args.duration, args.seed, args.skip, args.motion)
+        c, motions = run_case(
+            name, args.motions, args.duration, args.seed, args.skip, args.motion, args.smoothed
+        )
         make, noise, known = CASES[name]
         limb = make()
         process = MODEL_PROCESS if args.motion == "model" else None
@@ -194,7 +207,13 @@ def main() -> None:
         tb = ["n/a"] * len(c.joint_names)  # a rotation's F depends on the motion: no E[J]
         if not rotations:
             textbook = joint_angle_bound(
-                limb, motions, noise, process, known_start=known, average="information"
+                limb,
+                motions,
+                noise,
+                process,
+                known_start=known,
+                average="information",
+                smoothed=args.smoothed,
             )
             tb = [f"{v:.3f}" for v in textbook.rms_deg(args.skip)]
         rows = list(zip(c.joint_names, c.rmse_deg, c.rmse_se_deg, c.bound_deg, c.ratio, tb))

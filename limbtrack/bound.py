@@ -46,6 +46,13 @@ the bound along an unobservable direction keeps the growth Q gives it, which is 
 must show. (The information form needs ``J_k^{-1}`` of a singular J; a tiny prior to
 make it invertible would hide the growth.)
 
+**A smoother's bound.** The tracker's smoother sees the whole recording, the samples
+after each time as well as before. Its bound is the inverse of the whole motion's
+information (block tridiagonal: the prior, every step's ``F`` and ``Q``, every sample's
+``Jbar``), block by block, which the Rauch-Tung-Striebel pass back over the same ``P``
+gives without forming it (``smoothed=True``; :func:`_smoothed`). It is never above the
+filter's bound and equals it at the last sample.
+
 **Several motions.** Tichavský's expectation averages the information over motions. Where
 the unobservable direction depends on the pose (the heading of a hip or shoulder triple),
 that average fills in every pose's null space with the others' information and claims an
@@ -468,6 +475,7 @@ def covariance_bound(
     factors: np.ndarray,
     F: np.ndarray,
     Q: np.ndarray,
+    smoothed: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The bound recursion in covariance form, for one motion or a batch of them.
 
@@ -485,12 +493,13 @@ def covariance_bound(
         factors: L_k, shape (B, N, r, n) or (N, r, n) (one motion).
         F, Q: transition and process noise, shape (n, n) for every step, or one per step,
             (N - 1, n, n): the step from sample k - 1 to k.
+        smoothed: the smoother's bound, from the Rauch-Tung-Striebel pass over the P_k.
 
     Returns:
-        (variances, P_last): the diagonal of P_k, shape (B, N, n) (or (N, n)), and P at the
-        last sample, shape (B, n, n) (or (n, n)).
+        (variances, P_last): the diagonal of P_k (smoothed: of the smoother's), shape
+        (B, N, n) (or (N, n)), and P at the last sample, shape (B, n, n) (or (n, n)).
     """
-    variances, P, _ = _recursion(P0, factors, F, Q)
+    variances, P, _ = _recursion(P0, factors, F, Q, smoothed=smoothed)
     return variances, P
 
 
@@ -500,14 +509,24 @@ def _recursion(
     F: np.ndarray,
     Q: np.ndarray,
     block: slice | None = None,
+    smoothed: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """:func:`covariance_bound`, and the covariance of one block of the state at every
-    sample, shape (B, N, s, s) (or (N, s, s)), when ``block`` is given."""
+    sample, shape (B, N, s, s) (or (N, s, s)), when ``block`` is given; ``smoothed``: the
+    bound of a fixed-interval smoother instead (:func:`_smoothed`)."""
     single = factors.ndim == 3
     L_all = factors[None] if single else factors
     B, N, r, n = L_all.shape
     if P0.shape != (n, n):
         raise ValueError(f"P0 has shape {P0.shape}, expected ({n}, {n})")
+    if smoothed:  # one motion at a time: the pass keeps every P of the motion
+        out = [_smoothed(P0, L_all[b], F, Q, block) for b in range(B)]
+        variances = np.stack([o[0] for o in out])
+        P_last = np.stack([o[1] for o in out])
+        kept_all = None if block is None else np.stack([o[2] for o in out])
+        if single:
+            return variances[0], P_last[0], None if kept_all is None else kept_all[0]
+        return variances, P_last, kept_all
     constant = F.ndim == 2
     P = np.broadcast_to(np.asarray(P0, float), (B, n, n)).copy()
     eye = np.eye(r)
@@ -532,6 +551,46 @@ def _recursion(
     if single:
         return variances[0], P[0], None if kept is None else kept[0]
     return variances, P, kept
+
+
+def _smoothed(
+    P0: np.ndarray, L_all: np.ndarray, F: np.ndarray, Q: np.ndarray, block: slice | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The bound of a fixed-interval smoother along one motion (L_all: (N, r, n)): the
+    forward recursion keeping every P_k and P-_k, then the Rauch-Tung-Striebel pass
+
+        C_k = P_k F_k^T (P-_{k+1})^-1,   Ps_k = P_k + C_k (Ps_{k+1} - P-_{k+1}) C_k^T,
+
+    which is the inverse of the whole motion's information (block tridiagonal: the process
+    model's steps and every sample's ``L^T L``) block by block: what no estimator that sees
+    the whole recording, before and after each sample, can beat. Returns (variances (N, n),
+    Ps at the last sample = P there (n, n), the block's covariances (N, s, s) or None)."""
+    N, r, n = L_all.shape
+    constant = F.ndim == 2
+    P_f, P_p = np.empty((N, n, n)), np.empty((N, n, n))
+    P = np.asarray(P0, float).copy()
+    eye = np.eye(r)
+    for k in range(N):
+        if k:
+            Fk = F if constant else F[k - 1]
+            Qk = Q if constant else Q[k - 1]
+            P = Fk @ P @ Fk.T + Qk
+            P = 0.5 * (P + P.T)
+        P_p[k] = P
+        L = L_all[k]
+        LP = L @ P
+        P = P - LP.T @ np.linalg.solve(eye + LP @ L.T, LP)
+        P_f[k] = P = 0.5 * (P + P.T)
+    Ps = P_f[-1].copy()
+    out = np.empty((N, n, n))
+    out[-1] = Ps
+    for k in range(N - 2, -1, -1):
+        Fk = F if constant else F[k]
+        C = np.linalg.solve(P_p[k + 1], Fk @ P_f[k]).T  # P-_{k+1} is symmetric
+        Ps = P_f[k] + C @ (Ps - P_p[k + 1]) @ C.T
+        out[k] = Ps = 0.5 * (Ps + Ps.T)
+    variances = np.diagonal(out, axis1=1, axis2=2).copy()
+    return variances, P_f[-1], None if block is None else out[:, block, block].copy()
 
 
 def start_covariance(
@@ -691,6 +750,7 @@ class Bound:
             gravity ``u^T P u`` (see :func:`root_heading`) [rad^2], shape (N,); else None.
         tilt_variance: the rest of the root's orientation, ``trace(P_root) - u^T P u``: the
             mean square of its tilt angle [rad^2], shape (N,); else None.
+        smoothed: the bound of a smoother (the whole recording seen), else a filter's.
     """
 
     time: np.ndarray
@@ -699,6 +759,7 @@ class Bound:
     variances: np.ndarray
     heading_variance: np.ndarray | None = None
     tilt_variance: np.ndarray | None = None
+    smoothed: bool = False
 
     @property
     def angle_std(self) -> np.ndarray:
@@ -768,6 +829,7 @@ def joint_angle_bound(
     known_start: bool | Collection[str] | None = None,
     average: str = "bound",
     initial_covariance: np.ndarray | None = None,
+    smoothed: bool = False,
 ) -> Bound:
     """The posterior Cramér–Rao bound of the tracker's state along a motion.
 
@@ -796,6 +858,11 @@ def joint_angle_bound(
         initial_covariance: the prior before the first sample, shape (n, n), instead of
             the tracker's start (:func:`start_covariance`); ``known_start`` then only
             decides whether the heading keeps its start-up prior.
+        smoothed: the bound of an estimator that sees the whole recording, as the
+            tracker's smoother does (``Tracker.track(..., smooth=True)``, the CLI's
+            default), instead of the filter's, which sees only the samples up to each
+            time: the Rauch-Tung-Striebel pass over the same recursion. Never above the
+            filter's bound; equal to it at the last sample.
 
     Returns:
         A :class:`Bound`.
@@ -835,7 +902,7 @@ def joint_angle_bound(
         P0 = np.array(initial_covariance, dtype=float)
     root = slice(0, 3) if limb.joints[0].is_rotation else None
     variances, blocks = _bound_per_motion(
-        limb, motions, factors, P0, process, gyro_bias, n_imu, root
+        limb, motions, factors, P0, process, gyro_bias, n_imu, root, smoothed
     )
     if average == "information":
         variances = np.broadcast_to(variances, (len(motions), *variances.shape[1:])).copy()
@@ -853,6 +920,7 @@ def joint_angle_bound(
         variances.mean(axis=0),
         heading,
         tilt,
+        smoothed,
     )
 
 
@@ -865,18 +933,19 @@ def _bound_per_motion(
     gyro_bias: bool,
     n_imu: int,
     block: slice | None,
+    smoothed: bool = False,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The recursion along each motion (factors (M, N, r, n), or (1, N, r, n) averaged) for
     a state with the gyro biases of n_imu IMUs: variances (M or 1, N, n) and the
-    covariance of ``block``, (M or 1, N, s, s)."""
+    covariance of ``block``, (M or 1, N, s, s); a smoother's bound when ``smoothed``."""
     if not any(j.is_rotation for j in limb.joints):  # one F for every motion: batched
         F, Q = transitions(motions[0].time, limb.nv, n_imu, process, gyro_bias)
-        variances, _, blocks = _recursion(P0, factors, F, Q, block)
+        variances, _, blocks = _recursion(P0, factors, F, Q, block, smoothed)
         return variances, blocks
     out_var, out_blocks = [], []
     for motion, L in zip(motions, factors):
         F, Q = motion_transitions(limb, motion, n_imu, process, gyro_bias)
-        variances, _, blocks = _recursion(P0, L, F, Q, block)
+        variances, _, blocks = _recursion(P0, L, F, Q, block, smoothed)
         out_var.append(variances)
         out_blocks.append(blocks)
     return np.stack(out_var), None if block is None else np.stack(out_blocks)

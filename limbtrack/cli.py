@@ -842,6 +842,14 @@ def _add_plan_options(p: argparse.ArgumentParser) -> None:
         "--no-gyro-bias", action="store_true", help="the tracker will not estimate gyro biases"
     )
     p.add_argument(
+        "--smooth",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the bound of a smoother, which sees the whole recording, as track's default "
+        "output; --no-smooth: a filter's, each estimate from the samples up to it (track "
+        "--no-smooth, a live stream)",
+    )
+    p.add_argument(
         "--figure",
         metavar="FILE.png",
         help="the bound per joint over time (and the filter's error with --truth)",
@@ -925,6 +933,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         weak_deg=args.weak_deg,
         known_start=args.known_start,
         gyro_bias=not args.no_gyro_bias,
+        smoothed=args.smooth,
     )
     print(
         f"{limb.robot_name}: {len(limb.joints)} joints ({limb.nv} coordinates), "
@@ -939,8 +948,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     )
     print("\n".join(result.lines()))
     if args.figure:
-        error = filter_error(result, limb_args, candidates, spec, noise, args.known_start)
-        label = "|filter error|" + (
+        error = filter_error(
+            result, limb_args, candidates, spec, noise, args.known_start, args.smooth
+        )
+        label = ("|smoothed error|" if args.smooth else "|filter error|") + (
             "" if args.motion else f" ({' + '.join(result.sets[0].imus)}, simulated readings)"
         )
         print(f"figure: {plot_plan(result, args.figure, error, error_label=label)}")

@@ -7,7 +7,9 @@ biases). A set is ranked by how many joints it leaves weak (bound above ``weak_d
 then by the RMS over joints of the per-joint bound (each capped at 180 deg), then by its
 size. Without a budget every subset is evaluated when there are at most 64; with a budget
 of N sites the subsets of N are searched exhaustively when there are at most 64 of them,
-else greedily (one site at a time, the one that lowers the score most).
+else greedily (one site at a time, the one that lowers the score most). Below the bound,
+each set also carries what its IMUs' turns that no reading tells from an angle add to the
+tracker's std (:attr:`SetBound.mounting_deg`).
 
 Also here: the motions to evaluate on (synthetic with per-joint ranges and a bandwidth, a
 recorded estimates or truth CSV, or drawn from the tracker's own process model), and the
@@ -263,6 +265,7 @@ class PlanResult:
     root: str | None = None
     mount_std_deg: float = 0.0
     known_start: bool = False
+    smoothed: bool = False
 
     def lines(self, columns: int = 8) -> list[str]:
         """The table ``limbtrack plan`` prints: the ranked sets, then the bound per joint
@@ -292,7 +295,8 @@ class PlanResult:
         shown = self.sets[:columns]
         names = [*self.joint_names, "score (RMS)", f"{self.root} heading" if self.root else ""]
         width = max(len(n) for n in names)
-        out.append("bound per joint [deg] (steady-state RMS over the motion):")
+        what = "a smoother's" if self.smoothed else "a filter's"
+        out.append(f"bound per joint [deg] ({what}; steady-state RMS over the motion):")
         out.append(
             f"  {'joint':<{width}}"
             + "".join(f"{'#' + str(r):>8}" for r in range(1, len(shown) + 1))
@@ -353,8 +357,10 @@ class _Evaluator:
         known_start: bool | Collection[str] | None,
         weak_deg: float,
         skip_s: float,
+        smoothed: bool = False,
     ) -> None:
         self.limb, self.process, self.gyro_bias = limb, process, gyro_bias
+        self.smoothed = smoothed
         self.motions = list(motions)
         self.white = np.stack([whitened_jacobians(limb, m, noise, gyro_bias) for m in motions])
         self.time = motions[0].time
@@ -390,7 +396,15 @@ class _Evaluator:
             )
             block = slice(0, 3) if self.root else None
             variances, blocks = _bound_per_motion(
-                limb, self.motions, factors, P0, self.process, self.gyro_bias, len(imus), block
+                limb,
+                self.motions,
+                factors,
+                P0,
+                self.process,
+                self.gyro_bias,
+                len(imus),
+                block,
+                self.smoothed,
             )
             heading = tilt = None
             if blocks is not None:
@@ -400,7 +414,13 @@ class _Evaluator:
                 variances[:, :nv] += self.heading
             names = limb.tangent_names
             bound = Bound(
-                self.time, list(names), [limb.imu_names[i] for i in imus], variances, heading, tilt
+                self.time,
+                list(names),
+                [limb.imu_names[i] for i in imus],
+                variances,
+                heading,
+                tilt,
+                self.smoothed,
             )
             rms = bound.rms_deg(self.skip_s)
             root = bound.root_rms_deg(self.skip_s)
@@ -453,6 +473,7 @@ def plan_placement(
     known_start: bool | Collection[str] | None = None,
     gyro_bias: bool = True,
     skip_s: float = 1.0,
+    smoothed: bool = False,
 ) -> PlanResult:
     """Rank sets of the limb's IMUs (the candidates) by the bound they give.
 
@@ -466,6 +487,9 @@ def plan_placement(
             :func:`~limbtrack.bound.joint_angle_bound`).
         gyro_bias: the tracker estimates gyro biases (its default).
         skip_s: the start left out of the steady-state RMS [s].
+        smoothed: the bound of a smoother, which sees the whole recording (the CLI's
+            ``track`` smooths by default), instead of a filter's
+            (:func:`~limbtrack.bound.joint_angle_bound`).
 
     Returns:
         A :class:`PlanResult`, best set first.
@@ -489,6 +513,7 @@ def plan_placement(
         known_start,
         weak_deg,
         skip_s,
+        smoothed,
     )
     everything = tuple(range(n))
     if budget is None:
@@ -536,6 +561,7 @@ def plan_placement(
         evaluate.root,
         math.degrees((process or ProcessModel()).mount_std),
         bool(evaluate.known.any()),
+        smoothed,
     )
 
 
@@ -604,6 +630,7 @@ def filter_against_bound(
     skip_s: float = 1.0,
     joint_limits: bool = True,
     exclude_restarted: bool = False,
+    smooth: bool = False,
 ) -> FilterComparison:
     """Track simulated readings of each motion and compare the RMSE with the bound.
 
@@ -614,7 +641,8 @@ def filter_against_bound(
     is ``q_true^-1 q_est`` as a rotation vector in the true child axes, the coordinates of
     the bound; for a ball or floating root it is also split into heading and tilt.
     ``exclude_restarted`` leaves the motions on which the filter restarted (diverged) out
-    of the RMSE and the bound (unless it restarted on all).
+    of the RMSE and the bound (unless it restarted on all). ``smooth``: the tracker's
+    smoothed estimates against the smoother's bound.
     """
     from limbtrack.startup import KNOWN_ANGLE_STD
     from limbtrack.tracker import FilterSettings, Tracker
@@ -640,7 +668,7 @@ def filter_against_bound(
                 if not j.is_rotation
             }
         tracker = Tracker(limb, settings, initial_pose=initial)
-        est = tracker.track(rec)
+        est = tracker.track(rec, smooth=smooth)
         restarted.append(len(tracker.restarts))
         if scalar.all():
             errors.append(est.q - motion.q)
@@ -653,7 +681,7 @@ def filter_against_bound(
         else np.ones(len(motions), bool)
     )
     kept = [m for m, use in zip(motions, ok) if use]
-    bound = joint_angle_bound(limb, kept, noise, process, known_start=known_start)
+    bound = joint_angle_bound(limb, kept, noise, process, known_start=known_start, smoothed=smooth)
     keep = motions[0].time >= motions[0].time[0] + skip_s
     rmse, se = _rmse_deg((error[ok][:, keep] ** 2).mean(axis=1))  # per motion (M, nv)
     root_rmse = root_se = root_bound = None
@@ -725,7 +753,8 @@ def plot_plan(
         ax.grid(alpha=0.3)
     axes[0, 0].legend(loc="upper right", fontsize=7)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(title or "posterior Cramér–Rao bound per joint (1-sigma)")
+    what = "a smoother's" if result.smoothed else "a filter's"
+    fig.suptitle(title or f"posterior Cramér–Rao bound per joint (1-sigma, {what})")
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
@@ -779,8 +808,9 @@ def filter_error(
     spec: MotionSpec,
     noise: SensorNoise,
     known_start: bool,
+    smooth: bool = False,
 ) -> np.ndarray | None:
-    """The filter's error along the truth for the figure [rad], shape (N, nv), or None.
+    """The tracker's error along the truth for the figure [rad], shape (N, nv), or None.
 
     Args:
         result: the ranked sets.
@@ -790,6 +820,7 @@ def filter_error(
         spec: the motion; without ``spec.truth`` there is no error to show.
         noise: sensor noise of the simulated recording.
         known_start: the tracker is given the starting pose.
+        smooth: the tracker's smoothed estimates (else filtered).
     """
     if spec.truth is None:
         return None
@@ -803,5 +834,5 @@ def filter_error(
                 f"{spec.motion} and {spec.truth} must have the same time stamps to compare them"
             )
         return est.theta - truth.theta
-    comparison = filter_against_bound(limb, [truth], noise, known_start=known_start)
+    comparison = filter_against_bound(limb, [truth], noise, known_start=known_start, smooth=smooth)
     return comparison.error_rad[0]

@@ -122,6 +122,49 @@ def test_covariance_form_equals_the_information_form_where_both_exist():
     assert np.allclose(P, np.linalg.inv(J), rtol=1e-10, atol=1e-14)
 
 
+def test_smoothed_bound_equals_the_rts_smoother_and_the_whole_motions_information():
+    """Two references for the smoother's bound of a linear system with time-varying,
+    partly blind measurements: filterpy's Kalman filter and RTS smoother, and the inverse
+    of the information of the whole trajectory (block tridiagonal) taken at once."""
+    from filterpy.kalman import KalmanFilter
+
+    rng = np.random.default_rng(2)
+    n, r, steps = 4, 2, 25
+    F = np.eye(n) + 0.1 * rng.normal(size=(n, n))
+    Q = 0.01 * np.eye(n) + 0.002 * np.ones((n, n))
+    P0 = 2.0 * np.eye(n)
+    Ls = rng.normal(size=(steps, r, n)) * 0.5
+    kf = KalmanFilter(dim_x=n, dim_z=r)
+    kf.F, kf.Q, kf.R, kf.P = F, Q, np.eye(r), P0.copy()
+    Ps, Xs = [], []
+    for k in range(steps):
+        if k:
+            kf.predict()
+        kf.H = Ls[k]
+        kf.update(np.zeros(r))
+        Ps.append(kf.P.copy())
+        Xs.append(kf.x.copy())
+    _, P_rts, _, _ = kf.rts_smoother(np.array(Xs), np.array(Ps), [F] * steps, [Q] * steps)
+    # the whole motion's information: prior, process steps, measurements
+    Qi, P0i = np.linalg.inv(Q), np.linalg.inv(P0)
+    info = np.zeros((steps * n, steps * n))
+    for k in range(steps):
+        b = slice(k * n, (k + 1) * n)
+        info[b, b] += Ls[k].T @ Ls[k] + (P0i if k == 0 else Qi)
+        if k + 1 < steps:
+            c = slice((k + 1) * n, (k + 2) * n)
+            info[b, b] += F.T @ Qi @ F
+            info[b, c] -= F.T @ Qi
+            info[c, b] -= Qi @ F
+    whole = np.diagonal(np.linalg.inv(info)).reshape(steps, n)
+    smoothed, P_last = covariance_bound(P0, Ls, F, Q, smoothed=True)
+    filtered, _ = covariance_bound(P0, Ls, F, Q)
+    assert np.allclose(smoothed, np.diagonal(P_rts, axis1=1, axis2=2), rtol=1e-9, atol=1e-14)
+    assert np.allclose(smoothed, whole, rtol=1e-9, atol=1e-14)
+    assert np.all(smoothed <= filtered * (1 + 1e-12)) and np.allclose(smoothed[-1], filtered[-1])
+    assert np.allclose(P_last, Ps[-1])
+
+
 # ---------------------------------------------------------------------- Jacobians
 @pytest.mark.parametrize("name", list(LIMBS))
 def test_analytic_jacobians_equal_finite_differences_of_the_measurement_model(name):
@@ -275,8 +318,9 @@ UR5 = Limb(
 )
 
 
+@pytest.mark.parametrize("smooth", [False, True], ids=["filtered", "smoothed"])
 @pytest.mark.parametrize("name", ["human", "leg", "ur5"])
-def test_filter_rmse_is_at_least_the_bound_on_the_process_models_motion(name):
+def test_filter_rmse_is_at_least_the_bound_on_the_process_models_motion(name, smooth):
     """Every fixed-base case under the bound's own assumptions: motions drawn from the process
     model (from a pose inside the limits), readings with the noise and gyro biases it assumes,
     a start given with the tracker's error; RMSE and bounds after the start-up's transient
@@ -286,6 +330,10 @@ def test_filter_rmse_is_at_least_the_bound_on_the_process_models_motion(name):
     - RMSE >= Tichavsky's bound (the information averaged over the motions) within 3
       Monte-Carlo standard errors: the Bayesian lower bound of the mean square error.
     - RMSE <= 1.5 x the per-motion bound that plan reports (the default average).
+
+    Filtered: the filter against the filter's bound (measured 0.53-1.41); smoothed: the
+    tracker's smoothed estimates against the smoother's bound (measured 0.79-1.19; with
+    bench_bound.py's seed 0.88-1.44).
 
     The per-motion bound is not below the RMSE everywhere: these motions are random walks of
     the rates, and one whose hip or shoulder passes X = 90 deg (gimbal lock) has its
@@ -297,12 +345,22 @@ def test_filter_rmse_is_at_least_the_bound_on_the_process_models_motion(name):
     start = synthetic_motions(limb, 1.0, 100.0, n_motions=1, seed=0)[0].q[0]
     motions = model_motions(limb, 10.0, 100.0, process, n_motions=8, seed=3, start=start)
     c = filter_against_bound(
-        limb, motions, noise, process, known_start=True, joint_limits=False, skip_s=3.0
+        limb,
+        motions,
+        noise,
+        process,
+        known_start=True,
+        joint_limits=False,
+        skip_s=3.0,
+        smooth=smooth,
     )
     textbook = joint_angle_bound(
-        limb, motions, noise, process, known_start=True, average="information"
+        limb, motions, noise, process, known_start=True, average="information", smoothed=smooth
     ).rms_deg(3.0)
-    print(f"model-drawn {name}: RMSE/bound", dict(zip(c.joint_names, c.ratio.round(2))))
+    print(
+        f"model-drawn {name}, smooth={smooth}: RMSE/bound",
+        dict(zip(c.joint_names, c.ratio.round(2))),
+    )
     print("  RMSE/Tichavsky bound", (c.rmse_deg / textbook).round(2))
     assert c.restarts == 0
     assert np.all(c.rmse_deg + 3 * c.rmse_se_deg >= textbook)
@@ -405,6 +463,28 @@ def test_plan_says_what_the_unstated_mounting_adds_as_the_tracker_carries_it():
     stated = plan_placement(limb, motion, noise, known_start=True)
     assert all(s.mounting_deg is None for s in stated.sets)
     assert "unstated mounting" not in "\n".join(stated.lines())
+
+
+def test_plan_bounds_a_smoother_by_default_on_the_command_line_and_never_above_a_filter(
+    capsys,
+):
+    limb = Limb("arm", imus={"upper": "upper_arm_imu", "fore": "wrist_imu"})
+    motion = synthetic_motions(limb, 4.0, 100.0, 1, seed=1)
+    filtered = plan_placement(limb, motion, known_start=True)
+    smoothed = plan_placement(limb, motion, known_start=True, smoothed=True)
+    by_set = {s.imus: s for s in filtered.sets}
+    for s in smoothed.sets:
+        f = by_set[s.imus]
+        assert np.all(s.angle_std_deg <= f.angle_std_deg * (1 + 1e-9))
+        assert np.allclose(s.angle_std_deg[-1], f.angle_std_deg[-1])
+    both = smoothed.sets[0]
+    assert np.all(both.rms_deg < 0.8 * by_set[both.imus].rms_deg)  # the samples after help
+    args = ["plan", "--urdf", "arm", "--candidate", "u=upper_arm_imu", "--known-start"]
+    args += ["--duration", "2", "--motions", "1"]
+    assert cli.main(args) == 0
+    assert "bound per joint [deg] (a smoother's;" in capsys.readouterr().out
+    assert cli.main([*args, "--no-smooth"]) == 0
+    assert "bound per joint [deg] (a filter's;" in capsys.readouterr().out
 
 
 def test_plan_with_a_budget_searches_greedily_when_the_subsets_are_many():
