@@ -519,11 +519,12 @@ def _recursion(
     B, N, r, n = L_all.shape
     if P0.shape != (n, n):
         raise ValueError(f"P0 has shape {P0.shape}, expected ({n}, {n})")
-    if smoothed:  # one motion at a time: the pass keeps every P of the motion
-        out = [_smoothed(P0, L_all[b], F, Q, block) for b in range(B)]
-        variances = np.stack([o[0] for o in out])
-        P_last = np.stack([o[1] for o in out])
-        kept_all = None if block is None else np.stack([o[2] for o in out])
+    if smoothed:  # the pass keeps every P: motions in batches of at most SMOOTH_BATCH_BYTES
+        per = max(1, int(SMOOTH_BATCH_BYTES // (N * n * n * 8)))
+        out = [_smoothed(P0, L_all[i : i + per], F, Q, block) for i in range(0, B, per)]
+        variances = np.concatenate([o[0] for o in out])
+        P_last = np.concatenate([o[1] for o in out])
+        kept_all = None if block is None else np.concatenate([o[2] for o in out])
         if single:
             return variances[0], P_last[0], None if kept_all is None else kept_all[0]
         return variances, P_last, kept_all
@@ -553,44 +554,64 @@ def _recursion(
     return variances, P, kept
 
 
+#: Memory the smoother's bound may keep for a batch of motions (every filtered P) [bytes].
+SMOOTH_BATCH_BYTES = 256e6
+
+
 def _smoothed(
     P0: np.ndarray, L_all: np.ndarray, F: np.ndarray, Q: np.ndarray, block: slice | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """The bound of a fixed-interval smoother along one motion (L_all: (N, r, n)): the
-    forward recursion keeping every P_k and P-_k, then the Rauch-Tung-Striebel pass
+    """The bound of a fixed-interval smoother along a batch of motions (L_all: (B, N, r, n)):
+    the forward recursion keeping every P_k, then the Rauch-Tung-Striebel pass
 
-        C_k = P_k F_k^T (P-_{k+1})^-1,   Ps_k = P_k + C_k (Ps_{k+1} - P-_{k+1}) C_k^T,
+        P-_{k+1} = F_k P_k F_k^T + Q_k,   C_k = P_k F_k^T (P-_{k+1})^-1,
+        Ps_k = P_k + C_k (Ps_{k+1} - P-_{k+1}) C_k^T,
 
     which is the inverse of the whole motion's information (block tridiagonal: the process
     model's steps and every sample's ``L^T L``) block by block: what no estimator that sees
-    the whole recording, before and after each sample, can beat. Returns (variances (N, n),
-    Ps at the last sample = P there (n, n), the block's covariances (N, s, s) or None)."""
-    N, r, n = L_all.shape
+    the whole recording, before and after each sample, can beat. Returns (variances
+    (B, N, n), P at the last sample (B, n, n), the block's covariances (B, N, s, s) or
+    None)."""
+    B, N, r, n = L_all.shape
     constant = F.ndim == 2
-    P_f, P_p = np.empty((N, n, n)), np.empty((N, n, n))
-    P = np.asarray(P0, float).copy()
+    P_f = np.empty((B, N, n, n))
+    P = np.broadcast_to(np.asarray(P0, float), (B, n, n)).copy()
     eye = np.eye(r)
+
+    def step(k: int) -> tuple[np.ndarray, np.ndarray]:
+        """F and Q from sample k to k + 1."""
+        return (F, Q) if constant else (F[k], Q[k])
+
+    def predict(k: int, P: np.ndarray) -> np.ndarray:
+        Fk, Qk = step(k)
+        P = Fk @ P @ Fk.T + Qk
+        return 0.5 * (P + np.swapaxes(P, 1, 2))
+
     for k in range(N):
         if k:
-            Fk = F if constant else F[k - 1]
-            Qk = Q if constant else Q[k - 1]
-            P = Fk @ P @ Fk.T + Qk
-            P = 0.5 * (P + P.T)
-        P_p[k] = P
-        L = L_all[k]
+            P = predict(k - 1, P)
+        L = L_all[:, k]
         LP = L @ P
-        P = P - LP.T @ np.linalg.solve(eye + LP @ L.T, LP)
-        P_f[k] = P = 0.5 * (P + P.T)
-    Ps = P_f[-1].copy()
-    out = np.empty((N, n, n))
-    out[-1] = Ps
+        P = P - np.swapaxes(LP, 1, 2) @ np.linalg.solve(eye + LP @ np.swapaxes(L, 1, 2), LP)
+        P_f[:, k] = P = 0.5 * (P + np.swapaxes(P, 1, 2))
+    Ps = P_f[:, -1].copy()
+    variances = np.empty((B, N, n))
+    variances[:, -1] = np.diagonal(Ps, axis1=1, axis2=2)
+    kept = None
+    if block is not None:
+        size = len(range(n)[block])
+        kept = np.empty((B, N, size, size))
+        kept[:, -1] = Ps[:, block, block]
     for k in range(N - 2, -1, -1):
-        Fk = F if constant else F[k]
-        C = np.linalg.solve(P_p[k + 1], Fk @ P_f[k]).T  # P-_{k+1} is symmetric
-        Ps = P_f[k] + C @ (Ps - P_p[k + 1]) @ C.T
-        out[k] = Ps = 0.5 * (Ps + Ps.T)
-    variances = np.diagonal(out, axis1=1, axis2=2).copy()
-    return variances, P_f[-1], None if block is None else out[:, block, block].copy()
+        Fk, _ = step(k)
+        Pp = predict(k, P_f[:, k])
+        C = np.swapaxes(np.linalg.solve(Pp, Fk @ P_f[:, k]), 1, 2)  # P- is symmetric
+        Ps = P_f[:, k] + C @ (Ps - Pp) @ np.swapaxes(C, 1, 2)
+        Ps = 0.5 * (Ps + np.swapaxes(Ps, 1, 2))
+        variances[:, k] = np.diagonal(Ps, axis1=1, axis2=2)
+        if kept is not None:
+            kept[:, k] = Ps[:, block, block]
+    return variances, P_f[:, -1].copy(), kept
 
 
 def start_covariance(
