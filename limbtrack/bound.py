@@ -524,22 +524,42 @@ def _recursion(
         out = [_smoothed(P0, L_all[i : i + per], F, Q, block) for i in range(0, B, per)]
         variances = np.concatenate([o[0] for o in out])
         P_last = np.concatenate([o[1] for o in out])
-        kept_all = None if block is None else np.concatenate([o[2] for o in out])
-        if single:
-            return variances[0], P_last[0], None if kept_all is None else kept_all[0]
-        return variances, P_last, kept_all
-    constant = F.ndim == 2
+        kept = None if block is None else np.concatenate([o[2] for o in out])
+    else:
+        variances, P_last, kept, _ = _forward(P0, L_all, F, Q, block)
+    if single:
+        return variances[0], P_last[0], None if kept is None else kept[0]
+    return variances, P_last, kept
+
+
+def _step(F: np.ndarray, Q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """F and Q from sample k to k + 1 (one pair for every step, or one per step)."""
+    return (F, Q) if F.ndim == 2 else (F[k], Q[k])
+
+
+def _forward(
+    P0: np.ndarray,
+    L_all: np.ndarray,
+    F: np.ndarray,
+    Q: np.ndarray,
+    block: slice | None,
+    keep_all: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The covariance-form recursion along a batch of motions (L_all: (B, N, r, n)):
+    (variances (B, N, n), P at the last sample (B, n, n), the block's covariances
+    (B, N, s, s) or None, every P (B, N, n, n) when ``keep_all``, else None)."""
+    B, N, r, n = L_all.shape
     P = np.broadcast_to(np.asarray(P0, float), (B, n, n)).copy()
     eye = np.eye(r)
     variances = np.empty((B, N, n))
+    every = np.empty((B, N, n, n)) if keep_all else None
     kept = None
     if block is not None:
         size = len(range(n)[block])
         kept = np.empty((B, N, size, size))
     for k in range(N):
         if k:
-            Fk = F if constant else F[k - 1]
-            Qk = Q if constant else Q[k - 1]
+            Fk, Qk = _step(F, Q, k - 1)
             P = Fk @ P @ Fk.T + Qk
         L = L_all[:, k]
         LP = L @ P  # (B, r, n)
@@ -549,9 +569,9 @@ def _recursion(
         variances[:, k] = np.diagonal(P, axis1=1, axis2=2)
         if kept is not None:
             kept[:, k] = P[:, block, block]
-    if single:
-        return variances[0], P[0], None if kept is None else kept[0]
-    return variances, P, kept
+        if every is not None:
+            every[:, k] = P
+    return variances, P, kept, every
 
 
 #: Memory the smoother's bound may keep for a batch of motions (every filtered P) [bytes].
@@ -562,7 +582,8 @@ def _smoothed(
     P0: np.ndarray, L_all: np.ndarray, F: np.ndarray, Q: np.ndarray, block: slice | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """The bound of a fixed-interval smoother along a batch of motions (L_all: (B, N, r, n)):
-    the forward recursion keeping every P_k, then the Rauch-Tung-Striebel pass
+    the forward recursion (:func:`_forward`) keeping every P_k, then the
+    Rauch-Tung-Striebel pass back
 
         P-_{k+1} = F_k P_k F_k^T + Q_k,   C_k = P_k F_k^T (P-_{k+1})^-1,
         Ps_k = P_k + C_k (Ps_{k+1} - P-_{k+1}) C_k^T,
@@ -572,46 +593,20 @@ def _smoothed(
     the whole recording, before and after each sample, can beat. Returns (variances
     (B, N, n), P at the last sample (B, n, n), the block's covariances (B, N, s, s) or
     None)."""
-    B, N, r, n = L_all.shape
-    constant = F.ndim == 2
-    P_f = np.empty((B, N, n, n))
-    P = np.broadcast_to(np.asarray(P0, float), (B, n, n)).copy()
-    eye = np.eye(r)
-
-    def step(k: int) -> tuple[np.ndarray, np.ndarray]:
-        """F and Q from sample k to k + 1."""
-        return (F, Q) if constant else (F[k], Q[k])
-
-    def predict(k: int, P: np.ndarray) -> np.ndarray:
-        Fk, Qk = step(k)
-        P = Fk @ P @ Fk.T + Qk
-        return 0.5 * (P + np.swapaxes(P, 1, 2))
-
-    for k in range(N):
-        if k:
-            P = predict(k - 1, P)
-        L = L_all[:, k]
-        LP = L @ P
-        P = P - np.swapaxes(LP, 1, 2) @ np.linalg.solve(eye + LP @ np.swapaxes(L, 1, 2), LP)
-        P_f[:, k] = P = 0.5 * (P + np.swapaxes(P, 1, 2))
-    Ps = P_f[:, -1].copy()
-    variances = np.empty((B, N, n))
-    variances[:, -1] = np.diagonal(Ps, axis1=1, axis2=2)
-    kept = None
-    if block is not None:
-        size = len(range(n)[block])
-        kept = np.empty((B, N, size, size))
-        kept[:, -1] = Ps[:, block, block]
-    for k in range(N - 2, -1, -1):
-        Fk, _ = step(k)
-        Pp = predict(k, P_f[:, k])
+    variances, P_last, kept, P_f = _forward(P0, L_all, F, Q, block, keep_all=True)
+    assert P_f is not None
+    Ps = P_last
+    for k in range(P_f.shape[1] - 2, -1, -1):
+        Fk, Qk = _step(F, Q, k)
+        Pp = Fk @ P_f[:, k] @ Fk.T + Qk
+        Pp = 0.5 * (Pp + np.swapaxes(Pp, 1, 2))
         C = np.swapaxes(np.linalg.solve(Pp, Fk @ P_f[:, k]), 1, 2)  # P- is symmetric
         Ps = P_f[:, k] + C @ (Ps - Pp) @ np.swapaxes(C, 1, 2)
         Ps = 0.5 * (Ps + np.swapaxes(Ps, 1, 2))
         variances[:, k] = np.diagonal(Ps, axis1=1, axis2=2)
         if kept is not None:
             kept[:, k] = Ps[:, block, block]
-    return variances, P_f[:, -1].copy(), kept
+    return variances, P_last, kept
 
 
 def start_covariance(
