@@ -18,12 +18,12 @@ plus the gyro biases) and E over motions (Monte-Carlo: the mean over simulated t
 of the same motion statistics, or one given trajectory).
 
 **Rotations.** Everything lives in the tangent, as the filter's covariance does (q (+) d =
-``Limb.integrate``: ``q exp(d)`` for a ball joint or a moving root, the rotation vector in
-the child's axes). H is Pinocchio's analytic derivative in its own tangent, which is the
-limb's (:func:`imu_jacobians`; a free-flyer's translation, on which no reading depends, is
-dropped and its linear acceleration is the root's). F is the estimator core's own
+``Limb.retract``: ``exp(d) q`` for a ball joint or a moving root, the rotation vector in
+the parent's axes). H is Pinocchio's analytic derivative in its own tangent, turned into
+the limb's (:func:`imu_jacobians`; a free-flyer's translation, on which no reading depends,
+is dropped and its linear acceleration is the root's). F is the estimator core's own
 :func:`~limbtrack.process.transition` at the true state — for a 1-DoF joint the paper's
-constant F, for a rotation ``F_qq = R(D)^T``, ``F_qv = J_r(D) dt`` with D the step — then
+constant F, for a rotation ``F_qq = I``, ``F_qv = R' J_r(D) dt`` with D the step — then
 carried from the tangent at the predicted mean to the tangent at the true next state
 (:func:`motion_transitions`). The per-joint output of a rotation is per tangent coordinate
 (``J_x, J_y, J_z``, ``Limb.tangent_names``), and for a ball or floating root also its heading
@@ -89,7 +89,7 @@ import pinocchio as pin
 
 from limbtrack.errors import JointNotFound, LimbtrackError
 from limbtrack.limb import Limb
-from limbtrack.manifold import REVOLUTE, rotvec_to_matrix
+from limbtrack.manifold import REVOLUTE
 from limbtrack.measurement import SensorNoise
 from limbtrack.process import (
     ProcessModel,
@@ -98,7 +98,7 @@ from limbtrack.process import (
     process_params,
     transition,
 )
-from limbtrack.simulate import Trajectory, _rotations
+from limbtrack.simulate import Trajectory
 
 __all__ = [
     "Bound",
@@ -225,9 +225,11 @@ def imu_jacobians(
                                                   - [R^T g]_x J_w dq
 
     (the last term: dR = R [J_w dq]_x, so d(R^T g) = [R^T g]_x J_w dq). Pinocchio's
-    derivatives are in its own tangent (``pin.integrate``), which is the limb's
-    (``Limb.integrate``: ``q exp(d)`` for a ball joint) plus, for a floating root, the
-    translation, on which no reading depends; the root's linear velocity is 0 in Pinocchio
+    derivatives are in its own tangent (``pin.integrate``: ``q exp(d)`` for a ball joint, d
+    in the child's axes); the columns of a rotation's error are then turned into the
+    filter's chart (``exp(e) q``, e in the parent's axes: d = R^T e,
+    :func:`chart_rotations`). For a floating root Pinocchio adds the translation, on which
+    no reading depends; the root's linear velocity is 0 in Pinocchio
     and its spatial linear acceleration is the state's classical one (see
     :meth:`~limbtrack.limb.Limb.pinocchio_state`), so the columns of the free-flyer's linear
     acceleration are d h / d base_accel. No reading depends on the root's linear velocity
@@ -274,6 +276,20 @@ def imu_jacobians(
         # the gyro sees neither the root's velocity nor its acceleration, the
         # accelerometer its acceleration only
         out[k, 3:, 3 * nv + len(base) :] = J[:3, base]
+    for b, R in chart_rotations(limb, q):
+        out[:, :, b : b + 3] = out[:, :, b : b + 3] @ R.T
+    return out
+
+
+def chart_rotations(limb: Limb, q: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """Per rotation (a ball joint, a moving root): its first tangent index and the rotation
+    R (3, 3) of its configuration in q (nq,), which turns an error in its child's axes
+    (Pinocchio's tangent) into the filter's, in the parent's axes: ``e = R d``."""
+    out = []
+    for joint in limb.joints:
+        if joint.is_rotation:
+            quat = np.asarray(q[joint.idx_q : joint.idx_q + 4], dtype=float)
+            out.append((joint.idx_v, pin.Quaternion(quat).normalized().toRotationMatrix()))
     return out
 
 
@@ -416,6 +432,8 @@ def heading_directions(limb: Limb, theta: np.ndarray, n_fit: int = 24) -> np.nda
         d = np.linalg.pinv(J, rcond=1e-10) @ target
         if np.linalg.norm(J @ d - target) > HEADING_RESIDUAL * np.linalg.norm(b):
             return None
+        for i, R in chart_rotations(limb, th):  # ball joints: into the filter's chart
+            d[i : i + 3] = R @ d[i : i + 3]
         out[k] = d
     return out
 
@@ -434,9 +452,9 @@ def heading_variance(
     the chain has no heading or every joint it involves starts known.
 
     None too when the root is a rotation (a ball or floating root): the heading is then
-    the root's turn about gravity, ``d = R_world_root^T up`` in its tangent, and the process
-    model, whose rotations step in the child's own axes (``q exp(D)``), is invariant to it:
-    the recursion itself keeps the start's prior along it (see :func:`root_heading`).
+    the root's turn about gravity, one fixed direction of its error (``M^T up``, the error
+    being in the parent's axes), and the process model is invariant to it: the recursion
+    itself keeps the start's prior along it (see :func:`root_heading`).
     """
     from limbtrack import startup
 
@@ -453,9 +471,10 @@ def heading_variance(
 
 
 def root_heading(limb: Limb, motion: Trajectory) -> np.ndarray | None:
-    """The heading direction of a rotation root in its tangent: ``u = R_world_root^T up``,
-    the unit rotation vector (root axes) that turns the whole limb about gravity, per sample,
-    shape (N, 3); None when the root is not a ball or floating joint.
+    """The heading direction of a rotation root in its tangent: ``u = M^T up`` (M the
+    root's placement in the world), the unit rotation vector that turns the whole limb
+    about gravity; the same at every sample of the motion (the error is in the parent's
+    axes), shape (N, 3); None when the root is not a ball or floating joint.
 
     No reading changes along u (gravity is along it), so the bound along u only keeps what
     the start knew and loses what the gyros' noise integrates: ``u^T P u`` grows.
@@ -465,8 +484,7 @@ def root_heading(limb: Limb, motion: Trajectory) -> np.ndarray | None:
         return None
     M = limb.model.jointPlacements[1].rotation  # the root's placement in the world
     up = -limb.gravity_world / np.linalg.norm(limb.gravity_world)
-    R = M @ _rotations(motion.q[:, root.idx_q : root.idx_q + 4])  # (N, 3, 3)
-    return np.einsum("nji,j->ni", R, up)
+    return np.tile(M.T @ up, (len(motion.time), 1))
 
 
 # ---------------------------------------------------------------------- recursion
@@ -555,8 +573,8 @@ def _forward(
     every = np.empty((B, N, n, n)) if keep_all else None
     kept = None
     if block is not None:
-        size = len(range(n)[block])
-        kept = np.empty((B, N, size, size))
+        block = np.arange(n)[block]  # a slice or indices
+        kept = np.empty((B, N, len(block), len(block)))
     for k in range(N):
         if k:
             Fk, Qk = _step(F, Q, k - 1)
@@ -568,7 +586,7 @@ def _forward(
         P = 0.5 * (P + np.swapaxes(P, 1, 2))
         variances[:, k] = np.diagonal(P, axis1=1, axis2=2)
         if kept is not None:
-            kept[:, k] = P[:, block, block]
+            kept[:, k] = P[:, block[:, None], block[None, :]]
         if every is not None:
             every[:, k] = P
     return variances, P, kept, every
@@ -605,7 +623,8 @@ def _smoothed(
         Ps = 0.5 * (Ps + np.swapaxes(Ps, 1, 2))
         variances[:, k] = np.diagonal(Ps, axis1=1, axis2=2)
         if kept is not None:
-            kept[:, k] = Ps[:, block, block]
+            idx = np.arange(Ps.shape[-1])[block]
+            kept[:, k] = Ps[:, idx[:, None], idx[None, :]]
     return variances, P_last, kept
 
 
@@ -685,19 +704,15 @@ def motion_transitions(
     """F and Q of the tracker's process model along a motion, F at the true state.
 
     For a chain of 1-DoF joints F does not depend on the state (:func:`transitions`). A
-    rotation's F does: ``F_qq = R(D)^T``, ``F_qv = J_r(D) dt``, ``F_qa = J_r(D) dt^2 / 2``
-    with D the step's rotation vector from the rate and acceleration. The step from sample
-    k - 1 to k takes that F at the true state x of sample k - 1 (:func:`true_mean`), as the
-    filter takes it at its mean (:func:`~limbtrack.process.transition`, the same function),
-    then carries the tangent at the predicted mean f(x) to the tangent at the true next
-    state (:func:`tangent_transport`), where the bound's next P lives:
-
-        F_k = T_k F(x_{k-1}),   Q_k = T_k Q T_k^T.
-
-    T_k differs from the identity by the model's one-step error (about 1e-5 rad at 100 Hz
-    on smooth motion), but without it the heading of a rotation root, which no reading and
-    no step of the model can tell (both are invariant to turning the limb about gravity),
-    would leak into the observed tilt step by step and its bound would shrink.
+    rotation's F does: ``F_qq = I``, ``F_qv = R' J_r(D) dt``, ``F_qa = R' J_r(D) dt^2 / 2``
+    with D the step's rotation vector from the rate and acceleration and R' the rotation
+    after it (the error in the parent's axes, :mod:`limbtrack.process`). The step from
+    sample k - 1 to k takes that F at the true state x of sample k - 1 (:func:`true_mean`),
+    as the filter takes it at its mean (:func:`~limbtrack.process.transition`, the same
+    function). The model's one-step error (about 1e-5 rad at 100 Hz on smooth motion) is
+    the process noise's: the next P is taken as the true next state's. (Written at the
+    predicted configuration instead, the turn between the two would rotate a root's
+    heading, which no reading tells, into its tilt step by step, and its bound would shrink.)
 
     Args:
         limb: the limb; n_imu: IMUs whose gyro biases the state carries.
@@ -715,38 +730,8 @@ def motion_transitions(
     n = layout.size
     Fs, Qs = np.empty((len(dt), n, n)), np.empty((len(dt), n, n))
     for k, step in enumerate(dt):
-        x = true_mean(limb, layout, motion, k)
-        F, Q = _transition(layout, chain, process, x, step, pp)
-        T = tangent_transport(limb, layout, chain, pp, x, step, motion.q[k + 1])
-        Fs[k], Qs[k] = T @ F, T @ Q @ T.T
+        Fs[k], Qs[k] = _transition(layout, chain, process, true_mean(limb, layout, motion, k), step, pp)
     return Fs, Qs
-
-
-def tangent_transport(
-    limb: Limb,
-    layout: StateLayout,
-    chain: tuple[np.ndarray, np.ndarray, np.ndarray],
-    pp: object,
-    x: np.ndarray,
-    dt: float,
-    q_next: np.ndarray,
-) -> np.ndarray:
-    """T (n, n): a tangent error at the predicted configuration f(x) (the filter's
-    :func:`~limbtrack.process.predict_mean` of x over dt [s]) written at the true next
-    configuration q_next, ``q_next = f(x) exp(w)``: ``R(w)^T`` on each rotation's block
-    (``f(x) exp(d) = q_next exp(R(w)^T d)`` to first order), the identity elsewhere."""
-    kind, iq, iv = chain
-    predicted = np.empty_like(x)
-    predict_mean(kind, iq, iv, layout.compiled(), pp, x, float(dt), predicted)
-    w = limb.difference(predicted[: limb.nq], q_next)
-    T = np.eye(layout.size)
-    R = np.empty((3, 3))
-    for joint in limb.joints:
-        if joint.is_rotation:
-            b = joint.idx_v
-            rotvec_to_matrix(w, b, R)
-            T[b : b + 3, b : b + 3] = R.T
-    return T
 
 
 @dataclass(frozen=True)
@@ -757,7 +742,7 @@ class Bound:
         time: sample times [s], shape (N,).
         joint_names: the tracked tangent coordinates, state order (``Limb.tangent_names``:
             the joint names of a 1-DoF chain; ``J_x, J_y, J_z`` for a rotation, its
-            rotation vector in the child's axes).
+            error's rotation vector in the parent's axes).
         imu_names: the IMUs whose readings count.
         variances: bound on the variance of every state per sample, shape (N, n): the
             configuration's tangent [rad^2], rates, accelerations, then a floating root's
@@ -881,7 +866,9 @@ def joint_angle_bound(
             filter's bound; equal to it at the last sample.
 
     Returns:
-        A :class:`Bound`.
+        A :class:`Bound`, of the estimator's model of the limb: a spherical triple of hinges
+        is one rotation there (:mod:`limbtrack.spherical`), bounded as a ball joint, its
+        coordinates named after it (``shoulder_x``, ...).
 
     Example:
         >>> limb = Limb("elbow_forearm", imus={"wrist": "wrist_imu"})
@@ -892,6 +879,39 @@ def joint_angle_bound(
     """
     if average not in AVERAGES:
         raise LimbtrackError(f"average must be one of {', '.join(AVERAGES)}; got {average!r}")
+    if limb.spherical:
+        return _spherical_bound(
+            limb, motions, noise, process, gyro_bias, known_start, average, smoothed
+        )
+    variances, blocks, root, _ = _bound(
+        limb, motions, noise, process, gyro_bias, known_start, average, initial_covariance,
+        smoothed, (),
+    )  # fmt: skip
+    return Bound(
+        _check_motions(motions, limb)[0].time.copy(),
+        list(limb.tangent_names),
+        list(limb.imu_names),
+        variances.mean(axis=0),
+        *root,
+        smoothed,
+    )
+
+
+def _bound(
+    limb: Limb,
+    motions: Trajectory | Sequence[Trajectory],
+    noise: SensorNoise | None,
+    process: ProcessModel | None,
+    gyro_bias: bool,
+    known_start: bool | Collection[str] | None,
+    average: str,
+    initial_covariance: np.ndarray | None,
+    smoothed: bool,
+    keep: Sequence[int],
+) -> tuple[np.ndarray, np.ndarray | None, tuple, np.ndarray | None]:
+    """:func:`joint_angle_bound`'s recursion: the variances per motion (M, N, n), the
+    covariance of the tangent indices ``keep`` per motion (M, N, s, s) or None, the root's
+    (heading, tilt) variances, and the start covariance."""
     rotations = [j.name for j in limb.joints if j.is_rotation]
     noise = (noise or SensorNoise()).for_limb(limb)
     process = process or ProcessModel()
@@ -916,10 +936,12 @@ def joint_angle_bound(
                 f"initial_covariance has shape {np.shape(initial_covariance)}, expected {P0.shape}"
             )
         P0 = np.array(initial_covariance, dtype=float)
-    root = slice(0, 3) if limb.joints[0].is_rotation else None
+    root = [0, 1, 2] if limb.joints[0].is_rotation else []
+    block = np.array(root + list(keep), dtype=int)
     variances, blocks = _bound_per_motion(
-        limb, motions, factors, P0, process, gyro_bias, n_imu, root, smoothed
-    )
+        limb, motions, factors, P0, process, gyro_bias, n_imu, block if len(block) else None,
+        smoothed,
+    )  # fmt: skip
     if average == "information":
         variances = np.broadcast_to(variances, (len(motions), *variances.shape[1:])).copy()
     for i, motion in enumerate(motions):
@@ -927,15 +949,81 @@ def joint_angle_bound(
         if extra is not None:
             variances[i, :, : limb.nv] += extra
     heading = tilt = None
-    if blocks is not None:
-        heading, tilt = _heading_and_tilt(limb, motions, blocks)
+    if root and blocks is not None:
+        heading, tilt = _heading_and_tilt(limb, motions, blocks[..., :3, :3])
+    kept = None if blocks is None or not len(keep) else blocks[..., len(root) :, len(root) :]
+    return variances, kept, (heading, tilt), P0
+
+
+def estimator_motions(limb: Limb, motions: Sequence[Trajectory]) -> list[Trajectory]:
+    """Motions of the URDF's joints as motions of the estimator's model of the limb
+    (:meth:`Limb.estimation`: a spherical triple's three angles as its rotation, their rates
+    as its body rate and acceleration; the same motions when it has none)."""
+    if not limb.spherical:
+        return list(motions)
+    from limbtrack.spherical import Charts
+
+    charts = Charts(limb)
+    out = []
+    for m in motions:
+        q, v, a = charts.to_estimator(m.q, m.v, m.a)
+        out.append(
+            Trajectory(
+                m.time, list(charts.est.joint_names), q, v, a, m.base_accel, m.base_velocity
+            )
+        )
+    return out
+
+
+def _spherical_bound(
+    limb: Limb,
+    motions: Trajectory | Sequence[Trajectory],
+    noise: SensorNoise | None,
+    process: ProcessModel | None,
+    gyro_bias: bool,
+    known_start: bool | Collection[str] | None,
+    average: str,
+    smoothed: bool,
+) -> Bound:
+    """The bound of a limb with spherical triples, on the model the tracker estimates: each
+    triple one rotation (:mod:`limbtrack.spherical`), bounded as a ball joint is (its error's
+    rotation vector in the parent's axes, ``J_x, J_y, J_z``; no gimbal lock), the motions
+    turned into it (:func:`estimator_motions`). A triple whose three starting angles are
+    known starts within their std, turned (``M C M^T``)."""
+    from limbtrack.spherical import Charts
+    from limbtrack.startup import KNOWN_ANGLE_STD
+
+    motions = _check_motions(motions, limb)
+    charts = Charts(limb)
+    est = charts.est
+    if known_start is None or known_start is False:
+        known_user: set[str] = set()
+    elif known_start is True:
+        known_user = {j.name for j in limb.joints if not j.is_rotation}
+    else:
+        known_user = set(known_start)
+    grouped = {n for g in limb.spherical for n in g.names}
+    known_est = [n for n in known_user if n not in grouped]
+    n_imu = len(est.imus)
+    P0 = start_covariance(
+        est.nv, n_imu, process or ProcessModel(), gyro_bias, known_mask(est, known_est),
+        est.floating,
+    )  # fmt: skip
+    for i, (g, joint, trio) in enumerate(charts.groups):
+        if set(g.names) <= known_user:
+            angles = [motions[0].q[0, j.idx_q] for j in trio]
+            b = slice(joint.idx_v, joint.idx_v + 3)
+            P0[b, b] = charts.angle_covariance(i, angles, np.eye(3) * KNOWN_ANGLE_STD**2)
+    est_motions = estimator_motions(limb, motions)
+    variances, _, root, _ = _bound(
+        est, est_motions, noise, process, gyro_bias, known_est, average, P0, smoothed, ()
+    )
     return Bound(
         motions[0].time.copy(),
-        list(limb.tangent_names),
-        list(limb.imu_names),
+        list(est.tangent_names),
+        list(est.imu_names),
         variances.mean(axis=0),
-        heading,
-        tilt,
+        *root,
         smoothed,
     )
 

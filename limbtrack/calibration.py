@@ -374,7 +374,8 @@ def held_turns(tracker: Tracker) -> list[tuple[int, np.ndarray]]:
     Returns:
         Per held direction, the IMU's index and the tangent (nv,) that a turn of the IMU by
         1 rad about that direction reads as: for a hinge, +-1 on its angle; for a ball
-        joint or a moving root, the turn in the joint's child axes.
+        joint or a moving root, the turn in the joint's child axes (turned into the
+        filter's chart, the parent's axes, row by row in :func:`unknown_turn_std`).
     """
     limb, std = tracker.limb, tracker.settings.process.mount_std
     out = []
@@ -421,6 +422,7 @@ def unknown_turn_std(tracker: Tracker, estimates: Estimates) -> np.ndarray | Non
     free body is the body), but the joints next to it carry what its IMU's turn does to
     them.
     """
+    from limbtrack.bound import chart_rotations as bound_chart_rotations
     from limbtrack.bound import imu_jacobians
 
     held = held_turns(tracker)
@@ -444,6 +446,17 @@ def unknown_turn_std(tracker: Tracker, estimates: Estimates) -> np.ndarray | Non
             None if base is None else base[i, 0],
         )
         jacobians[r] = J[:, :, :nv] * whiten  # the rates and accelerations as estimated
+    # a rotation's turn, in its child's axes, is in the chart's parent axes R(q) t
+    rot = bound_chart_rotations(limb, estimates.q[rows[0]])
+    if rot:
+        per_row = []
+        for k, tangent in held:
+            t_rows = np.tile(tangent, (len(rows), 1))
+            for r, i in enumerate(rows):
+                for b, R in bound_chart_rotations(limb, estimates.q[i]):
+                    t_rows[r, b : b + 3] = R @ tangent[b : b + 3]
+            per_row.append((k, t_rows))
+        held = per_row
     var = turn_variance(limb, jacobians, held, tracker.settings.process.mount_std)
     return np.sqrt(var[np.minimum(np.arange(n) // step, len(rows) - 1)])
 
@@ -471,7 +484,7 @@ def turn_variance(
             its six readings in the angles, shape (R, n_imu, 6, nv); a row with a
             non-finite entry is left out of the windows.
         held: per held direction, the IMU's index into ``jacobians`` and the tangent (nv,)
-            its turn reads as (:func:`held_turns`).
+            its turn reads as (:func:`held_turns`), or per row (R, nv).
         mount_std: the prior std of the mounting turn [rad].
     """
     nv = jacobians.shape[-1]
@@ -480,7 +493,8 @@ def turn_variance(
     info = np.einsum("rkai,rkaj->rij", Jq, Jq)
     moved = np.zeros((len(Jq), nv, len(held)))
     for c, (k, tangent) in enumerate(held):
-        moved[:, :, c] = np.einsum("rai,ra->ri", Jq[:, k], Jq[:, k] @ tangent)
+        t = np.broadcast_to(np.asarray(tangent, dtype=float), (len(Jq), nv))
+        moved[:, :, c] = np.einsum("rai,ra->ri", Jq[:, k], np.einsum("raj,rj->ra", Jq[:, k], t))
     half = max(1, int(round(0.5 * TURN_WINDOW / TURN_STEP)))  # rows TURN_STEP apart
     idx = np.arange(len(Jq))
     lo, hi = np.clip(idx - half, 0, len(Jq)), np.clip(idx + half + 1, 0, len(Jq))

@@ -637,7 +637,7 @@ def _observability_warnings(tracker: Tracker, initial: dict[str, float] | None) 
     report = tracker.observability
     known = set(initial or {})
     out = []
-    limb = tracker.limb
+    limb = tracker.user_limb
     heading_dims = sum(1 for d in report.absolute_unobservable if d.about_gravity)
     missing = [j.name for j in limb.joints if j.name not in known and not j.is_rotation]
     rotations = [j.name for j in limb.joints if j.is_rotation]

@@ -14,7 +14,8 @@ The estimates CSV has ``time`` [s], one column per 1-DoF joint named as in the U
 (or [m] for a prismatic joint) and, per ball joint or moving root ``J``, its orientation as
 a unit quaternion ``J_qw, J_qx, J_qy, J_qz`` (child in parent axes; a root in the world);
 then the 1-sigma of each: ``JOINT_std`` [rad] for a 1-DoF joint, ``J_std_x, J_std_y,
-J_std_z`` [rad] for a rotation (its error as a rotation vector in the child's axes); and a
+J_std_z`` [rad] for a rotation (its error as a rotation vector in the parent's axes, the
+world's for a root: ``q_true = exp(e) q_est``); and a
 ``flags`` column (see :class:`limbtrack.tracker.Flag`); one row per input row. It is
 written chunk by chunk as the tracker produces it, so an interrupted run leaves a valid
 partial file. The output is never one of the inputs (:func:`check_outputs` compares files

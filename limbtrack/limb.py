@@ -37,6 +37,7 @@ import pinocchio as pin
 
 from limbtrack import manifold
 from limbtrack.catalog import find_urdf
+from limbtrack.spherical import SphericalGroup, find_groups, group_name
 from limbtrack.errors import (
     FrameNotFound,
     JointNotFound,
@@ -213,6 +214,66 @@ def _rebuild(model: pin.Model, balls: set[str]) -> pin.Model:
     return new
 
 
+def _merge_spherical(model: pin.Model, groups: Mapping[int, tuple[np.ndarray, str]]) -> pin.Model:
+    """The model with each spherical triple (first joint index -> (C, name): C the rotation
+    from the ball's frame to the third joint's) made one spherical joint placed where the
+    first is:
+    the third joint's body, frames and children hang on it turned by C; the two links
+    between the hinges, which carry nothing, go."""
+    new = pin.Model()
+    new.name = model.name
+    new.gravity = model.gravity
+    index = {0: 0}  # old joint -> new joint
+    turn = {}  # old joint -> the placement its own frame takes in its new joint's frame
+    j = 1
+    while j < model.njoints:
+        parent = index[model.parents[j]]
+        placement = model.jointPlacements[j]
+        if model.parents[j] in turn:
+            placement = turn[model.parents[j]] * placement
+        if j in groups:
+            rotation, name = groups[j]
+            jid = new.addJoint(parent, pin.JointModelSpherical(), placement, name)
+            C = pin.SE3(rotation, np.zeros(3))
+            new.appendBodyToJoint(jid, model.inertias[j + 2], C)
+            index[j] = index[j + 1] = index[j + 2] = jid
+            turn[j + 2] = C
+            j += 3
+            continue
+        jid = new.addJoint(parent, model.joints[j], placement, model.names[j])
+        new.appendBodyToJoint(jid, model.inertias[j], pin.SE3.Identity())
+        jm, old = new.joints[jid], model.joints[j]
+        if jm.nq == 1:
+            new.lowerPositionLimit[jm.idx_q] = model.lowerPositionLimit[old.idx_q]
+            new.upperPositionLimit[jm.idx_q] = model.upperPositionLimit[old.idx_q]
+        index[j] = jid
+        j += 1
+    merged = {j + 1 for j in groups} | {j + 2 for j in groups} | set(groups)
+    inner = {j for j in groups} | {j + 1 for j in groups}
+    frames = {0: 0}
+    for fid, frame in enumerate(model.frames):
+        if fid == 0 or frame.parentJoint in inner:
+            continue  # the universe; frames of the links between merged hinges
+        placement = frame.placement
+        if frame.parentJoint in turn:
+            placement = turn[frame.parentJoint] * placement
+        if frame.type == pin.FrameType.JOINT and frame.parentJoint in merged:
+            continue
+        new_fid = new.addFrame(
+            pin.Frame(
+                frame.name,
+                index[frame.parentJoint],
+                frames.get(frame.parentFrame, 0),
+                placement,
+                frame.type,
+                frame.inertia,
+            ),
+            False,
+        )
+        frames[fid] = new_fid
+    return new
+
+
 def _load_full_model(urdf: str | Path, base: str) -> tuple[pin.Model, Path | None]:
     """The Pinocchio model (all joints, ball joints and the root as asked) of a URDF."""
     text, path = _urdf_text(urdf)
@@ -295,8 +356,9 @@ class Limb:
 
     The filter's configuration ``q`` (size :attr:`nq`) holds one coordinate per 1-DoF joint
     and a unit quaternion ``(x, y, z, w)`` per ball joint or moving root, in tree order; its
-    tangent (size :attr:`nv`) one coordinate per 1-DoF joint and a rotation vector [rad] in
-    the child segment's axes per rotation (see :mod:`limbtrack.manifold`).
+    tangent (size :attr:`nv`) one coordinate per 1-DoF joint and a rotation vector [rad] per
+    rotation: rates and accelerations in the child segment's axes, the error of an estimate
+    in the parent's (see :mod:`limbtrack.manifold`).
 
     Args:
         urdf: a URDF file path, a model name (see :func:`limbtrack.catalog.find_urdf`), or
@@ -416,6 +478,30 @@ class Limb:
         self.reference_pose: dict[str, float] = dict(reference_pose or {})
         locked = [full.getJointId(n) for n in movable if n not in joints]
         model = pin.buildReducedModel(full, locked, q_ref) if locked else full
+        self._index(model, imu_frames)
+        #: Three intersecting hinges the estimator tracks as one rotation
+        #: (:mod:`limbtrack.spherical`); empty for the estimator's own model.
+        self.spherical: list[SphericalGroup] = []
+        self._reference_q: np.ndarray | None = None
+        self._estimation: Limb | None = None
+        imu_joints = [imu.parent_joint for imu in self.imus]
+        taken = {f.name for f in model.frames} | set(self.joint_names)
+        for j, axes, C in find_groups(model, [jt.kind for jt in self.joints], imu_joints):
+            trio = self.joints[j - 1 : j + 2]
+            names = tuple(jt.name for jt in trio)
+            self.spherical.append(
+                SphericalGroup(
+                    group_name(names, taken),
+                    names,  # type: ignore[arg-type]
+                    axes,
+                    C,
+                    np.array([jt.lower for jt in trio]),
+                    np.array([jt.upper for jt in trio]),
+                )
+            )
+
+    def _index(self, model: pin.Model, imu_frames: Mapping[str, str]) -> None:
+        """Set the model and everything indexed by it: joints, IMUs, kind codes."""
         self.model: pin.Model = model
         self.data: pin.Data = model.createData()
         # Reduced-model order (tree order) is the state order.
@@ -453,6 +539,33 @@ class Limb:
         self.iq = np.array([0] + [j.idx_q for j in self.joints], dtype=np.int64)
         self.iv = np.array([0] + [j.idx_v for j in self.joints], dtype=np.int64)
         self._all_scalar = not any(j.is_rotation for j in self.joints)
+
+    def estimation(self) -> Limb:
+        """The limb as the estimator tracks it: every spherical triple
+        (:attr:`spherical`) one ball joint, named ``"a+b+c"`` after its three joints and
+        placed where the first is (the same limb when there is none). Its configuration
+        holds that joint's rotation ``Rot(b1, t1) Rot(b2, t2) Rot(b3, t3)`` as a
+        quaternion; :class:`~limbtrack.spherical.Charts` converts between the two."""
+        if not self.spherical:
+            return self
+        if self._estimation is None:
+            firsts = {self.joint_names.index(g.names[0]) + 1: g for g in self.spherical}
+            model = _merge_spherical(self.model, {j: (g.C, g.name) for j, g in firsts.items()})
+            est = copy.copy(self)
+            est._index(model, {imu.name: imu.frame for imu in self.imus})
+            est.spherical, est._estimation = [], None
+            q_ref = est.neutral()
+            for j in est.joints:
+                group = next((g for g in self.spherical if g.name == j.name), None)
+                if group is not None:
+                    angles = [float(self.reference_pose.get(n, 0.0)) for n in group.names]
+                    quat = pin.Quaternion(group.rotation(angles)).coeffs()
+                    q_ref[j.idx_q : j.idx_q + 4] = quat
+                elif not j.is_rotation:
+                    q_ref[j.idx_q] = float(self.reference_pose.get(j.name, 0.0))
+            est._reference_q = q_ref
+            self._estimation = est
+        return self._estimation
 
     # ------------------------------------------------------------------ properties
     @property
@@ -508,23 +621,47 @@ class Limb:
         return manifold.neutral(self.kind_codes, self.iq, self.nq)
 
     def reference(self) -> np.ndarray:
-        """The reference configuration: ``reference_pose`` angles, identity rotations."""
+        """The reference configuration: ``reference_pose`` angles, identity rotations
+        (a spherical triple's rotation of its reference angles, in the estimator's model)."""
+        if self._reference_q is not None:
+            return self._reference_q.copy()
         q = self.neutral()
         for j in self.joints:
             if not j.is_rotation:
                 q[j.idx_q] = float(self.reference_pose.get(j.name, 0.0))
         return q
 
-    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """q (+) dq: the configuration moved by a tangent step dq (nv,)."""
-        if self._all_scalar:  # 1-DoF joints only: the retraction is the sum
+    def integrate(self, q: np.ndarray, step: np.ndarray) -> np.ndarray:
+        """The configuration q (nq,) moved by a step of the motion (nv,): angles added,
+        rotations ``q exp(D)`` with D in the child's axes (``pin.integrate``)."""
+        if self._all_scalar:  # 1-DoF joints only: the sum
+            return np.asarray(q, dtype=float) + np.asarray(step, dtype=float)
+        out = np.asarray(q, dtype=float).copy()
+        manifold.integrate(self.kind_codes, self.iq, self.iv, out, np.asarray(step, float), out)
+        return out
+
+    def displacement(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """The step of the motion (nv,) from q0 to q1: ``q1 = integrate(q0, step)``
+        (rotations in the child's axes)."""
+        if self._all_scalar:
+            return np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
+        out = np.empty(self.nv)
+        manifold.displacement(
+            self.kind_codes, self.iq, self.iv, np.asarray(q0, float), np.asarray(q1, float), out
+        )
+        return out
+
+    def retract(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """q (+) dq, the error chart: angles added, rotations ``exp(d) q`` with d in the
+        parent's axes (the world's for a root; see :mod:`limbtrack.manifold`)."""
+        if self._all_scalar:
             return np.asarray(q, dtype=float) + np.asarray(dq, dtype=float)
         out = np.asarray(q, dtype=float).copy()
         manifold.retract(self.kind_codes, self.iq, self.iv, out, np.asarray(dq, float), out)
         return out
 
     def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-        """q1 (-) q0: the tangent step dq (nv,) with q1 = q0 (+) dq."""
+        """q1 (-) q0: the error dq (nv,) with q1 = q0 (+) dq (:meth:`retract`)."""
         if self._all_scalar:
             return np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
         out = np.empty(self.nv)

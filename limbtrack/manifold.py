@@ -8,8 +8,20 @@ the tangent space, as Pinocchio does (``pin.integrate`` / ``pin.difference``) an
   ``theta (+) d = theta + d``. A continuous joint keeps its unwrapped angle (Pinocchio
   stores ``(cos, sin)``);
 * rotations (a ball joint, the orientation of a ball or floating root): a unit quaternion
-  ``quat_xyzw`` (Pinocchio's order, scalar last) and a rotation vector ``d`` [rad] in the
-  child's own axes: ``q (+) d = q * exp(d)``, exactly ``pin.integrate`` of a spherical joint.
+  ``quat_xyzw`` (Pinocchio's order, scalar last).
+
+Two operations move a configuration, and for a rotation they differ:
+
+* the motion, :func:`integrate`: a step of the body rate, ``q <- q * exp(D)`` with D in the
+  child's own axes (``pin.integrate`` of a spherical joint), as the rates and accelerations
+  of the state are body rates;
+* the error chart, :func:`retract` / :func:`difference`: the estimate's error as a rotation
+  vector ``d`` [rad] in the parent's axes (the world's for a root),
+  ``q (+) d = exp(d) * q``. This is the error of the invariant filters (Barrau & Bonnabel):
+  turning the whole limb about gravity, which changes no reading, moves a root's error along
+  one fixed direction, "up", whatever the estimate, and a filter linearised at any point
+  keeps that direction's variance (a child-axes error moves it with the estimate, and a
+  linearised filter then learns the heading from nothing: Huang, Mourikis & Roumeliotis).
 
 Per joint ``j`` of a chain, ``kind[j]`` is one of the codes below and ``iq[j]``, ``iv[j]``
 are its first index in the configuration and the tangent vector (index 0 is the world and
@@ -119,10 +131,32 @@ def quat_times_exp(q, i, d, j, out, k):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def quat_log_between(q0, i, q1, k, out, j):  # pragma: no cover - compiled
-    """out[j:j+3] = log(q0^-1 q1): the rotation vector d with q1 = q0 * exp(d) [rad]."""
-    ax, ay, az, aw = -q0[i], -q0[i + 1], -q0[i + 2], q0[i + 3]
-    bx, by, bz, bw = q1[k], q1[k + 1], q1[k + 2], q1[k + 3]
+def exp_times_quat(d, j, q, i, out, k):  # pragma: no cover - compiled
+    """out[k:k+4] = exp(d[j:j+3]) * q[i:i+4] (quaternions x, y, z, w), normalised."""
+    vx, vy, vz = d[j], d[j + 1], d[j + 2]
+    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if angle < 1e-8:
+        s = 0.5 - angle * angle / 48.0
+        c = 1.0 - angle * angle / 8.0
+    else:
+        s = math.sin(0.5 * angle) / angle
+        c = math.cos(0.5 * angle)
+    ax, ay, az, aw = s * vx, s * vy, s * vz, c
+    bx, by, bz, bw = q[i], q[i + 1], q[i + 2], q[i + 3]
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    w = aw * bw - ax * bx - ay * by - az * bz
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    out[k] = x / n
+    out[k + 1] = y / n
+    out[k + 2] = z / n
+    out[k + 3] = w / n
+
+
+@njit(cache=True, inline="always")
+def _log_of_product(ax, ay, az, aw, bx, by, bz, bw, out, j):  # pragma: no cover - compiled
+    """out[j:j+3] = log(a * b) for quaternions a, b (x, y, z, w), the shorter rotation."""
     x = aw * bx + ax * bw + ay * bz - az * by
     y = aw * by - ax * bz + ay * bw + az * bx
     z = aw * bz + ax * by - ay * bx + az * bw
@@ -140,20 +174,40 @@ def quat_log_between(q0, i, q1, k, out, j):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def retract(kind, iq, iv, q, d, out):  # pragma: no cover - compiled
-    """out = q (+) d for every joint: configuration (nq,), tangent step d (nv,)."""
+def quat_log_between(q0, i, q1, k, out, j):  # pragma: no cover - compiled
+    """out[j:j+3] = log(q0^-1 q1): the rotation vector D with q1 = q0 * exp(D) [rad]
+    (a step of the motion, in the child's axes)."""
+    _log_of_product(
+        -q0[i], -q0[i + 1], -q0[i + 2], q0[i + 3], q1[k], q1[k + 1], q1[k + 2], q1[k + 3], out, j
+    )
+
+
+@njit(cache=True)
+def quat_log_left(q0, i, q1, k, out, j):  # pragma: no cover - compiled
+    """out[j:j+3] = log(q1 q0^-1): the rotation vector d with q1 = exp(d) * q0 [rad]
+    (an error in the parent's axes)."""
+    _log_of_product(
+        q1[k], q1[k + 1], q1[k + 2], q1[k + 3], -q0[i], -q0[i + 1], -q0[i + 2], q0[i + 3], out, j
+    )
+
+
+@njit(cache=True)
+def integrate(kind, iq, iv, q, step, out):  # pragma: no cover - compiled
+    """out = the configuration q (nq,) moved by a step of the motion (nv,): angles added,
+    rotations ``q * exp(D)`` with D in the child's axes (out may be q)."""
     for jj in range(1, kind.shape[0]):
         a = iq[jj]
         b = iv[jj]
         if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
-            out[a] = q[a] + d[b]
+            out[a] = q[a] + step[b]
         else:
-            quat_times_exp(q, a, d, b, out, a)
+            quat_times_exp(q, a, step, b, out, a)
 
 
 @njit(cache=True)
-def difference(kind, iq, iv, q0, q1, out):  # pragma: no cover - compiled
-    """out = q1 (-) q0: the tangent step d (nv,) with q1 = q0 (+) d."""
+def displacement(kind, iq, iv, q0, q1, out):  # pragma: no cover - compiled
+    """out = the step of the motion (nv,) from q0 to q1: q1 = :func:`integrate` (q0, out)
+    (rotations ``log(q0^-1 q1)``, in the child's axes)."""
     for jj in range(1, kind.shape[0]):
         a = iq[jj]
         b = iv[jj]
@@ -161,6 +215,31 @@ def difference(kind, iq, iv, q0, q1, out):  # pragma: no cover - compiled
             out[b] = q1[a] - q0[a]
         else:
             quat_log_between(q0, a, q1, a, out, b)
+
+
+@njit(cache=True)
+def retract(kind, iq, iv, q, d, out):  # pragma: no cover - compiled
+    """out = q (+) d, the error chart: angles added, rotations ``exp(d) * q`` with d in the
+    parent's axes (out may be q)."""
+    for jj in range(1, kind.shape[0]):
+        a = iq[jj]
+        b = iv[jj]
+        if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
+            out[a] = q[a] + d[b]
+        else:
+            exp_times_quat(d, b, q, a, out, a)
+
+
+@njit(cache=True)
+def difference(kind, iq, iv, q0, q1, out):  # pragma: no cover - compiled
+    """out = q1 (-) q0: the error d (nv,) with q1 = q0 (+) d (:func:`retract`)."""
+    for jj in range(1, kind.shape[0]):
+        a = iq[jj]
+        b = iv[jj]
+        if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
+            out[b] = q1[a] - q0[a]
+        else:
+            quat_log_left(q0, a, q1, a, out, b)
 
 
 def neutral(kind: np.ndarray, iq: np.ndarray, nq: int) -> np.ndarray:

@@ -271,8 +271,8 @@ class MeasurementModel:
 
 def tangent_jacobian(h, q: np.ndarray, v: np.ndarray, a: np.ndarray, eps: float = 1e-6):
     """d h / d [dq, v, a] of an observation model ``h(q, v, a)`` (Pinocchio's or the
-    compiled one) by central differences in the tangent (q moved by ``q (+) d``), shape
-    (6 n_imu, 3 nv)."""
+    compiled one) by central differences in the filter's tangent (q moved by ``q (+) d``,
+    :meth:`~limbtrack.limb.Limb.retract`), shape (6 n_imu, 3 nv)."""
     limb = h.limb
     nv = limb.nv
     q, v, a = (np.asarray(x, float) for x in (q, v, a))
@@ -280,7 +280,7 @@ def tangent_jacobian(h, q: np.ndarray, v: np.ndarray, a: np.ndarray, eps: float 
     for i in range(3 * nv):
         step = np.zeros(3 * nv)
         step[i] = eps
-        hi = h(limb.integrate(q, step[:nv]), v + step[nv : 2 * nv], a + step[2 * nv :])
-        lo = h(limb.integrate(q, -step[:nv]), v - step[nv : 2 * nv], a - step[2 * nv :])
+        hi = h(limb.retract(q, step[:nv]), v + step[nv : 2 * nv], a + step[2 * nv :])
+        lo = h(limb.retract(q, -step[:nv]), v - step[nv : 2 * nv], a - step[2 * nv :])
         jac[:, i] = (hi - lo) / (2 * eps)
     return jac

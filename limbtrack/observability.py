@@ -339,8 +339,10 @@ class _ImuKinematics:
         self.data = limb.model.createData()
         self.up = -limb.gravity_world / np.linalg.norm(limb.gravity_world)
 
-    def twists(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per IMU, d[v; omega]/dtheta (world axes, seen joints) and the origin [m].
+    def twists(self, theta: np.ndarray, chart: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Per IMU, d[v; omega]/dtheta (world axes, seen joints) and the origin [m]; a
+        rotation's columns in Pinocchio's tangent (the child's axes), or with ``chart`` in
+        the filter's (the parent's: ``J R^T``).
 
         Returns:
             Jacobians, shape (n_imu, 6, n_seen); positions, shape (n_imu, 3).
@@ -359,7 +361,13 @@ class _ImuKinematics:
             ]
         )
         pos = np.stack([data.oMf[imu.frame_id].translation for imu in self.limb.imus])
-        return jac[:, :, self.columns][:, :, self.seen], pos
+        jac = jac[:, :, self.columns]
+        if chart:
+            from limbtrack.bound import chart_rotations
+
+            for b, R in chart_rotations(self.limb, theta):
+                jac[:, :, b : b + 3] = jac[:, :, b : b + 3] @ R.T
+        return jac[:, :, self.seen], pos
 
     def _heading_system(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The heading equations at theta, ``jac d + E v0 = rhs`` with E = [-I; 0] per IMU.
@@ -451,7 +459,8 @@ def _heading_directions(
         delta[nv : 2 * nv][seen] = (dv_p - dv_m) / (2 * eps)
         delta[2 * nv :][seen] = (da_p - da_m) / (2 * eps) + (dv_p - 2 * d0 + dv_m) / eps**2
         # A rotation's rates are in its own axes: q exp(e d) has body rate v + e (d' + v x d)
-        # (and, differentiated once more, acceleration a + e (d'' + a x d + v x d')).
+        # (and, differentiated once more, acceleration a + e (d'' + a x d + v x d')); the
+        # same turn is exp(e R d) q in the filter's chart (the parent's axes).
         for joint in kin.limb.joints:
             if joint.is_rotation:
                 r = slice(joint.idx_v, joint.idx_v + 3)
@@ -459,10 +468,13 @@ def _heading_directions(
                 vel, acc = dtheta[s][r], ddtheta[s][r]
                 delta[nv : 2 * nv][r] += np.cross(vel, d_r)
                 delta[2 * nv :][r] += np.cross(acc, d_r) + np.cross(vel, dv_r)
+                quat = theta[s][joint.idx_q : joint.idx_q + 4]
+                delta[:nv][r] = pin.Quaternion(quat).normalized().toRotationMatrix() @ d_r
         change = np.linalg.norm(jac_h[s] @ delta)
         if change > tol * np.linalg.norm(jac_h[s], 2) * np.linalg.norm(delta):
             return None
-        out.append(d0 / np.linalg.norm(d0))
+        d_chart = delta[:nv][seen]  # the angles' part, in the filter's chart
+        out.append(d_chart / np.linalg.norm(d_chart))
     return np.array(out)
 
 
@@ -521,8 +533,9 @@ def analyze_states(
     lever: list[UnobservableDirection] = []
     if names:
         kin = _ImuKinematics(limb, seen)
-        # per state, every IMU's twist [v; omega] per seen joint: (N, 6 n_imu, n_seen)
-        imu_twists = np.stack([kin.twists(t)[0].reshape(-1, len(names)) for t in theta])
+        # per state, every IMU's twist [v; omega] per seen joint: (N, 6 n_imu, n_seen), the
+        # columns of a rotation's error in the filter's chart (the parent's axes)
+        imu_twists = np.stack([kin.twists(t, chart=True)[0].reshape(-1, len(names)) for t in theta])
         directions = _directions(
             limb, kin, imu_twists, jac_h, theta, dtheta, ddtheta, seen, names, tol, loose
         )

@@ -416,9 +416,9 @@ def track_to_files(
             report = track_file(tracker, recording, csv_path, **track_options)  # type: ignore[arg-type]
         except BaseException:
             if csv_path.is_file() and _count_rows(csv_path) > 0:
-                write_opensim(csv_path, tracker.limb, motion, orientations)
+                write_opensim(csv_path, tracker.user_limb, motion, orientations)
             raise
-        write_opensim(csv_path, tracker.limb, motion, orientations)
+        write_opensim(csv_path, tracker.user_limb, motion, orientations)
     finally:
         if temporary:
             with contextlib.suppress(OSError):

@@ -379,7 +379,7 @@ def track_file(
 
     opened = False  # the estimates file exists: a run that stops now has rows to summarise
     try:
-        with bar, EstimatesWriter(out, Estimates.column_names(tracker.limb.joints)) as writer:
+        with bar, EstimatesWriter(out, Estimates.column_names(tracker.user_limb.joints)) as writer:
             opened = True
             chunk: Recording | None = first
             while chunk is not None:
@@ -431,7 +431,7 @@ def track_file(
             "missing and flagged MISSING"
         )
     warnings += stuck.warnings(first.imu_names)
-    warnings += gyro_gone.warnings(first.imu_names, joints_only_seen_by(tracker.limb))
+    warnings += gyro_gone.warnings(first.imu_names, joints_only_seen_by(tracker.user_limb))
     warnings += mounting_drift(tracker)
     if tracker.mounting_calibration is not None:
         warnings += tracker.mounting_calibration.warnings

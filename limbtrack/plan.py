@@ -45,6 +45,7 @@ from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import SensorNoise
 from limbtrack.process import ProcessModel
 from limbtrack.simulate import Trajectory, imu_readings, random_trajectory
+from limbtrack.startup import KNOWN_ANGLE_STD
 
 #: Largest number of subsets searched exhaustively.
 MAX_EXHAUSTIVE = 64
@@ -118,7 +119,8 @@ def model_motions(
 
     f is the filter's own prediction (:func:`~limbtrack.process.predict_mean`, for a 1-DoF
     chain ``x' = F x``) and Q its process noise, drawn in the tangent and retracted
-    (``q exp(w_q)`` for a rotation), as the filter's covariance assumes. Every tangent
+    (``exp(w_q) q`` for a rotation, :meth:`~limbtrack.limb.Limb.retract`), as the filter's
+    covariance assumes. Every tangent
     coordinate's acceleration is the Gauss-Markov process of :mod:`limbtrack.process`,
     started at its stationary std, and so are a floating root's linear velocity and
     acceleration (world frame). The configuration starts at ``start`` (shape (nq,); default
@@ -137,6 +139,28 @@ def model_motions(
     from limbtrack.bound import _transition, state_layout
     from limbtrack.process import predict_mean, process_params
 
+    if limb.spherical:  # drawn on the estimator's model, then as the URDF's joints
+        from limbtrack.spherical import Charts
+
+        charts = Charts(limb)
+        if start is not None:
+            start = np.asarray(start, dtype=float)
+            if start.shape != (limb.nq,) or not np.all(np.isfinite(start)):
+                raise LimbtrackError(
+                    f"start must be {limb.nq} finite configuration values, got {start!r}"
+                )
+            start = charts.to_estimator(start)[0][0]
+        out = []
+        for m in model_motions(
+            charts.est, duration, rate_hz, process, n_motions, seed, start_rate_std, start
+        ):
+            charts.reset()
+            zeros = np.zeros_like(m.v)
+            q, v, a, _, _ = charts.to_user(m.q, m.v, m.a, zeros, zeros)
+            out.append(
+                Trajectory(m.time, list(limb.joint_names), q, v, a, m.base_accel, m.base_velocity)
+            )
+        return out
     nq, nv, dt = limb.nq, limb.nv, 1.0 / rate_hz
     n = int(round(duration * rate_hz)) + 1
     if start is not None:
@@ -163,7 +187,7 @@ def model_motions(
         w = rng.standard_normal((n, layout.size)) @ C.T
         for k in range(1, n):
             predict_mean(limb.kind_codes, limb.iq, limb.iv, lay, pp, x[k - 1], dt, x[k])
-            x[k, :nq] = limb.integrate(x[k, :nq], w[k, :nv])
+            x[k, :nq] = limb.retract(x[k, :nq], w[k, :nv])
             x[k, nq:] += w[k, nv:]
         out.append(
             Trajectory(
@@ -359,12 +383,34 @@ class _Evaluator:
         skip_s: float,
         smoothed: bool = False,
     ) -> None:
-        self.limb, self.process, self.gyro_bias = limb, process, gyro_bias
+        from limbtrack.bound import estimator_motions
+        from limbtrack.spherical import Charts
+
+        #: the limb as given, and the estimator's model of it, on which the bound runs (a
+        #: spherical triple one rotation, bounded as a ball joint)
+        self.user, self.user_motions = limb, list(motions)
+        self.charts = Charts(limb)
+        self.limb = limb = self.charts.est
+        self.process, self.gyro_bias = process, gyro_bias
         self.smoothed = smoothed
-        self.motions = list(motions)
+        self.motions = motions = estimator_motions(self.user, self.user_motions)
         self.white = np.stack([whitened_jacobians(limb, m, noise, gyro_bias) for m in motions])
         self.time = motions[0].time
-        self.known = known_mask(limb, known_start)
+        if known_start is None or known_start is False or known_start is True:
+            known_est = known_start
+            stated_user = (
+                [j.name for j in self.user.joints if not j.is_rotation] if known_start else []
+            )
+        else:
+            grouped = {n for g in self.user.spherical for n in g.names}
+            known_est = [n for n in known_start if n not in grouped]
+            stated_user = list(known_start)
+        self.known = known_mask(limb, known_est)
+        #: the triples whose three starting angles are stated (their start covariance)
+        self.stated_groups = [
+            i for i, (g, _, _) in enumerate(self.charts.groups) if set(g.names) <= set(stated_user)
+        ]
+        self.stated_user = stated_user
         # An unknown heading (turning the chain about gravity changes no reading of any set).
         extra = [heading_variance(limb, m, self.known) for m in motions]
         self.heading = None if extra[0] is None else np.mean(extra, axis=0)  # (N, nv)
@@ -378,11 +424,13 @@ class _Evaluator:
         from limbtrack.tracker import FilterSettings, Tracker
 
         stated = {
-            j.name: float(self.motions[0].q[0, j.idx_q])
-            for j in limb.joints
-            if j.nv == 1 and self.known[j.idx_v]
+            j.name: float(self.user_motions[0].q[0, j.idx_q])
+            for j in self.user.joints
+            if j.nv == 1 and j.name in set(self.stated_user)
         }
-        tracker = Tracker(limb, FilterSettings(noise=noise, process=process), initial_pose=stated)
+        tracker = Tracker(
+            self.user, FilterSettings(noise=noise, process=process), initial_pose=stated
+        )
         self.held = held_turns(tracker)
         self.turn_step = turn_rows(self.time)
 
@@ -394,6 +442,13 @@ class _Evaluator:
             P0 = start_covariance(
                 nv, len(imus), self.process, self.gyro_bias, self.known, limb.floating
             )
+            for i in self.stated_groups:
+                _, joint, trio = self.charts.groups[i]
+                angles = [self.user_motions[0].q[0, j.idx_q] for j in trio]
+                b = slice(joint.idx_v, joint.idx_v + 3)
+                P0[b, b] = self.charts.angle_covariance(
+                    i, angles, np.eye(3) * KNOWN_ANGLE_STD**2
+                )
             block = slice(0, 3) if self.root else None
             variances, blocks = _bound_per_motion(
                 limb,
@@ -548,10 +603,10 @@ def plan_placement(
     heading: tuple[str, ...] = ()
     if evaluate.heading is not None:
         involved = evaluate.heading.max(axis=0) > 1e-12
-        heading = tuple(n for n, inv in zip(limb.tangent_joint, involved) if inv)
+        heading = tuple(n for n, inv in zip(evaluate.limb.tangent_joint, involved) if inv)
         heading = tuple(dict.fromkeys(heading))
     return PlanResult(
-        list(limb.tangent_names),
+        list(evaluate.limb.tangent_names),
         motions[0].time,
         sets,
         method,
@@ -637,14 +692,15 @@ def filter_against_bound(
     The readings are drawn as the bound assumes: white noise ``noise``, a constant gyro
     bias per IMU axis from the tracker's prior N(0, gyro_bias_std^2), and, with a known
     start, a starting pose of the 1-DoF joints given with the tracker's assumed error
-    N(0, KNOWN_ANGLE_STD^2) (rotations start from the readings). The error of a rotation
-    is ``q_true^-1 q_est`` as a rotation vector in the true child axes, the coordinates of
-    the bound; for a ball or floating root it is also split into heading and tilt.
+    N(0, KNOWN_ANGLE_STD^2) (rotations start from the readings). The errors are in the
+    coordinates of the bound, the estimator's model (a spherical triple one rotation): a
+    rotation's is ``q_est q_true^-1`` as a rotation vector in the parent's axes
+    (:meth:`~limbtrack.limb.Limb.difference`), for a ball or floating root also split into
+    heading and tilt.
     ``exclude_restarted`` leaves the motions on which the filter restarted (diverged) out
     of the RMSE and the bound (unless it restarted on all). ``smooth``: the tracker's
     smoothed estimates against the smoother's bound.
     """
-    from limbtrack.startup import KNOWN_ANGLE_STD
     from limbtrack.tracker import FilterSettings, Tracker
 
     process = process or ProcessModel()
@@ -653,7 +709,11 @@ def filter_against_bound(
     settings = FilterSettings(
         noise=noise, process=process, joint_limits=joint_limits, mounting=False
     )
+    from limbtrack.spherical import Charts
+
     scalar = limb.scalar_mask
+    charts = Charts(limb)
+    model = charts.est
     errors, restarted = [], []
     for i, motion in enumerate(motions):
         rng = np.random.default_rng(seed + 1000 * i + 17)
@@ -670,10 +730,11 @@ def filter_against_bound(
         tracker = Tracker(limb, settings, initial_pose=initial)
         est = tracker.track(rec, smooth=smooth)
         restarted.append(len(tracker.restarts))
-        if scalar.all():
+        if scalar.all() and not limb.spherical:
             errors.append(est.q - motion.q)
-        else:
-            errors.append(np.array([limb.difference(t, e) for t, e in zip(motion.q, est.q)]))
+        else:  # the estimator's coordinates (a spherical triple's rotation: no gimbal lock)
+            truth_q, est_q = charts.to_estimator(motion.q)[0], charts.to_estimator(est.q)[0]
+            errors.append(np.array([model.difference(t, e) for t, e in zip(truth_q, est_q)]))
     error, restarted_mask = np.array(errors), np.array(restarted) > 0
     ok = (
         ~restarted_mask
@@ -685,8 +746,8 @@ def filter_against_bound(
     keep = motions[0].time >= motions[0].time[0] + skip_s
     rmse, se = _rmse_deg((error[ok][:, keep] ** 2).mean(axis=1))  # per motion (M, nv)
     root_rmse = root_se = root_bound = None
-    if limb.joints[0].is_rotation:
-        u = np.array([root_heading(limb, m) for m in kept])  # (M, N, 3)
+    if model.joints[0].is_rotation:
+        u = np.array([root_heading(model, m) for m in kept])  # (M, N, 3)
         e = error[ok][..., :3]
         heading = np.einsum("mni,mni->mn", u, e)
         tilt2 = np.clip((e * e).sum(axis=-1) - heading**2, 0.0, None)
@@ -694,7 +755,7 @@ def filter_against_bound(
         root_rmse, root_se = _rmse_deg(mse)
         root_bound = np.array(bound.root_rms_deg(skip_s))
     return FilterComparison(
-        list(limb.tangent_names),
+        list(model.tangent_names),
         rmse,
         se,
         bound.rms_deg(skip_s),

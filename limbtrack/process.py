@@ -51,9 +51,12 @@ integral_0^dt phi(s) phi(s)^T ds`` with ``phi(s) = ((s/tau - 1 + e^{-s/tau}) tau
 (1 - e^{-s/tau}) tau, e^{-s/tau})``; its acceleration entry equals the paper's sigma_u^2.
 ``ProcessModel(within_step_noise=False)`` gives the paper's diagonal Q.
 
-The covariance of a rotation's tangent error is carried along the step by the Jacobians of
-the retraction (``q exp(d) exp(D + dD) = q exp(D) exp(R(D)^T d + J_r(D) dD)``, D the step):
-the process model's F is the paper's for 1-DoF joints and its exact linearisation on SO(3).
+The covariance of a rotation's error, in the parent's axes (``q = exp(d) q_hat``, see
+:mod:`limbtrack.manifold`), is carried along the step by ``exp(d) q exp(D + dD) = exp(d +
+R' J_r(D) dD) q'`` to first order, with D the step of the body rate, ``q' = q exp(D)`` and R'
+its rotation matrix: ``F_dd = I``, ``F_dv = R' J_r(D) dt``, ``F_da = R' J_r(D) dt^2 / 2``. The
+process model's F is the paper's for 1-DoF joints and its exact linearisation on SO(3); a
+turn of the whole limb about gravity (``d`` along "up" at the root) is carried unchanged.
 The state is laid out in blocks, see :class:`StateLayout`.
 """
 
@@ -70,7 +73,8 @@ from limbtrack.manifold import (
     FLOATING,
     PRISMATIC,
     REVOLUTE,
-    retract,
+    integrate,
+    quat_to_matrix,
     right_jacobian,
     rotvec_to_matrix,
 )
@@ -468,7 +472,7 @@ def predict_mean(kind, iq, iv, lay, pp, x, dt, out):  # pragma: no cover - compi
     step = np.empty(nv)
     for i in range(nv):
         step[i] = dt * x[nv + off + i] + 0.5 * dt * dt * x[2 * nv + off + i]
-    retract(kind, iq, iv, x, step, out)
+    integrate(kind, iq, iv, x, step, out)
     for i in range(nv):
         out[nv + off + i] = x[nv + off + i] + dt * x[2 * nv + off + i]
         out[2 * nv + off + i] = alpha * x[2 * nv + off + i]
@@ -500,8 +504,9 @@ def predict_mean(kind, iq, iv, lay, pp, x, dt, out):  # pragma: no cover - compi
 def transition(kind, iq, iv, lay, pp, x, dt, F, Q):  # pragma: no cover - compiled
     """Tangent transition F (n, n) and process noise Q (n, n) of a step dt [s] from mean x.
 
-    1-DoF joints: the paper's F. Rotations: ``F_qq = R(D)^T``, ``F_qv = J_r(D) dt``,
-    ``F_qa = J_r(D) dt^2 / 2`` with D the step's rotation vector. Q per tangent coordinate
+    1-DoF joints: the paper's F. Rotations (error in the parent's axes): ``F_qq = I``,
+    ``F_qv = R' J_r(D) dt``, ``F_qa = R' J_r(D) dt^2 / 2`` with D the step's rotation vector
+    and R' the rotation after the step. Q per tangent coordinate
     from :func:`joint_noise`; the floating root's velocity and acceleration from
     :func:`base_transition`; random walks ``walk_var dt``.
     """
@@ -515,6 +520,7 @@ def transition(kind, iq, iv, lay, pp, x, dt, F, Q):  # pragma: no cover - compil
     step = np.empty(3)
     R = np.empty((3, 3))
     J = np.empty((3, 3))
+    Rq = np.empty((3, 3))
     for jj in range(1, kind.shape[0]):
         b = iv[jj]
         if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
@@ -525,11 +531,16 @@ def transition(kind, iq, iv, lay, pp, x, dt, F, Q):  # pragma: no cover - compil
                 step[i] = dt * x[nv + off + b + i] + 0.5 * dt * dt * x[2 * nv + off + b + i]
             rotvec_to_matrix(step, 0, R)
             right_jacobian(step, J)
+            quat_to_matrix(x, iq[jj], Rq)
             for r in range(3):
                 for c in range(3):
-                    F[b + r, b + c] = R[c, r]
-                    F[b + r, nv + b + c] = J[r, c] * dt
-                    F[b + r, 2 * nv + b + c] = J[r, c] * 0.5 * dt * dt
+                    # R' J_r(D), R' = R(q) exp(D): the rotation after the step
+                    rj = 0.0
+                    for t in range(3):
+                        rpt = Rq[r, 0] * R[0, t] + Rq[r, 1] * R[1, t] + Rq[r, 2] * R[2, t]
+                        rj += rpt * J[t, c]
+                    F[b + r, nv + b + c] = rj * dt
+                    F[b + r, 2 * nv + b + c] = rj * 0.5 * dt * dt
     for i in range(nv):
         F[nv + i, 2 * nv + i] = dt
         F[2 * nv + i, 2 * nv + i] = alpha
@@ -539,6 +550,28 @@ def transition(kind, iq, iv, lay, pp, x, dt, F, Q):  # pragma: no cover - compil
         for r in range(3):
             for c in range(3):
                 Q[r * nv + i, c * nv + i] = block[r, c]
+    # A rotation's error is in the parent's axes, its rate and acceleration in the child's:
+    # the noise the step's random acceleration puts on the error is G = R' J_r(D) times that
+    # of the angle it integrates to (the same G as in F), so the error's rows and columns
+    # of Q are turned by G (isotropic noise keeps its size: G G^T = I to O(dt^2)).
+    G = np.empty((3, 3))
+    for jj in range(1, kind.shape[0]):
+        if kind[jj] == REVOLUTE or kind[jj] == PRISMATIC:
+            continue
+        b = iv[jj]
+        for r in range(3):
+            for c in range(3):
+                G[r, c] = F[b + r, nv + b + c] / dt if dt > 0.0 else (1.0 if r == c else 0.0)
+        for r in range(3):
+            for c in range(3):
+                gg = 0.0
+                for t in range(3):
+                    gg += G[r, t] * G[c, t]
+                Q[b + r, b + c] = block[0, 0] * gg
+                Q[b + r, nv + b + c] = G[r, c] * block[0, 1]
+                Q[nv + b + c, b + r] = G[r, c] * block[1, 0]
+                Q[b + r, 2 * nv + b + c] = G[r, c] * block[0, 2]
+                Q[2 * nv + b + c, b + r] = G[r, c] * block[2, 0]
     if lay.base >= 0:
         # y' = exp(D)^T (F2 y) per block (v, a): d y' / d y = F2 R(D)^T, and the turn
         # exp(D + dD)^T y2 = y' + [y']_x J_r(D) dD with dD = dt dv + dt^2/2 da of the root.

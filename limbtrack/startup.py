@@ -120,7 +120,8 @@ def initial_state(
         h: the compiled observation model.
         z_first: the first readings, shape (M, 6 n_imu), NaN allowed.
         noise: sensor noise, weighting gyro against accelerometer.
-        known: 1-DoF joint name -> angle [rad] known at the start.
+        known: joint name -> its configuration known at the start: an angle [rad] for a
+            1-DoF joint, a unit quaternion (x, y, z, w) for a ball joint.
         prior: configuration (nq,) to pull toward instead of the reference pose (a
             restart uses the filter's last prediction, so joints the sensors cannot see
             keep it).
@@ -140,14 +141,14 @@ def initial_state(
     nv = limb.nv
     known = dict(known or {})
     scalar_joint = {j.name: j for j in limb.joints if not j.is_rotation}
-    for name in known:
+    for name, value in known.items():
         if name not in limb.joint_names:
             raise JointNotFound(name, limb.joint_names)
-        if name not in scalar_joint:
+        if name not in scalar_joint and np.size(value) != 4:
             kind = limb.joints[limb.joint_names.index(name)].kind
             raise LimbtrackError(
-                f"initial angle given for {name!r}, a {kind} joint: initial angles are for "
-                "1-DoF joints"
+                f"initial value given for {name!r}, a {kind} joint: it needs a unit "
+                "quaternion (x, y, z, w), an angle is for a 1-DoF joint"
             )
     Z = np.atleast_2d(np.asarray(z_first, dtype=float))
     t = np.zeros(len(Z)) if times is None else np.asarray(times, dtype=float) - float(times[0])
@@ -165,10 +166,17 @@ def initial_state(
     lo, hi = _finite_limits(limb)
     ref = limb.reference() if prior is None else np.asarray(prior, dtype=float).copy()
     fixed = np.zeros(nv, dtype=bool)
+    rotation_joint = {j.name: j for j in limb.joints if j.is_rotation}
     for name, value in known.items():
-        j = scalar_joint[name]
-        ref[j.idx_q] = float(value)
-        fixed[j.idx_v] = True
+        if name in scalar_joint:
+            j = scalar_joint[name]
+            ref[j.idx_q] = float(value)
+            fixed[j.idx_v] = True
+        else:
+            j = rotation_joint[name]
+            quat = np.asarray(value, dtype=float)
+            ref[j.idx_q : j.idx_q + 4] = quat / np.linalg.norm(quat)
+            fixed[j.idx_v : j.idx_v + 3] = True
     scalar_q = np.array([j.idx_q for j in limb.joints if not j.is_rotation], dtype=int)
     scalar_v = np.array([j.idx_v for j in limb.joints if not j.is_rotation], dtype=int)
     ref[scalar_q] = np.clip(ref[scalar_q], lo[scalar_v], hi[scalar_v])
@@ -178,14 +186,19 @@ def initial_state(
     if prior_std is not None:
         sd = np.clip(np.asarray(prior_std, dtype=float), MIN_INITIAL_STD, UNKNOWN_ANGLE_STD)
     # candidates keep the prior of every joint whose prior is narrow
-    held = [j for j in limb.joints if (sd[j.idx_v : j.idx_v + j.nv] < SEARCH_STD).all()]
+    held = [
+        j
+        for j in limb.joints
+        if (sd[j.idx_v : j.idx_v + j.nv] < SEARCH_STD).all()
+        or (j.is_rotation and fixed[j.idx_v : j.idx_v + 3].all())
+    ]
     nb = 3 if limb.floating else 0
     zeros = np.zeros(nv)
 
     def unpack(c: np.ndarray, params: np.ndarray):
         d = np.zeros(nv)
         d[free] = params[:n_free]
-        q = limb.integrate(c, d)
+        q = limb.retract(c, d)
         v = params[n_free : n_free + nv]
         a = params[n_free + nv : n_free + 2 * nv]
         base = params[n_free + 2 * nv :] if nb else None

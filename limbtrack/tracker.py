@@ -13,7 +13,7 @@ restarts, chunks, zero-velocity detection, and the :class:`Estimates`.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field, replace
 from enum import IntFlag
 
@@ -49,7 +49,8 @@ from limbtrack.process import (
     process_params,
     transition,
 )
-from limbtrack.startup import StartState, gravity_rank, initial_state
+from limbtrack.spherical import Charts
+from limbtrack.startup import KNOWN_ANGLE_STD, StartState, gravity_rank, initial_state
 
 # Engine return codes: finished, restart needed before sample k, covariance failed at k.
 DONE, RESTART, FAILED = ukf.DONE, ukf.RESTART, ukf.FAILED
@@ -266,7 +267,8 @@ class Estimates:
             moving root, its unit quaternion in (x, y, z, w) order (child in parent axes;
             the root segment in the world).
         q_std: 1-sigma of the configuration in the tangent, shape (N, nv) [rad]: per
-            rotation, the rotation vector of its error in the child's axes.
+            rotation, the rotation vector of its error in the parent's axes (the world's
+            for a root; :meth:`~limbtrack.limb.Limb.retract`).
         velocity, velocity_std: tangent rates [rad/s], shape (N, nv).
         acceleration: [rad/s^2], shape (N, nv).
         flags: :class:`Flag` bits per row, shape (N,).
@@ -286,6 +288,10 @@ class Estimates:
             and that are held at their sites (a hinge whose starting angle is not stated,
             a ball joint, a moving root: :func:`limbtrack.calibration.unknown_turn_std`),
             or None where none is held or the sites are vouched for (``mounting=False``).
+        rotation_cov: the estimator's own, per rotation of its model (a ball joint, a moving
+            root, a spherical triple: :mod:`limbtrack.spherical`) the covariance of its
+            error and of its rate, shape (N, n_rot, 2, 3, 3) [rad^2], [(rad/s)^2]; None in
+            the estimates of the URDF's joints that :meth:`Tracker.process` returns.
         innovation_sums: per reading channel (6 n_imu: gyro x, y, z then accelerometer x, y,
             z per IMU), sums over the rows of its innovation, shape (6 n_imu, 4): rows
             updated with it, sum of its normalised innovation squared, rows beyond 3 sigma,
@@ -308,6 +314,7 @@ class Estimates:
     innovation_sums: np.ndarray | None = None
     model_std: np.ndarray | None = None
     mounting_std: np.ndarray | None = None
+    rotation_cov: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return len(self.time)
@@ -402,11 +409,17 @@ class Estimates:
 class Tracker:
     """Joint angles of a limb from its IMUs' readings.
 
+    The estimator tracks the limb's model (:meth:`Limb.estimation`): a spherical triple
+    of hinges is one rotation there (:mod:`limbtrack.spherical`); the estimates are the
+    URDF's joints (:attr:`user_limb`) again.
+
     Args:
         limb: the limb, its tracked joints and IMUs.
         settings: filter tuning (:class:`FilterSettings`).
-        initial_pose: 1-DoF joint name -> angle [rad] known at the first sample. Joints
-            not named are estimated from the first samples.
+        initial_pose: joint name -> its value known at the first sample: an angle [rad]
+            for a 1-DoF joint (a spherical triple's three angles all or none), a unit
+            quaternion (x, y, z, w) for a ball joint. Joints not named are estimated from
+            the first samples.
 
     Example:
         >>> limb = Limb("elbow_forearm", imus={"wrist": "wrist_imu"})
@@ -420,12 +433,18 @@ class Tracker:
         settings: FilterSettings | None = None,
         initial_pose: Mapping[str, float] | None = None,
     ) -> None:
-        self.limb = limb
+        #: The limb as given (the URDF's joints: what the estimates hold).
+        self.user_limb = limb
+        #: Between the URDF's joints and the estimator's model of them.
+        self.charts = Charts(limb)
+        #: The estimator's model of the limb (spherical triples as rotations).
+        self.limb = limb = self.charts.est
         s = settings or FilterSettings()
         from limbtrack.observability import analyze_observability
 
-        #: What the IMUs cannot see (:class:`~limbtrack.observability.ObservabilityReport`).
-        self.observability = analyze_observability(limb)
+        #: What the IMUs cannot see (:class:`~limbtrack.observability.ObservabilityReport`,
+        #: of the URDF's joints).
+        self.observability = analyze_observability(self.user_limb)
         lever_arms = bool(self.observability.lever_arm_only)
         #: Where the accelerometer noise came from: ``"given"``, or the limb's default,
         #: ``"fixed root"``, ``"floating root"`` or ``"lever arms"``
@@ -461,12 +480,9 @@ class Tracker:
         #: Record what the smoother needs (predicted and posterior covariances).
         self.record = False
         self.last_out: dict | None = None
-        self.initial_pose = dict(initial_pose or {})
-        for name, value in self.initial_pose.items():
-            if name not in limb.joint_names:
-                raise JointNotFound(name, limb.joint_names)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise LimbtrackError(f"initial angle of {name!r} must be finite [rad], got {value}")
+        #: The starting pose as given (the URDF's joints), and as the estimator holds it.
+        self.user_initial_pose = dict(initial_pose or {})
+        self.initial_pose = self._estimator_pose(self.user_initial_pose)
         self.r_diag = s.noise.variances(len(limb.imus))
         #: Each IMU's gyro noise at rest [rad/s] and the still samples it was measured
         #: from (0: given, or no still period), set when a recording starts.
@@ -490,7 +506,7 @@ class Tracker:
         self.gravity_rank = gravity_rank(self.model)
         #: Tangent coordinates of a heading no reading fixes and no starting pose states:
         #: their reported std is at least :data:`UNKNOWN_HEADING_STD` (see _estimates).
-        heading = set(self.observability.heading_joints)
+        heading = self._estimator_joints(self.observability.heading_joints)
         unstated = heading and not heading <= set(self.initial_pose)
         self.unknown_heading = np.array(
             [bool(unstated) and name in heading for name in limb.tangent_joint], dtype=bool
@@ -656,6 +672,14 @@ class Tracker:
             x[L.mean(b)] = fit.base_accel
             var[b] = s.process.base_accel_std**2
         P = np.diag(var)
+        if previous is None:  # a spherical triple's stated angles: their covariance, turned
+            for i, (group, joint, _) in enumerate(self.charts.groups):
+                if joint.name in self.initial_pose:
+                    angles = [self.user_initial_pose[n] for n in group.names]
+                    b = slice(joint.idx_v, joint.idx_v + 3)
+                    P[b, b] = self.charts.angle_covariance(
+                        i, angles, np.eye(3) * KNOWN_ANGLE_STD**2
+                    )
         sensors = slice(b.stop if b.stop > b.start else 3 * L.nv, L.size)
         if previous is not None and P_previous is not None:
             # A restart keeps what was learnt about the sensors: biases and mounting.
@@ -727,7 +751,7 @@ class Tracker:
         for imu in self.limb.imus:
             joint = self.limb.joints[imu.parent_joint - 1]
             axis = self.model.chain.axis[imu.parent_joint]
-            if joint.is_rotation:
+            if joint.is_rotation and joint.name not in self.initial_pose:
                 out.append(np.eye(3) * fixed)
             elif joint.kind in ("revolute", "continuous") and joint.name not in self.initial_pose:
                 a = imu.T_joint_imu.rotation.T @ axis  # the hinge axis in the IMU's axes
@@ -768,6 +792,7 @@ class Tracker:
         self.state = None
         self.samples_done = 0
         self.restarts = []
+        self.charts.reset()
         self._held_turn_sums[:] = 0.0
         self._smooth_check.means[:] = 0.0
         if self.heading_lost_at is not None:
@@ -811,6 +836,14 @@ class Tracker:
     def process(self, recording: Recording, smooth: bool = False) -> Estimates:
         """Filter the next chunk of a recording (stateful: chunks continue each other).
 
+        Returns the estimates of the URDF's joints (:attr:`user_limb`); see
+        :meth:`_process_chunk` for the rest.
+        """
+        return self._to_user(self._process_chunk(recording, smooth))
+
+    def _process_chunk(self, recording: Recording, smooth: bool = False) -> Estimates:
+        """Filter the next chunk of a recording, estimates of the estimator's model.
+
         Restarts (after a long gap, a run of rejected samples, or divergence) are flagged
         :attr:`Flag.REINITIALIZED` and listed in :attr:`restarts`. The first chunk after a
         :meth:`reset` first calibrates the mounting when :attr:`calibrates_at_start`
@@ -842,7 +875,12 @@ class Tracker:
             if out is None:  # pragma: no cover - record was set above
                 raise RuntimeError("the filter did not record its covariances")
             xs, Ps = rts_smooth(self, recording.time, out)
-            smoothed = {**out, "x": xs, "var": np.diagonal(Ps, axis1=1, axis2=2)}
+            smoothed = {
+                **out,
+                "x": xs,
+                "var": np.diagonal(Ps, axis1=1, axis2=2),
+                "rot": self._rotation_blocks(Ps),
+            }
             filtered, estimates = estimates, self._estimates(recording.time, smoothed)
             # the smoother against the filter: a difference beyond what their covariances
             # allow is a moment the process model failed (modelcheck.SMOOTH_CHECK_TIME)
@@ -901,7 +939,7 @@ class Tracker:
                 check.samples_done = check.state.samples
                 means.means[:] = state_before.check_means
         try:
-            other = check.process(recording, smooth=smooth)
+            other = check._process_chunk(recording, smooth=smooth)
         except LimbtrackError as e:  # the check alone failed: the run goes on without it
             start = self.samples_done - len(recording) + 1
             self.model_check_failed = (
@@ -936,6 +974,7 @@ class Tracker:
             "nis": np.empty(n),
             "nis_mean": np.empty(n),
             "innovation_sums": np.zeros((Z.shape[1], ukf.INNOVATION_SUMS)),
+            "rot": np.empty((n, sum(j.is_rotation for j in self.limb.joints), 2, 3, 3)),
         }
         m = L.size
         if self.record:
@@ -951,6 +990,7 @@ class Tracker:
             out.get("P", np.empty((1, 1, 1))),
             out.get("xp", np.empty((1, 1))),
             out.get("Pp", np.empty((1, 1, 1))),
+            out["rot"],
         )
         first_flags = 0
         if self.state is None:
@@ -1118,7 +1158,7 @@ class Tracker:
             probe = self.with_settings(mounting=False, start_window=None, model_check=False)
             probe._start_choice, probe._first_fit = choice, self._first_fit
             try:
-                est = probe.process(window)  # a new tracker: from the window's start
+                est = probe._process_chunk(window)  # a new tracker: from the window's start
             except LimbtrackError:
                 if choice == 0:
                     return  # the run itself will say why
@@ -1235,8 +1275,128 @@ class Tracker:
             sensors,
             misfit,
             out["innovation_sums"].copy() if "innovation_sums" in out else None,
+            rotation_cov=out.get("rot"),
+        )
+
+    def _rotation_blocks(self, P: np.ndarray) -> np.ndarray:
+        """The covariance blocks (N, n_rot, 2, 3, 3) of every rotation's error and rate in
+        covariances P (N, n, n) (as the filter's ``rot`` output)."""
+        nv = self.limb.nv
+        blocks = []
+        for j in self.limb.joints:
+            if j.is_rotation:
+                e = slice(j.idx_v, j.idx_v + 3)
+                w = slice(nv + j.idx_v, nv + j.idx_v + 3)
+                blocks.append(np.stack([P[:, e, e], P[:, w, w]], axis=1))
+        return np.stack(blocks, axis=1) if blocks else np.empty((len(P), 0, 2, 3, 3))
+
+    def _to_user(self, est: Estimates) -> Estimates:
+        """Estimates of the estimator's model as the URDF's joints (:class:`Charts`): a
+        spherical triple's rotation as its three angles, their std from the rotation's
+        covariance (scaled by what was added to its diagonal: misfit, model check)."""
+        if self.charts.identity:
+            est.rotation_cov = None
+            return est
+        n = len(est)
+        rot_index = [i for i, j in enumerate(self.limb.joints) if j.is_rotation]
+        cov_q = np.zeros((n, len(self.charts.groups), 3, 3))
+        cov_v = np.zeros_like(cov_q)
+        for g, (_, joint, _) in enumerate(self.charts.groups):
+            r = rot_index.index(self.limb.joints.index(joint))
+            b = slice(joint.idx_v, joint.idx_v + 3)
+            for dst, src, std in ((cov_q, 0, est.q_std), (cov_v, 1, est.velocity_std)):
+                C = est.rotation_cov[:, r, src]  # (N, 3, 3)
+                own = np.diagonal(C, axis1=1, axis2=2)
+                f = np.sqrt(np.where(own > 0, std[:, b] ** 2 / np.where(own > 0, own, 1), 1.0))
+                dst[:, g] = C * f[:, :, None] * f[:, None, :]
+        last = [None if a is None else a.copy() for a in self.charts.last_angles]
+        q, v, a, var_q, var_v = self.charts.to_user(
+            est.q, est.velocity, est.acceleration, est.q_std**2, est.velocity_std**2, cov_q, cov_v
+        )
+
+        def diagonal(std: np.ndarray | None) -> np.ndarray | None:
+            if std is None:
+                return None
+            self.charts.last_angles = [None if x is None else x.copy() for x in last]
+            return np.sqrt(self.charts.to_user(est.q, est.velocity, est.acceleration, std**2,
+                                               std**2)[3])
+
+        end = self.charts.last_angles
+        model_std, mounting_std = diagonal(est.model_std), diagonal(est.mounting_std)
+        self.charts.last_angles = end
+        return Estimates(
+            est.time,
+            list(self.user_limb.joints),
+            q,
+            np.sqrt(var_q),
+            v,
+            np.sqrt(var_v),
+            a,
+            est.flags,
+            est.nis,
+            est.sensors,
+            est.misfit,
+            est.innovation_sums,
+            model_std,
+            mounting_std,
         )
 
     def with_settings(self, **changes: object) -> Tracker:
         """A new tracker for the same limb with some settings changed."""
-        return Tracker(self.given_limb, replace(self.settings, **changes), self.initial_pose)  # type: ignore[arg-type]
+        tracker = Tracker(
+            self.user_limb,
+            replace(self.settings, **changes),  # type: ignore[arg-type]
+            self.user_initial_pose,
+        )
+        if self.given_limb is not self.charts.est:  # sites given anew (a remounted limb)
+            tracker.given_limb = self.given_limb
+            tracker._use_limb(self.given_limb)
+        return tracker
+
+    def _estimator_joints(self, names: Collection[str]) -> set[str]:
+        """The estimator's joints of some of the URDF's: a spherical triple's rotation for
+        any of its three."""
+        out = set()
+        for name in names:
+            group = next((g for g, _, trio in self.charts.groups if name in g.names), None)
+            out.add(group.name if group is not None else name)
+        return out
+
+    def _estimator_pose(self, pose: Mapping[str, object]) -> dict[str, object]:
+        """A starting pose of the URDF's joints as the estimator holds it (a spherical
+        triple's three angles its rotation), validated."""
+        names = self.user_limb.joint_names
+        kinds = {j.name: j for j in self.user_limb.joints}
+        out: dict[str, object] = {}
+        for name, value in pose.items():
+            if name not in names:
+                raise JointNotFound(name, names)
+            if kinds[name].is_rotation:
+                quat = np.asarray(value, dtype=float).reshape(-1)
+                if quat.shape != (4,) or not np.all(np.isfinite(quat)) or not quat.any():
+                    raise LimbtrackError(
+                        f"initial pose of {name!r}, a {kinds[name].kind} joint, must be a "
+                        f"unit quaternion (x, y, z, w), got {value!r}"
+                    )
+                out[name] = quat / np.linalg.norm(quat)
+            elif not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise LimbtrackError(f"initial angle of {name!r} must be finite [rad], got {value}")
+            else:
+                out[name] = float(value)
+        for group, joint, trio in self.charts.groups:
+            stated = [n for n in group.names if n in pose]
+            if not stated:
+                continue
+            if len(stated) < 3:
+                missing = [n for n in group.names if n not in pose]
+                raise LimbtrackError(
+                    f"the starting angles of {', '.join(group.names)} are one rotation (their "
+                    f"axes meet), so give all three or none; missing: {', '.join(missing)}"
+                )
+            angles = [float(pose[n]) for n in group.names]
+            import pinocchio as pin
+
+            out[joint.name] = pin.Quaternion(group.rotation(angles)).coeffs().copy()
+            for n in group.names:
+                del out[n]
+        return out

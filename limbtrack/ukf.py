@@ -72,8 +72,10 @@ UpdateParams = namedtuple(
 #: (N,); nis_mean (N,) the running mean NIS per channel (about 1 s); innovation_sums (m,
 #: INNOVATION_SUMS) sums over the samples of each reading channel's innovation (added to, not
 #: reset: see :data:`INNOVATION_SUMS`); record (bool) and, when true, P (N, n, n) posterior,
-#: xp (N, nx) and Pp (N, n, n) predicted (for the smoother).
-Outputs = namedtuple("Outputs", "x var flags nis nis_mean innovation_sums record P xp Pp")
+#: xp (N, nx) and Pp (N, n, n) predicted (for the smoother); rot (N, n_rot, 2, 3, 3) per
+#: rotation (ball joint, moving root, in chain order) the covariance blocks of its error
+#: and of its rate.
+Outputs = namedtuple("Outputs", "x var flags nis nis_mean innovation_sums record P xp Pp rot")
 #: Columns of ``Outputs.innovation_sums``, per reading channel a with innovation
 #: ``y_a = z_a - z_hat_a`` and predicted variance ``S_aa`` (sensor noise included): samples
 #: updated with it, sum of ``min(y_a^2 / S_aa, NIS_CAP)`` (its mean is 1 for a consistent
@@ -758,6 +760,15 @@ def run(
             out.x[k, i] = x[i]
         for i in range(n):
             out.var[k, i] = P[i, i]
+        r_ = 0
+        for jj in range(1, chain.kind.shape[0]):
+            if chain.kind[jj] != REVOLUTE and chain.kind[jj] != PRISMATIC:
+                b = chain.iv[jj]
+                for r in range(3):
+                    for c in range(3):
+                        out.rot[k, r_, 0, r, c] = P[b + r, b + c]
+                        out.rot[k, r_, 1, r, c] = P[nv + b + r, nv + b + c]
+                r_ += 1
         if out.record:
             for r in range(n):
                 for c in range(n):

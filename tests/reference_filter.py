@@ -36,7 +36,7 @@ class ReferenceFilter:
     def retract(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:
         L = self.L
         out = x.copy()
-        out[L.q] = self.limb.integrate(x[L.q], d[L.dq])
+        out[L.q] = self.limb.retract(x[L.q], d[L.dq])
         out[L.nq :] = x[L.nq :] + d[L.nv :]
         return out
 

@@ -28,7 +28,6 @@ from limbtrack.bound import (
     motion_transitions,
     start_covariance,
     state_layout,
-    tangent_transport,
     transitions,
     true_mean,
     whitened_jacobians,
@@ -255,25 +254,29 @@ def test_unobservable_directions_show_as_a_bound_that_grows():
 
 
 def test_an_unknown_heading_that_depends_on_the_pose_stays_weak():
-    """The shoulder triple's heading: the joint-space process model alone would credit it
-    (0.8 deg, while the tracker's RMSE from an unknown start is 30 deg); kept at the start
-    prior it stays weak, and a known start makes it strong."""
+    """The shoulder triple's heading: a joint-space process model alone would credit it
+    (0.8 deg, while the tracker's RMSE from an unknown start was 30 deg); on the rotation it
+    is (:mod:`limbtrack.spherical`, bounded as a ball joint: ``shoulder_x..z``, its error in
+    the thorax's axes) the heading keeps the start's prior and stays weak, its tilt is
+    found, and a known start makes the heading strong."""
     limb = Limb("arm", imus={"u": "upper_arm_imu", "w": "wrist_imu", "h": "hand_imu"})
     motion = synthetic_motions(limb, 4.0, 100.0, 1, seed=0)[0]
-    unknown = joint_angle_bound(limb, motion).rms_deg()
-    known = joint_angle_bound(limb, motion, known_start=True).rms_deg()
-    shoulder = [limb.joint_names.index(n) for n in ("shoulder_flexion", "shoulder_rotation")]
-    elbow = limb.joint_names.index("elbow_flexion")
-    assert np.all(unknown[shoulder] > 20) and np.all(known[shoulder] < 2)
-    assert unknown[elbow] < 2  # gravity fixes the elbow: no heading there
+    unknown = joint_angle_bound(limb, motion)
+    known = joint_angle_bound(limb, motion, known_start=True)
+    assert unknown.joint_names[:4] == ["shoulder_x", "shoulder_y", "shoulder_z", "elbow_flexion"]
+    heading, tilt = unknown.root_rms_deg()
+    assert heading > 57.0 and tilt < 2.0  # the heading keeps its 1 rad prior
+    assert known.root_rms_deg()[0] < 2.0
+    assert unknown.rms_deg()[3] < 2  # gravity fixes the elbow: no heading there
     result = plan_placement(limb, motion)
-    assert set(result.heading_joints) >= {"shoulder_flexion", "shoulder_rotation"}
-    assert "heading" in "\n".join(result.lines())
+    assert result.root == "shoulder" and result.joint_names == unknown.joint_names
+    assert "shoulder's heading keeps the start's uncertainty" in "\n".join(result.lines())
 
 
 def test_averaged_information_is_never_above_the_averaged_bound():
-    """Jensen: E[P] >= (E[J])^-1; on the leg's hip (a pose-dependent heading) by far."""
-    limb = LIMBS["leg"]
+    """Jensen: E[P] >= (E[J])^-1, on a chain of hinges (the UR5: a rotation's transition
+    depends on the motion, and there is no averaged information to run it through)."""
+    limb = UR5
     motions = synthetic_motions(limb, 3.0, 100.0, n_motions=2, seed=8)
     noise = SensorNoise(0.005, 0.03)
     per_motion = joint_angle_bound(limb, motions, noise, known_start=True)
@@ -281,8 +284,7 @@ def test_averaged_information_is_never_above_the_averaged_bound():
     assert np.all(
         textbook.variances[:, : limb.nv] <= per_motion.variances[:, : limb.nv] * (1 + 1e-9)
     )
-    hip = limb.joint_names.index("hip_rotation")
-    assert per_motion.rms_deg()[hip] > 5 * textbook.rms_deg()[hip]
+    assert np.any(per_motion.rms_deg() > 1.05 * textbook.rms_deg())
 
 
 # ---------------------------------------------------------------------- filter vs bound
@@ -328,8 +330,12 @@ def test_filter_rmse_is_at_least_the_bound_on_the_process_models_motion(name, sm
     axes, at up to 5x the bound).
 
     - RMSE >= Tichavsky's bound (the information averaged over the motions) within 3
-      Monte-Carlo standard errors: the Bayesian lower bound of the mean square error.
-    - RMSE <= 1.5 x the per-motion bound that plan reports (the default average).
+      Monte-Carlo standard errors: the Bayesian lower bound of the mean square error (for
+      the UR5's chain of hinges; a rotation's transition depends on the motion, the human's
+      shoulder and the leg's hip are one each, :mod:`limbtrack.spherical`, and there is no
+      averaged information to run it through).
+    - RMSE <= 1.5 x the per-motion bound that plan reports (the default average), and for
+      a chain with a rotation at least half of it.
 
     Filtered: the filter against the filter's bound (measured 0.53-1.41); smoothed: the
     tracker's smoothed estimates against the smoother's bound (measured 0.79-1.19; with
@@ -354,17 +360,20 @@ def test_filter_rmse_is_at_least_the_bound_on_the_process_models_motion(name, sm
         skip_s=3.0,
         smooth=smooth,
     )
-    textbook = joint_angle_bound(
-        limb, motions, noise, process, known_start=True, average="information", smoothed=smooth
-    ).rms_deg(3.0)
     print(
         f"model-drawn {name}, smooth={smooth}: RMSE/bound",
         dict(zip(c.joint_names, c.ratio.round(2))),
     )
-    print("  RMSE/Tichavsky bound", (c.rmse_deg / textbook).round(2))
     assert c.restarts == 0
-    assert np.all(c.rmse_deg + 3 * c.rmse_se_deg >= textbook)
     assert np.all(c.ratio <= 1.5)
+    if limb.spherical:
+        assert np.all(c.ratio >= 0.5)
+        return
+    textbook = joint_angle_bound(
+        limb, motions, noise, process, known_start=True, average="information", smoothed=smooth
+    ).rms_deg(3.0)
+    print("  RMSE/Tichavsky bound", (c.rmse_deg / textbook).round(2))
+    assert np.all(c.rmse_deg + 3 * c.rmse_se_deg >= textbook)
 
 
 def test_model_motions_start_where_they_are_told_and_refuse_a_wrong_start():
@@ -478,7 +487,10 @@ def test_plan_bounds_a_smoother_by_default_on_the_command_line_and_never_above_a
         assert np.all(s.angle_std_deg <= f.angle_std_deg * (1 + 1e-9))
         assert np.allclose(s.angle_std_deg[-1], f.angle_std_deg[-1])
     both = smoothed.sets[0]
-    assert np.all(both.rms_deg < 0.8 * by_set[both.imus].rms_deg)  # the samples after help
+    # the samples after help, but for the heading about gravity (the shoulder's z, world
+    # up), which only the start and the gyros' integral tell
+    tilt_and_joints = [n != "shoulder_z" for n in smoothed.joint_names]
+    assert np.all(both.rms_deg[tilt_and_joints] < 0.8 * by_set[both.imus].rms_deg[tilt_and_joints])
     args = ["plan", "--urdf", "arm", "--candidate", "u=upper_arm_imu", "--known-start"]
     args += ["--duration", "2", "--motions", "1"]
     assert cli.main(args) == 0
@@ -664,8 +676,8 @@ def test_tangent_jacobian_of_the_bound_equals_finite_differences_through_integra
             d = np.zeros(3 * nv + 6)
             d[i] = eps
             dq, dv, da, db = d[:nv], d[nv : 2 * nv], d[2 * nv : 3 * nv], d[3 * nv + 3 :]
-            hi = h(limb.integrate(q, dq), v + dv, a + da, base + db)
-            lo = h(limb.integrate(q, -dq), v - dv, a - da, base - db)
+            hi = h(limb.retract(q, dq), v + dv, a + da, base + db)
+            lo = h(limb.retract(q, -dq), v - dv, a - da, base - db)
             cols.append((hi - lo) / (2 * eps))
         numeric = np.column_stack(cols)
         assert np.abs(analytic - numeric).max() <= 1e-7 * np.abs(numeric).max(), name
@@ -678,9 +690,11 @@ def test_tangent_jacobian_of_the_bound_equals_finite_differences_through_integra
 
 
 def test_the_bound_takes_process_transition_at_the_true_state():
-    """F of the bound is process.transition's F at the true state, carried to the true
-    next state's tangent (R(w)^T, w the model's one-step error: below 1e-4 rad here); a
-    1-DoF chain's F is the state-independent one of :func:`transitions`."""
+    """F of the bound is process.transition's F at the true state; a 1-DoF chain's F is
+    the state-independent one of :func:`transitions`. The root's error, in the world's
+    axes, is carried unchanged (F_qq = I: its heading about gravity stays where it was),
+    while its rate error enters turned into the world by the root's orientation
+    (F_qv = R' J_r dt, not dt I)."""
     limb = ROTATION_LIMBS["floating_arm"]
     motion = random_trajectory(limb, 1.0, 100.0, seed=2)
     process = ProcessModel()
@@ -695,11 +709,11 @@ def test_the_bound_takes_process_transition_at_the_true_state():
         x = true_mean(limb, layout, motion, k)
         F_core, Q_core = np.empty_like(F[k]), np.empty_like(Q[k])
         transition(*chain, layout.compiled(), pp, x, 0.01, F_core, Q_core)
-        T = tangent_transport(limb, layout, chain, pp, x, 0.01, motion.q[k + 1])
-        assert np.abs(F[k] - T @ F_core).max() <= 1e-14
-        assert np.abs(Q[k] - T @ Q_core @ T.T).max() <= 1e-14 * np.abs(Q_core).max()
-        assert np.abs(T - np.eye(layout.size)).max() < 1e-4
-        assert np.abs(F_core[:3, :3] - np.eye(3)).max() > 1e-4  # the root turns: F is not I
+        assert np.allclose(F[k], F_core, rtol=1e-12, atol=1e-15)
+        assert np.allclose(Q[k], Q_core, rtol=1e-9, atol=1e-300)
+        assert np.array_equal(F_core[:3, :3], np.eye(3))
+        nv = limb.nv
+        assert np.abs(F_core[:3, nv : nv + 3] - 0.01 * np.eye(3)).max() > 1e-4  # R' J_r dt
     elbow = LIMBS["elbow"]
     m = random_trajectory(elbow, 1.0, 100.0, seed=2)
     F1, Q1 = motion_transitions(elbow, m, 1, process, True)
@@ -726,8 +740,9 @@ def test_floating_root_heading_bound_never_shrinks_below_the_start_and_grows():
     assert b.joint_names[:3] == ["root_joint_x", "root_joint_y", "root_joint_z"]
     rms = dict(zip(b.joint_names, b.rms_deg()))
     assert max(rms[n] for n in ("elbow_flexion", "forearm_pronation")) < 0.5
-    # spread over the root's x, y, z as the trunk turns: every one of them weak
-    assert min(rms[f"root_joint_{a}"] for a in "xyz") > 10.0
+    # the error is in the world's axes: the heading is the root's z, its x and y the tilt,
+    # however the trunk turns
+    assert rms["root_joint_z"] > 57.0 and max(rms["root_joint_x"], rms["root_joint_y"]) < 8.0
 
 
 def test_adding_an_imu_never_raises_any_coordinate_of_the_moving_base_arm():
@@ -761,14 +776,15 @@ def test_a_ball_joint_bound_is_per_coordinate_and_its_heading_is_the_prior():
 
 
 def test_model_motions_of_a_moving_base_follow_the_process_model():
-    limb = ROTATION_LIMBS["floating_arm"]
+    limb = ROTATION_LIMBS["floating_arm"].estimation()  # the shoulder one rotation
     process = ProcessModel(accel_std=3.0, accel_time_constant=0.3)
     (m,) = model_motions(limb, 20.0, 100.0, process, n_motions=1, seed=1)
     assert m.q.shape == (2001, limb.nq) and m.base_accel.shape == (2001, 3)
+    assert limb.nq == 10 and limb.joints[1].kind == "ball"
     root = m.q[:, :4]
     assert np.allclose(np.linalg.norm(root, axis=1), 1.0)
     # the rates are the steps of the configuration (q_k = q_k-1 exp(dt v + dt^2/2 a + w))
-    steps = np.array([limb.difference(a, b) for a, b in zip(m.q[:-1], m.q[1:])]) / 0.01
+    steps = np.array([limb.displacement(a, b) for a, b in zip(m.q[:-1], m.q[1:])]) / 0.01
     assert np.sqrt(np.mean((steps - m.v[:-1]) ** 2)) < 0.05 * np.sqrt(np.mean(m.v**2))
     # the accelerations and the root's linear acceleration keep their stationary std
     assert 0.6 < m.a.std() / process.accel_std < 1.4
@@ -778,7 +794,7 @@ def test_model_motions_of_a_moving_base_follow_the_process_model():
 def test_what_the_bound_cannot_do_for_rotations_is_refused_by_name(tmp_path):
     limb = ROTATION_LIMBS["floating_arm"]
     motions = synthetic_motions(limb, 1.0, 100.0, n_motions=2, seed=0)
-    with pytest.raises(LimbtrackError, match="average='information' .*root_joint .*depends"):
+    with pytest.raises(LimbtrackError, match="average='information' .*root_joint.*depends"):
         joint_angle_bound(limb, motions, average="information")
     with pytest.raises(LimbtrackError, match="'root_joint', a floating joint: .*1-DoF"):
         joint_angle_bound(limb, motions, known_start=["root_joint"])

@@ -115,8 +115,9 @@ def test_floating_root_acceleration_enters_like_gravity():
 
 
 @pytest.mark.parametrize("name", ["floating", "fixed", "elbow_forearm"])
-def test_retraction_is_pinocchio_integrate(name):
-    """q (+) d and q1 (-) q0 are pin.integrate and pin.difference (rotations as quaternions)."""
+def test_the_motion_is_pinocchio_integrate(name):
+    """A step of the motion and the step between two configurations are pin.integrate and
+    pin.difference (rotations as quaternions, steps in the child's axes)."""
     limb = limbs()[name]
     rng = np.random.default_rng(5)
     for _ in range(50):
@@ -135,4 +136,24 @@ def test_retraction_is_pinocchio_integrate(name):
             assert np.allclose(got[7:], ref[7:], atol=1e-12)
         else:
             assert np.allclose(got, ref, atol=1e-12)
+        assert np.allclose(limb.displacement(q0, q1), d, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["floating", "fixed", "elbow_forearm"])
+def test_the_error_chart_turns_rotations_in_their_parents_axes(name):
+    """q (+) d turns a rotation by exp(d) on the left (d in the parent's axes, the world's
+    for a root), adds to 1-DoF angles, and q1 (-) q0 inverts it."""
+    limb = limbs()[name]
+    rng = np.random.default_rng(6)
+    for _ in range(50):
+        q0 = limb.random_configuration(rng)
+        d = rng.normal(0, 0.7, limb.nv)
+        q1 = limb.retract(q0, d)
         assert np.allclose(limb.difference(q0, q1), d, atol=1e-9)
+        for j in limb.joints:
+            if j.is_rotation:
+                R0 = pin.Quaternion(q0[j.idx_q : j.idx_q + 4]).toRotationMatrix()
+                R1 = pin.Quaternion(q1[j.idx_q : j.idx_q + 4]).toRotationMatrix()
+                assert np.allclose(R1, pin.exp3(d[j.idx_v : j.idx_v + 3]) @ R0, atol=1e-12)
+            else:
+                assert q1[j.idx_q] == pytest.approx(q0[j.idx_q] + d[j.idx_v])

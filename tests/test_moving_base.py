@@ -32,7 +32,10 @@ def rmse_deg(a: np.ndarray, b: np.ndarray) -> float:
 def test_arm_on_a_moving_turning_trunk(seed):
     """120 s, the trunk turning and tilting by up to 75 deg and accelerating, gyro biases in
     the data and the filter: the shoulder relative to the trunk and the elbow within 1 deg
-    from a known start (the trunk's own orientation is found by start-up)."""
+    from a known start (the trunk's own orientation is found by start-up), away from the
+    shoulder's gimbal lock (abduction 90 deg, where flexion and rotation turn about one axis
+    and only their sum is defined: there their std grows to cover it), and the std covering
+    the errors everywhere."""
     limb = Limb("arm", ARM_ON_TRUNK, base="floating")
     assert limb.floating and limb.joints[0].kind == "floating"
     truth = random_trajectory(limb, 120.0, 100.0, seed=seed)
@@ -41,13 +44,20 @@ def test_arm_on_a_moving_turning_trunk(seed):
     start = {j.name: truth.q[0, j.idx_q] for j in limb.joints if not j.is_rotation}
     tracker = Tracker(limb, FilterSettings(noise=NOISE), start)
     est = tracker.track(rec)
+    abduction = truth.q[:, limb.joints[limb.joint_names.index("shoulder_abduction")].idx_q]
+    away = np.abs(abduction - np.pi / 2) > np.radians(10.0)
+    away[:50] = False
     errors = {
-        j.name: rmse_deg(est.q[50:, j.idx_q], truth.q[50:, j.idx_q])
+        j.name: rmse_deg(est.q[away, j.idx_q], truth.q[away, j.idx_q])
         for j in limb.joints
         if not j.is_rotation
     }
     print(seed, {k: round(v, 2) for k, v in errors.items()})
     assert max(errors.values()) < 1.0, errors
+    for j in limb.joints:
+        if not j.is_rotation:
+            err = np.abs(est.q[50:, j.idx_q] - truth.q[50:, j.idx_q])
+            assert np.mean(err < 2.0 * est.q_std[50:, j.idx_v]) > 0.95, j.name
     assert not tracker.restarts
     # the root's linear acceleration is tracked too (in the trunk's axes)
     err_acc = est.sensors["base_accel"][200:, 0] - truth.base_accel[200:]
