@@ -17,9 +17,8 @@ What is measured, in one process pinned to one core:
   agree (exit 1 if the angles differ by 1e-6 rad or more);
 * end to end: ``limbtrack track`` in a subprocess on an elbow recording of ``--e2e-seconds``
   (default 1800: 30 min) written as CSV: interpreter start, imports, numba cache load, CSV
-  read, start-up fit, filtering and smoothing (and the model check's second filter), CSV
-  write; RTF = recording seconds / wall seconds; then the same with ``--no-smooth``, and
-  with ``--no-smooth --no-model-check``.
+  read, start-up fit, mounting calibration, filtering and smoothing, CSV write; RTF =
+  recording seconds / wall seconds; then the same with ``--no-smooth``.
 
     python benchmarks/bench_tracker.py             # ~2 min
     python benchmarks/bench_tracker.py --quick     # ~30 s
@@ -75,26 +74,31 @@ def filter_steps(tracker: lt.Tracker, rec: lt.Recording) -> tuple[float, np.ndar
     Z = np.ascontiguousarray(rec.measurements(tracker.limb.imu_names))
     L = tracker.layout
     n = len(time_)
+    m, p = L.size, tracker._consider.G.shape[2]
     out = ukf.Outputs(
         np.empty((n, L.mean_size)),
-        np.empty((n, L.size)),
+        np.empty((n, m)),
+        np.zeros((n, L.nv)),
         np.zeros(n, dtype=np.int64),
         np.empty(n),
+        np.zeros(n),
         np.empty(n),
         np.zeros((Z.shape[1], ukf.INNOVATION_SUMS)),
         False,
         np.empty((1, 1, 1)),
-        np.empty((1, 1)),
         np.empty((1, 1, 1)),
+        np.empty((n, sum(j.is_rotation for j in tracker.limb.joints), 2, 3, 3)),
     )
-    rest = tracker._rest_mask(Z, time_, first.x, np.array([0, 0, 0, 0, 1.0, 1.0]), None)
+    rest = tracker._rest_mask(Z, time_, first.x, first.monitor.copy(), None)
     best = np.inf
     for _ in range(3):
         x, P, monitor = first.x.copy(), first.P.copy(), first.monitor.copy()
+        Sc = np.zeros((m, p))
         t0 = time.perf_counter()
         code, k = ukf.run(
-            x, P, monitor, False, 0.0, time_, Z, rest, 0, 0, tracker.model.chain,
-            tracker._layout_c, tracker._pp, tracker._params, tracker._scratch, out,
+            x, P, Sc, monitor, False, 0.0, time_, Z, rest, 0, 0, tracker.model.chain,
+            tracker._layout_c, tracker._pp, tracker._params, tracker._consider,
+            tracker._scratch, out,
         )  # fmt: skip
         best = min(best, time.perf_counter() - t0)
         if int(code) != ukf.DONE:
@@ -111,7 +115,8 @@ def reference_steps(tracker: lt.Tracker, rec: lt.Recording, x_fast: np.ndarray):
     out = plain.last_out
     ref = ReferenceFilter(plain)
     t0 = time.perf_counter()
-    xs, _ = ref.run(out["xp"][0], out["Pp"][0], rec.time, rec.measurements(plain.limb.imu_names))
+    Z = rec.measurements(plain.limb.imu_names)
+    xs, _ = ref.run(out["x_start"], out["P_start"], rec.time, Z)
     us = (time.perf_counter() - t0) / len(rec) * 1e6
     # the angles (the tangent's joint coordinates), as the check promises: the other states
     # are in their own units (a floating root's acceleration in m/s^2, with a 5 m/s^2 prior)
@@ -169,10 +174,7 @@ def main() -> int:
         misses.append("e2e_elbow")
     print(f"end to end: limbtrack track, elbow {args.e2e_seconds:g} s recording: {wall:.2f} s, "
           f"{rtf_e2e:.0f}x real time (target {TARGETS['e2e_elbow']:.0f}x)")  # fmt: skip
-    for flags, what in (
-        (["--no-smooth"], "--no-smooth (filtered, as in real time)"),
-        (["--no-smooth", "--no-model-check"], "--no-smooth --no-model-check (one filter)"),
-    ):
+    for flags, what in ((["--no-smooth"], "--no-smooth (filtered, as in real time)"),):
         rtf_plain, wall_plain = end_to_end(args.e2e_seconds, *flags)
         print(f"  the same with {what}: {wall_plain:.2f} s, {rtf_plain:.0f}x real time")
     print("targets missed: " + (", ".join(misses) if misses else "none"))

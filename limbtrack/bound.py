@@ -94,7 +94,6 @@ from limbtrack.measurement import SensorNoise
 from limbtrack.process import (
     ProcessModel,
     StateLayout,
-    predict_mean,
     process_params,
     transition,
 )
@@ -730,7 +729,9 @@ def motion_transitions(
     n = layout.size
     Fs, Qs = np.empty((len(dt), n, n)), np.empty((len(dt), n, n))
     for k, step in enumerate(dt):
-        Fs[k], Qs[k] = _transition(layout, chain, process, true_mean(limb, layout, motion, k), step, pp)
+        Fs[k], Qs[k] = _transition(
+            layout, chain, process, true_mean(limb, layout, motion, k), step, pp
+        )
     return Fs, Qs
 
 
@@ -968,9 +969,7 @@ def estimator_motions(limb: Limb, motions: Sequence[Trajectory]) -> list[Traject
     for m in motions:
         q, v, a = charts.to_estimator(m.q, m.v, m.a)
         out.append(
-            Trajectory(
-                m.time, list(charts.est.joint_names), q, v, a, m.base_accel, m.base_velocity
-            )
+            Trajectory(m.time, list(charts.est.joint_names), q, v, a, m.base_accel, m.base_velocity)
         )
     return out
 

@@ -181,14 +181,6 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
         "is not estimated)",
     )
     p.add_argument("--no-gyro-bias", action="store_true", help="do not estimate gyro biases")
-    p.add_argument(
-        "--no-model-check",
-        action="store_true",
-        help="skip the second filter that weighs gyro and accelerometer the other way and "
-        "widens the std by the "
-        "disagreement the sensor noise does not explain (twice as fast; the std is then the "
-        "filter's own, which slow model errors can make far too small)",
-    )
     p.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
     p.add_argument(
         "--limit-margin",
@@ -500,7 +492,6 @@ def _settings(args: argparse.Namespace) -> FilterSettings:
         zupt=not args.no_zupt,
         joint_limits=not args.no_joint_limits,
         limit_margin=args.limit_margin,
-        model_check=not args.no_model_check,
     )
 
 

@@ -382,35 +382,6 @@ def start_residuals(
     return np.array(out)
 
 
-def mounting_drift(tracker: Tracker) -> list[str]:
-    """Warnings for calibrated mountings that ended far from the stated sites.
-
-    The mounting is near constant and its prior (``ProcessModel.mount_std``,
-    ``mount_offset_std``) says how far off a strapped sensor can be. An estimate several
-    prior stds away means the readings depart from the model in a way the mounting can
-    absorb: soft tissue, a joint that is not a hinge, impacts (measured, a real Xsens knee:
-    turns of 25-38 deg and offsets of 0.6 m against priors of 5 deg and 3 cm). The angles
-    then carry that error, and the sites as given may be the better guess.
-    """
-    from limbtrack.calibration import far_from_site
-
-    L, state = tracker.layout, tracker.state
-    if state is None or not L.mounting:
-        return []
-    pm = tracker.settings.process
-    rot = state.x[L.mean(L.block("mount_rotation"))].reshape(-1, 3)
-    off = state.x[L.mean(L.block("mount_offset"))].reshape(-1, 3)
-    turned, moved = far_from_site(tracker.limb.imu_names, rot, off, pm)
-    if not turned and not moved:
-        return []
-    return [
-        f"the calibrated mounting ended far from its site ({', '.join(turned + moved)}; prior "
-        f"{np.degrees(pm.mount_std):.0f} deg, {1000 * pm.mount_offset_std:.0f} mm): the "
-        "mounting is absorbing a misfit (soft tissue, a joint that is not a hinge, impacts, "
-        "or a site far off); compare with the sites as given (without --calibrate-mounting)"
-    ]
-
-
 def check_recording(
     tracker: Tracker,
     recording: Recording,
@@ -660,10 +631,6 @@ class FitSummary:
         settings_used: what the filter ran with where the defaults depend on the
             recording (the noise, the gyro noise at rest measured from still periods,
             whether the mounting was calibrated; see ``pipeline.settings_used``).
-        model_check: per joint, what the model check (:mod:`limbtrack.modelcheck`) added
-            to its std: ``added_std_rms`` and ``added_std_max`` (the std it added in
-            quadrature), ``std_rms`` (the reported std, with it), in ``unit`` (deg, or mm
-            for a prismatic joint); empty without the check.
     """
 
     rows: int = 0
@@ -684,16 +651,6 @@ class FitSummary:
     partial: bool = False
     stopped: str | None = None
     settings_used: dict = field(default_factory=dict)
-    model_check: dict = field(default_factory=dict)
-
-    def widened(self) -> list[str]:
-        """Joints whose reported variance is more than :data:`MODEL_SHARE` the model
-        check's: the readings depart from the model slowly, beyond the sensor noise."""
-        return [
-            name
-            for name, v in self.model_check.items()
-            if v["added_std_rms"] ** 2 > MODEL_SHARE * v["std_rms"] ** 2
-        ]
 
     def worst(self) -> str | None:
         """One phrase on the worst-fitting IMU and the worse of its two sensors (``IMU
@@ -810,26 +767,6 @@ class FitSummary:
             out.append(f"  fits worst: IMU {self.worst_imu!r}")
         if self.zero_dropout_rows:
             out.append(f"  {self.zero_dropout_rows} rows read all zeros: taken as missing")
-        if self.model_check:
-            widened = self.widened()
-            if widened:
-                each = ", ".join(
-                    f"{n} +{self.model_check[n]['added_std_rms']:.2g} {self.model_check[n]['unit']}"
-                    f" rms (up to {self.model_check[n]['added_std_max']:.2g})"
-                    for n in widened
-                )
-                out.append(
-                    "  model check: a second filter weighing the sensors the other way "
-                    f"disagrees beyond the sensor noise: {each}, added to their std. The "
-                    "readings depart from "
-                    "the model slowly (IMU misalignment, lever arms, a tilted base, soft "
-                    "tissue), which the innovations cannot show"
-                )
-            else:
-                out.append(
-                    "  model check: a second filter weighing the sensors the other way agrees "
-                    "within the sensor noise"
-                )
         return out
 
     def warning(self) -> str | None:
@@ -871,11 +808,6 @@ def _json_ready(value: object) -> object:
     return value
 
 
-#: A joint's std is said to be widened by the model check when the check's share of its
-#: reported variance exceeds this.
-MODEL_SHARE = 0.25
-
-
 def fit_path(out: str | Path) -> Path:
     """``ESTIMATES.fit.json`` beside ``ESTIMATES.csv`` (same folder, same stem)."""
     out = Path(out)
@@ -901,9 +833,6 @@ class FitAccumulator:
         self.flag_rows = {"outlier": 0, "predict_only": 0, "missing": 0}
         self.zero_rows = 0
         self._quantiles: dict[int, float] = {}
-        #: joint -> [sum of the added variance, sum of the reported variance, rows, largest
-        #: added std, unit] over its tangent coordinates (the model check)
-        self._model: dict[str, list] = {}
 
     def add(self, estimates: Estimates, valid_channels: np.ndarray) -> None:
         """One chunk: its estimates and the number of finite channels per row, (N,)."""
@@ -931,38 +860,10 @@ class FitAccumulator:
             self.innovation_sums = (
                 sums.copy() if self.innovation_sums is None else (self.innovation_sums + sums)
             )
-        if estimates.model_std is not None:
-            for j in estimates.joints:
-                cols = slice(j.idx_v, j.idx_v + j.nv)
-                added, std = estimates.model_std[:, cols], estimates.q_std[:, cols]
-                if estimates.mounting_std is not None:  # the check's share of the rest
-                    held = estimates.mounting_std[:, cols]
-                    std = np.sqrt(np.clip(std**2 - held**2, 0.0, None))
-                ok = np.isfinite(added).all(axis=1) & np.isfinite(std).all(axis=1)
-                unit = "mm" if j.kind == "prismatic" else "deg"
-                acc = self._model.setdefault(j.name, [0.0, 0.0, 0, 0.0, unit])
-                acc[0] += float((added[ok] ** 2).mean(axis=1).sum())
-                acc[1] += float((std[ok] ** 2).mean(axis=1).sum())
-                acc[2] += int(ok.sum())
-                acc[3] = max(acc[3], float(added[ok].max())) if ok.any() else acc[3]
         flags = np.asarray(estimates.flags)
         self.flag_rows["outlier"] += int(np.count_nonzero(flags & Flag.OUTLIER))
         self.flag_rows["predict_only"] += int(np.count_nonzero(flags & Flag.PREDICT_ONLY))
         self.flag_rows["missing"] += int(np.count_nonzero(flags & Flag.MISSING))
-
-    def model_check(self) -> dict[str, dict[str, float | str]]:
-        """Per joint, what the model check added to its std (see FitSummary.model_check)."""
-        out: dict[str, dict[str, float | str]] = {}
-        for name, (added, total, rows, peak, unit) in self._model.items():
-            if rows:
-                scale = 1000.0 if unit == "mm" else 180.0 / math.pi  # from m or rad
-                out[name] = {
-                    "added_std_rms": scale * math.sqrt(added / rows),
-                    "added_std_max": scale * peak,
-                    "std_rms": scale * math.sqrt(total / rows),
-                    "unit": unit,
-                }
-        return out
 
     def median(self) -> float:
         if not self.updated:
@@ -1027,7 +928,6 @@ class FitAccumulator:
             worst_imu=worst,
             partial=stopped is not None,
             stopped=stopped,
-            model_check=self.model_check(),
         )
         s.judge()
         return s

@@ -37,7 +37,6 @@ import pinocchio as pin
 
 from limbtrack import manifold
 from limbtrack.catalog import find_urdf
-from limbtrack.spherical import SphericalGroup, find_groups, group_name
 from limbtrack.errors import (
     FrameNotFound,
     JointNotFound,
@@ -45,6 +44,7 @@ from limbtrack.errors import (
     UnsupportedJoint,
     URDFError,
 )
+from limbtrack.spherical import SphericalGroup, find_groups, group_name
 
 STANDARD_GRAVITY = 9.81  # [m/s^2]
 

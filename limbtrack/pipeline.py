@@ -28,7 +28,6 @@ from limbtrack.fit import (
     StuckReadings,
     check_recording,
     fit_path,
-    mounting_drift,
     zero_dropouts,
 )
 from limbtrack.io import (
@@ -68,14 +67,12 @@ class TrackReport:
             ``"lever arms"``:
             :func:`~limbtrack.measurement.accel_noise_source`), ``gyro_noise_at_rest``
             per IMU [rad/s] and ``still_samples`` it was measured from (0: not measured),
-            ``mounting_calibrated`` (bool: estimated throughout, or calibrated at the start
-            and held), ``smoothed`` (bool: Rauch-Tung-Striebel smoothed, or filtered),
-            ``model_check`` (``"on"``, ``"off"`` or why its filter stopped) and
-            ``mounting`` (``"given"``, ``"estimated throughout"`` or the
-            start calibration's record,
-            :meth:`~limbtrack.calibration.MountingCalibration.as_dict`), and where the
-            turns of IMUs held at their sites widened the std, ``held_turn_std_deg`` per
-            joint (RMS [deg]; ``Estimates.mounting_std``).
+            ``mounting_calibrated`` (bool: a fitted mounting was kept), ``smoothed``
+            (bool: Rauch-Tung-Striebel smoothed, or filtered) and ``mounting``
+            (``"given, exact"`` or the mountings' record,
+            :meth:`~limbtrack.mounting.MountingEstimate.as_dict`), and where their
+            uncertainty widened the std, ``mounting_std_deg`` per joint (RMS [deg];
+            ``Estimates.mounting_std``).
     """
 
     rows: int = 0
@@ -178,9 +175,6 @@ def settings_used(tracker: Tracker) -> dict:
         "still_samples": int(tracker.rest_gyro_samples),
         **_mounting_used(tracker),
         **_start_used(tracker),
-        "model_check": (
-            "off" if not tracker.settings.model_check else tracker.model_check_failed or "on"
-        ),
     }
 
 
@@ -203,59 +197,33 @@ def _start_used(tracker: Tracker) -> dict:
 
 
 def _mounting_used(tracker: Tracker) -> dict:
-    held = _held_turns_used(tracker)
-    used = _mounting_kind(tracker)
-    if held:
-        used["mounting_line"] += "; " + held.pop("held_line")
-    return {**used, **held}
-
-
-def _held_turns_used(tracker: Tracker) -> dict:
-    """What the turns of the IMUs held at their sites added to the std (see
-    :func:`limbtrack.calibration.unknown_turn_std`)."""
-    added = tracker.held_turn_std
-    if not added:
-        return {}
-    prior = np.degrees(tracker.settings.process.mount_std)
-    remedy = (
-        "state the starting pose (--initial) to calibrate a hinge's, or pass "
-        "--no-calibrate-mounting if the sites are exact"
-    )
-    return {
-        "held_turn_std_deg": {k: float(np.degrees(v)) for k, v in added.items()},
-        "held_line": (
-            "a turn of an IMU about its own joint reads as that joint's angle, and no reading "
-            f"tells them apart: the std carries the mounting prior ({prior:.1f} deg), "
-            + ", ".join(f"{k} +{np.degrees(v):.1f} deg" for k, v in added.items())
-            + f" rms ({remedy})"
-        ),
-    }
-
-
-def _mounting_kind(tracker: Tracker) -> dict:
-    cal = tracker.mounting_calibration
-    if tracker.calibrates_mounting:
-        return {
-            "mounting_calibrated": True,
-            "mounting": "estimated throughout",
-            "mounting_line": "estimated throughout (--calibrate-mounting)",
-        }
-    if cal is None:
-        why = (
-            "no starting pose stated (--initial)"
-            if tracker.settings.mounting == "auto"
-            else "--no-calibrate-mounting"
-        )
+    """What the IMUs' mountings were taken as (:mod:`limbtrack.mounting`) and what their
+    uncertainty added to the std per joint."""
+    est = tracker.mounting
+    if est is None:
+        why = "as states" if tracker.settings.mounting == "states" else "--no-calibrate-mounting"
         return {
             "mounting_calibrated": False,
-            "mounting": "given",
-            "mounting_line": f"taken as given ({why})",
+            "mounting": "given, exact",
+            "mounting_line": f"the sites as given, exact ({why}): nothing carried in the std",
         }
-    return {
-        "mounting_calibrated": cal.kept,
-        "mounting": cal.as_dict(),
-        "mounting_line": cal.describe(),
+    used = {
+        "mounting_calibrated": est.kept,
+        "mounting": est.as_dict(),
+        "mounting_line": est.describe(),
     }
+    added = tracker.mounting_std_added
+    if added:
+        prior = np.degrees(tracker.settings.process.mount_std)
+        used["mounting_std_deg"] = {k: float(np.degrees(v)) for k, v in added.items()}
+        used["mounting_line"] += (
+            f"; the mountings' uncertainty (a turn about an IMU's own joint keeps its "
+            f"{prior:.1f} deg prior unless that joint's starting angle is stated: --initial "
+            "J=RAD+-SD) adds "
+            + ", ".join(f"{k} {np.degrees(v):.1f} deg" for k, v in added.items())
+            + " rms"
+        )
+    return used
 
 
 def _estimate_rows(path: Path) -> int:
@@ -321,7 +289,7 @@ def track_file(
         on_chunk: called with the number of rows done after each chunk.
         options: units and sensor ranges of the recording (:class:`InputOptions`).
         smooth: Rauch-Tung-Striebel smoothing within each chunk (chunks shrink so that the
-            covariances, the model check's filter's included, fit in :data:`SMOOTHER_BYTES`).
+            covariances fit in :data:`SMOOTHER_BYTES`).
         fit_json: where to write the fit summary (default ``ESTIMATES.fit.json`` beside
             ``out``, :func:`limbtrack.fit.fit_path`), atomically. A run that stops early
             (any error below, or KeyboardInterrupt) writes it too, for the rows written,
@@ -349,8 +317,7 @@ def track_file(
     tracker.reset()
     if smooth:
         n = tracker.layout.size
-        filters = 2 if tracker.settings.model_check else 1  # the model check smooths too
-        chunk_rows = max(1000, min(chunk_rows, int(SMOOTHER_BYTES / (16 * n * n * filters))))
+        chunk_rows = max(1000, min(chunk_rows, int(SMOOTHER_BYTES / (16 * n * n))))
     report = TrackReport(out=Path(out))
     counts: dict[str, int] = dict.fromkeys((str(f.name) for f in Flag if f.value), 0)
     chunks = iter_recording_csv(recording, tracker.limb.imu_names, chunk_rows, opts.rate_hz)
@@ -432,14 +399,6 @@ def track_file(
         )
     warnings += stuck.warnings(first.imu_names)
     warnings += gyro_gone.warnings(first.imu_names, joints_only_seen_by(tracker.user_limb))
-    warnings += mounting_drift(tracker)
-    if tracker.mounting_calibration is not None:
-        warnings += tracker.mounting_calibration.warnings
-    if tracker.model_check_failed:
-        warnings.append(
-            f"model check: {tracker.model_check_failed}; from there on the stds are the "
-            "filter's own, without what the check would add"
-        )
     report.settings_used = {**settings_used(tracker), "smoothed": bool(smooth)}
     report.fit = fit.summary(len(tracker.restarts), warnings)
     report.fit.settings_used = report.settings_used

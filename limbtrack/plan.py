@@ -43,6 +43,7 @@ from limbtrack.bound import (
 from limbtrack.errors import LimbtrackError
 from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import SensorNoise
+from limbtrack.mounting import prior_covariance
 from limbtrack.process import ProcessModel
 from limbtrack.simulate import Trajectory, imu_readings, random_trajectory
 from limbtrack.startup import KNOWN_ANGLE_STD
@@ -253,13 +254,13 @@ class SetBound:
             uncertainty whatever the set), in the score and in ``weak``.
         angle_std_deg: the bound per sample [deg], shape (N, nv).
         root_deg: a ball or floating root's (heading, tilt) bound [deg], or None.
-        mounting_deg: what the set's unstated mounting turns add to the tracker's std per
-            joint (RMS after the start) [deg], shape (nv,), or None when the set holds none:
-            a turn of an IMU about its own hinge (every turn, on a ball joint or a moving
-            root) reads as that joint's angle, so no estimator can tell it, and the
-            tracker carries its mounting prior instead
-            (:func:`~limbtrack.calibration.unknown_turn_std`). Not in the bound, the score
-            or ``weak``: it is the sites' uncertainty, not the readings'.
+        mounting_deg: what the set's unstated mounting directions add to the tracker's
+            std per joint [deg], shape (nv,), or None when the set holds none: along them
+            (a turn of an IMU about its own hinge; of a chain's IMUs about a ball joint or a
+            moving root the joints below can follow) the readings are those of the joints
+            moved instead, so no estimator can tell them, and the tracker carries their
+            mounting prior (:func:`~limbtrack.mounting.structural_directions`). Not in the
+            bound, the score or ``weak``: it is the sites' uncertainty, not the readings'.
     """
 
     imus: tuple[str, ...]
@@ -418,9 +419,8 @@ class _Evaluator:
         self.root = limb.joints[0].name if limb.joints[0].is_rotation else None
         self.weak_deg, self.skip_s = weak_deg, skip_s
         self._cache: dict[tuple[int, ...], SetBound] = {}
-        # The mounting turns the tracker holds at the site (no reading tells them from an
-        # angle), as it would with these sites and this start.
-        from limbtrack.calibration import held_turns, turn_rows
+        # The mounting directions the tracker holds at their prior (no reading tells them
+        # from the joints' values), as it would with these sites and this start.
         from limbtrack.tracker import FilterSettings, Tracker
 
         stated = {
@@ -431,8 +431,8 @@ class _Evaluator:
         tracker = Tracker(
             self.user, FilterSettings(noise=noise, process=process), initial_pose=stated
         )
-        self.held = held_turns(tracker)
-        self.turn_step = turn_rows(self.time)
+        self.stated_estimator = set(tracker.initial_pose)
+        self.mount_prior = prior_covariance(1, process or ProcessModel())[:6, :6]
 
     def __call__(self, imus: tuple[int, ...]) -> SetBound:
         imus = tuple(sorted(imus))
@@ -446,9 +446,7 @@ class _Evaluator:
                 _, joint, trio = self.charts.groups[i]
                 angles = [self.user_motions[0].q[0, j.idx_q] for j in trio]
                 b = slice(joint.idx_v, joint.idx_v + 3)
-                P0[b, b] = self.charts.angle_covariance(
-                    i, angles, np.eye(3) * KNOWN_ANGLE_STD**2
-                )
+                P0[b, b] = self.charts.angle_covariance(i, angles, np.eye(3) * KNOWN_ANGLE_STD**2)
             block = slice(0, 3) if self.root else None
             variances, blocks = _bound_per_motion(
                 limb,
@@ -497,25 +495,32 @@ class _Evaluator:
         return self._cache[imus]
 
     def _mounting_deg(self, imus: tuple[int, ...]) -> np.ndarray | None:
-        """What the set's held mounting turns add to the std per joint, RMS after the start
-        [deg], along the true motions; None when the set holds none."""
-        from limbtrack.calibration import turn_variance
+        """What the set's held mounting directions add to the std per tangent coordinate
+        [deg] (RMS over the true motions' samples, a rotation's in its chart there); None
+        when the set holds none. Along such a direction the readings are those of the
+        joints moved by its image (:func:`limbtrack.mounting.joint_image`): the error is
+        that image times the direction's prior, whatever the motion."""
+        from limbtrack.mounting import held_columns, joint_image, structural_directions
 
-        held = [(imus.index(k), t) for k, t in self.held if k in imus]
+        held = structural_directions(self.limb, self.stated_estimator, imus)
         if not held:
             return None
-        nv, rows = self.limb.nv, slice(None, None, self.turn_step)
+        n = len(imus)
+        prior = np.kron(np.eye(n), self.mount_prior)
+        cols = held_columns(prior, held)
+        rows = np.linspace(0, len(self.time) - 1, 8).astype(int)
         var = np.mean(
             [
-                turn_variance(
-                    self.limb, w[rows][:, list(imus), :, :nv], held, self.process.mount_std
-                )
-                for w in self.white
+                np.sum(joint_image(self.limb, m.q[r], cols, imus) ** 2, axis=1)
+                for m in self.motions
+                for r in rows
             ],
             axis=0,
         )
-        keep = self.time[rows] >= self.time[0] + self.skip_s
-        return np.degrees(np.sqrt(var[keep].mean(axis=0)))
+        for joint in self.limb.joints:
+            if joint.kind == "floating":  # the root's axes are where its IMU's site puts them
+                var[joint.idx_v : joint.idx_v + 3] = 0.0
+        return np.degrees(np.sqrt(var))
 
 
 def plan_placement(

@@ -533,9 +533,9 @@ class Charts:
             # an angle with a range is reported a whole turn from the middle of it at most
             finite = np.isfinite(g.lower) & np.isfinite(g.upper)
             mid = g.middle
-            angles[:, finite] = mid[finite] + (angles[:, finite] - mid[finite] + np.pi) % (
-                2 * np.pi
-            ) - np.pi
+            angles[:, finite] = (
+                mid[finite] + (angles[:, finite] - mid[finite] + np.pi) % (2 * np.pi) - np.pi
+            )
             iq = [j.idx_q for j in trio]
             iv = [j.idx_v for j in trio]
             qu[:, iq], vu[:, iv], au[:, iv] = angles, rates, accels

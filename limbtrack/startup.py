@@ -76,6 +76,9 @@ class StartState:
             zeros otherwise.
         q_std, v_std: 1-sigma of the configuration (tangent, [rad]) and of the rates.
         cost: the fit's sum of squared, whitened residuals.
+        q_cov: the configuration's covariance (nv, nv) [rad^2], its diagonal ``q_std**2``:
+            the fit's correlations kept (a ball joint's heading is a mix of its tangent
+            axes that gravity does not tell; its diagonal alone would claim it known).
         alternatives: other local solutions of the fit, best first, whose pose differs
             from this one by more than :data:`DISTINCT_POSE` (at most
             :data:`MAX_ALTERNATIVES`): the readings of a few samples may not tell them
@@ -90,6 +93,7 @@ class StartState:
     v_std: np.ndarray
     cost: float = 0.0
     alternatives: tuple[StartState, ...] = ()
+    q_cov: np.ndarray | None = None
 
 
 def initial_state(
@@ -97,6 +101,7 @@ def initial_state(
     z_first: np.ndarray,
     noise: SensorNoise,
     known: Mapping[str, float] | None = None,
+    known_std: Mapping[str, float] | None = None,
     prior: np.ndarray | None = None,
     prior_std: np.ndarray | None = None,
     times: np.ndarray | None = None,
@@ -122,6 +127,8 @@ def initial_state(
         noise: sensor noise, weighting gyro against accelerometer.
         known: joint name -> its configuration known at the start: an angle [rad] for a
             1-DoF joint, a unit quaternion (x, y, z, w) for a ball joint.
+        known_std: joint name -> the std [rad] a known value is stated to (default
+            :data:`KNOWN_ANGLE_STD`; a ball joint's: its three coordinates).
         prior: configuration (nq,) to pull toward instead of the reference pose (a
             restart uses the filter's last prediction, so joints the sensors cannot see
             keep it).
@@ -167,16 +174,20 @@ def initial_state(
     ref = limb.reference() if prior is None else np.asarray(prior, dtype=float).copy()
     fixed = np.zeros(nv, dtype=bool)
     rotation_joint = {j.name: j for j in limb.joints if j.is_rotation}
+    known_sd = np.full(nv, KNOWN_ANGLE_STD)
     for name, value in known.items():
+        std = float((known_std or {}).get(name, KNOWN_ANGLE_STD))
         if name in scalar_joint:
             j = scalar_joint[name]
             ref[j.idx_q] = float(value)
             fixed[j.idx_v] = True
+            known_sd[j.idx_v] = std
         else:
             j = rotation_joint[name]
             quat = np.asarray(value, dtype=float)
             ref[j.idx_q : j.idx_q + 4] = quat / np.linalg.norm(quat)
             fixed[j.idx_v : j.idx_v + 3] = True
+            known_sd[j.idx_v : j.idx_v + 3] = std
     scalar_q = np.array([j.idx_q for j in limb.joints if not j.is_rotation], dtype=int)
     scalar_v = np.array([j.idx_v for j in limb.joints if not j.is_rotation], dtype=int)
     ref[scalar_q] = np.clip(ref[scalar_q], lo[scalar_v], hi[scalar_v])
@@ -312,20 +323,23 @@ def initial_state(
             q[j.idx_q] = near
         return replace(state, q=q)
 
-    best = nearest_turn(_state(res, c, others, unpack, n_free, nv, nb, free))
+    best = nearest_turn(_state(res, c, others, unpack, n_free, nv, nb, free, known_sd))
     alternatives: list[StartState] = []
     for f, cc in sorted(solutions, key=lambda fc: fc[0].cost):
         if f is res or len(alternatives) >= MAX_ALTERNATIVES:
             continue
-        alt = nearest_turn(_state(f, cc, [], unpack, n_free, nv, nb, free))
+        alt = nearest_turn(_state(f, cc, [], unpack, n_free, nv, nb, free, known_sd))
         if all(_pose_distance(limb, o.q, alt.q) > DISTINCT_POSE for o in [best, *alternatives]):
             alternatives.append(alt)
     return replace(best, alternatives=tuple(alternatives))
 
 
-def _state(res, c, others, unpack, n_free: int, nv: int, nb: int, free) -> StartState:
+def _state(
+    res, c, others, unpack, n_free: int, nv: int, nb: int, free, known_sd: np.ndarray
+) -> StartState:
     """The StartState of one least-squares solution ``res`` from candidate ``c``; what
-    ``others`` fit about as well and differ by widens its std."""
+    ``others`` fit about as well and differ by widens its std; the coordinates not fitted
+    (stated) have ``known_sd``."""
     q, v, a, base = unpack(c, res.x)
     # what fits about as well and differs: the std covers it. A few samples, a constant
     # acceleration and gyros whose bias is unknown tell the sides of a blind direction
@@ -338,18 +352,25 @@ def _state(res, c, others, unpack, n_free: int, nv: int, nb: int, free) -> Start
             spread = np.maximum(spread, (f.x - res.x) ** 2)
     try:
         cov = np.linalg.inv(res.jac.T @ res.jac)
-        var = np.clip(np.diag(cov), 0, None)
     except np.linalg.LinAlgError:
-        var = np.concatenate(
-            [np.full(n_free, MAX_INITIAL_STD**2), np.full(nv + nv + nb, UNKNOWN_RATE_STD**2)]
+        cov = np.diag(
+            np.concatenate(
+                [np.full(n_free, MAX_INITIAL_STD**2), np.full(nv + nv + nb, UNKNOWN_RATE_STD**2)]
+            )
         )
-    var = var + spread
-    q_std = np.full(nv, KNOWN_ANGLE_STD)
+    var = np.clip(np.diag(cov), 0, None) + spread
+    q_std = np.asarray(known_sd, dtype=float).copy()
     # The fit is local and approximate: never claim less than MIN_INITIAL_STD.
     q_std[free] = np.clip(np.sqrt(var[:n_free]), MIN_INITIAL_STD, MAX_INITIAL_STD)
     v_std = np.clip(np.sqrt(var[n_free : n_free + nv]), MIN_INITIAL_RATE_STD, UNKNOWN_RATE_STD)
     base = np.zeros(3) if base is None else base
-    return StartState(q, v, a, base, q_std, v_std, float(res.cost))
+    # the fitted coordinates' correlations, at the stds above; the stated ones apart
+    C = cov[:n_free, :n_free]
+    d = np.sqrt(np.clip(np.diag(C), 1e-300, None))
+    q_cov = np.diag(q_std**2)
+    idx = np.flatnonzero(free)
+    q_cov[np.ix_(idx, idx)] = (C / np.outer(d, d)) * np.outer(q_std[idx], q_std[idx])
+    return StartState(q, v, a, base, q_std, v_std, float(res.cost), q_cov=q_cov)
 
 
 def _pose_distance(limb, q0: np.ndarray, q1: np.ndarray) -> float:

@@ -8,6 +8,13 @@ states (gyro bias per IMU axis [rad/s] by default). The covariance lives in the 
 space. The filter itself runs compiled in :mod:`limbtrack.ukf` (one implementation, every
 joint kind); this module gives it a Python face: settings, start-up from the first readings,
 restarts, chunks, zero-velocity detection, and the :class:`Estimates`.
+
+The reported std is the model's own, with no term added afterwards: the filter's
+covariance (and the smoother's), in which a direction no reading observes keeps its prior
+and grows as the process model says (a heading about gravity: its start's prior, from the
+stated pose's accuracy or, unstated, a turn's; :mod:`limbtrack.manifold`), plus the share
+of each IMU's mounting, a constant parameter whose covariance the filter carries
+(:mod:`limbtrack.mounting`).
 """
 
 from __future__ import annotations
@@ -21,7 +28,6 @@ import numpy as np
 from scipy.special import gammaincinv
 
 from limbtrack import ukf
-from limbtrack.calibration import MountingCalibration, calibrate_mounting, unknown_turn_std
 from limbtrack.errors import FilterDivergence, JointNotFound, LimbtrackError
 from limbtrack.io import Recording
 from limbtrack.kinematics import CompiledModel, scratch
@@ -29,18 +35,17 @@ from limbtrack.limb import Limb
 from limbtrack.manifold import wrap_angle
 from limbtrack.measurement import (
     MAX_REST_TRUST,
-    MeasurementModel,
     SensorNoise,
     accel_noise_source,
     quiet_rows,
     still_gyro_noise,
 )
-from limbtrack.modelcheck import (
-    CHECK_RESTART_BUDGET,
-    SMOOTH_CHECK_EXCESS,
-    SMOOTH_CHECK_TIME,
-    ModelCheck,
-    check_noise,
+from limbtrack.mounting import (
+    MountingEstimate,
+    as_given,
+    calibrate,
+    start_sensitivity,
+    structural_directions,
 )
 from limbtrack.process import (
     ProcessModel,
@@ -49,8 +54,9 @@ from limbtrack.process import (
     process_params,
     transition,
 )
+from limbtrack.smoothcheck import SmootherCheck
 from limbtrack.spherical import Charts
-from limbtrack.startup import KNOWN_ANGLE_STD, StartState, gravity_rank, initial_state
+from limbtrack.startup import StartState, gravity_rank, initial_state
 
 # Engine return codes: finished, restart needed before sample k, covariance failed at k.
 DONE, RESTART, FAILED = ukf.DONE, ukf.RESTART, ukf.FAILED
@@ -60,18 +66,20 @@ ZUPT_RATE_STD = 0.005
 ZUPT_ACCEL_STD = 0.05
 ZUPT_BASE_VELOCITY_STD = 0.02
 ZUPT_BASE_STD = 0.05
-#: Least reported std [rad] of a heading that no reading fixes and no starting pose states
-#: (a uniformly unknown angle has a std of pi / sqrt(3) = 1.8 rad; one radian already says
-#: "unknown" without swamping plots).
-UNKNOWN_HEADING_STD = 1.0
-#: A joint whose std the held turns of IMUs widen by less than this [rad] is not named.
-HELD_TURN_NOTED = 1e-4
-#: A restart (after a gap, a dropout or divergence) whose joints of the heading about
-#: gravity come out with a std above this [rad] has lost the heading (the stated starting
-#: pose no longer fixes it): from there on it is treated as unknown, as without a stated
-#: pose. (A linear update shrinks a std along a direction no reading sees: measured on
-#: the 7-joint arm after a 0.3 s gap, 17 deg at the restart and 0.5 deg later, 85 deg off.)
+#: Std [rad] of a starting angle the user states without saying how well it is known
+#: (``initial_pose={"elbow": 1.2}``, ``--initial elbow=1.2``): a posture a person is put
+#: in is known to a few degrees. State it with its accuracy (``(1.2, 0.002)``,
+#: ``--initial elbow=1.2+-0.002``) when it is known better (encoders, a jig).
+STATED_ANGLE_STD = math.radians(5.0)
+#: Std [rad] of a heading about gravity that no reading and no stated pose fixes: an angle
+#: uniform over a turn (pi / sqrt(3); a hinge with a range: its range / sqrt(12)).
+UNKNOWN_HEADING_STD = math.pi / math.sqrt(3.0)
+#: After a restart (a time gap: no reading across it), a heading about gravity whose std is
+#: above this [rad] is reported lost (:attr:`Tracker.heading_lost_at`); it keeps that
+#: std from there on, since no reading fixes it.
 HEADING_LOST_STD = 0.1
+#: A joint whose std the mounting's uncertainty widens by less than this [rad] is not named.
+MOUNTING_STD_NOTED = 1e-4
 
 
 class Flag(IntFlag):
@@ -96,19 +104,15 @@ class FilterSettings:
         process: process model tuning (:class:`~limbtrack.process.ProcessModel`).
         gyro_bias: estimate a gyro bias per IMU axis (random walk).
         accel_bias: estimate an accelerometer bias per IMU axis (random walk).
-        mounting: where each IMU sits on its segment (:mod:`limbtrack.calibration`).
-            ``"auto"``: with a starting pose stated (``initial_pose``), calibrate each
-            IMU's mounting rotation and offset from the first
-            :data:`~limbtrack.calibration.CALIBRATION_WINDOW` seconds, keep it when it
-            holds (significant, fitting the readings better, plausible) and track the
-            recording with it fixed; without a stated pose, the sites as given. A turn of
-            an IMU about its own hinge reads as that joint's angle, so a hinge whose angle
-            is not stated, a ball joint and a moving root hold it at the site, and the std
-            carries it (``ProcessModel.mount_std``, ``Estimates.mounting_std``). ``True``:
-            estimate the mounting throughout, as near constant states with the priors of
-            :class:`~limbtrack.process.ProcessModel` (about 2.5 times the time).
-            ``False``: the sites as given and vouched for: exact (a simulation, a
-            machined rig), so their turns add nothing to the std.
+        mounting: where each IMU sits on its segment, constant parameters of the recording
+            (:mod:`limbtrack.mounting`). ``"auto"``: fitted at the start of the recording
+            (priors ``ProcessModel.mount_std``, ``mount_offset_std``), kept only when they
+            predict the readings of the span after it better than the sites as given, and
+            carried in the std either way (what the readings do not tell keeps its prior:
+            ``Estimates.mounting_std``). ``True``: fitted and kept, not judged. ``False``:
+            the sites as given and vouched for, exact (a simulation, a machined rig):
+            nothing fitted or carried. ``"states"``: the mountings as constant states of
+            the filter, estimated as it goes (what the fit runs).
         zupt: zero-velocity updates while the limb is at rest (every IMU's gyro, less its
             bias estimate, below ``rest_gyro`` [rad/s] and accelerometer magnitude within
             ``rest_accel`` [m/s^2] of g, for ``rest_duration`` [s]).
@@ -143,12 +147,6 @@ class FilterSettings:
             more noise than ``noise`` says (covariance matching, never below ``noise``):
             skin-mounted sensors on a moving limb read far noisier than a datasheet.
         noise_adapt_time: time constant of that adaptation [s].
-        model_check: run a second filter beside this one with the gyro trusted more and the
-            accelerometer less (:mod:`limbtrack.modelcheck`) and add to the reported std the
-            part of their disagreement the sensor noise does not explain: slow errors the
-            innovations cannot show (misalignment, lever arms, soft tissue) then widen the
-            std instead of hiding behind it (``Estimates.model_std``). Costs a second
-            filter's time; the estimates themselves do not change.
         robust_threshold: Huber threshold c: a channel whose innovation exceeds c of its
             predicted standard deviations is weighted down (its noise variance scaled by
             |nu| / c), so an impact on one sensor bends the estimate less (None: off).
@@ -165,7 +163,7 @@ class FilterSettings:
     rest_duration: float = 0.3
     joint_limits: bool = True
     limit_margin: float = 0.0
-    sigma_alpha: float = 1.0
+    sigma_alpha: float = 0.3
     sigma_beta: float = 2.0
     sigma_kappa: float = 0.0
     gate: float | None = 1 - 1e-9
@@ -180,11 +178,12 @@ class FilterSettings:
     adaptive_noise: bool = False
     robust_threshold: float | None = 3.0
     noise_adapt_time: float = 2.0
-    model_check: bool = True
 
     def __post_init__(self) -> None:
-        if self.mounting not in (True, False, "auto"):
-            raise ValueError(f"mounting must be 'auto', True or False, got {self.mounting!r}")
+        if self.mounting not in (True, False, "auto", "states"):
+            raise ValueError(
+                f"mounting must be 'auto', True, False or 'states', got {self.mounting!r}"
+            )
         if not (self.limit_margin >= 0 and math.isfinite(self.limit_margin)):
             raise ValueError(f"limit_margin must be >= 0 [rad], got {self.limit_margin}")
         if not 0 < self.sigma_alpha <= 1:
@@ -225,8 +224,8 @@ class TrackerState:
             adaptive factors on the gyro and accelerometer noise variances, then per IMU
             the seconds since its last reading.
         restart_pending: the next sample must restart the filter.
-        check: the model check's filter's own state at the same sample, and
-            ``check_means`` its comparison's running means (None without the check).
+        Sc: the error's sensitivity to the considered mounting, shape (n, p)
+            (:data:`limbtrack.ukf.Consider`).
     """
 
     x: np.ndarray
@@ -235,8 +234,7 @@ class TrackerState:
     samples: int
     monitor: np.ndarray
     restart_pending: bool = False
-    check: TrackerState | None = None
-    check_means: np.ndarray | None = None
+    Sc: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def copy(self) -> TrackerState:
         return TrackerState(
@@ -246,8 +244,7 @@ class TrackerState:
             self.samples,
             self.monitor.copy(),
             self.restart_pending,
-            None if self.check is None else self.check.copy(),
-            None if self.check_means is None else self.check_means.copy(),
+            self.Sc.copy(),
         )
 
 
@@ -273,6 +270,8 @@ class Estimates:
         acceleration: [rad/s^2], shape (N, nv).
         flags: :class:`Flag` bits per row, shape (N,).
         nis: normalised innovation squared per row (NaN where no update), shape (N,).
+        nll: negative log-likelihood of each row's readings given the rows before, the
+            filter's (0 where no update), shape (N,).
         sensors: estimated state blocks per row by name (``gyro_bias`` [rad/s],
             ``accel_bias`` [m/s^2], ``mount_rotation`` [rad], ``mount_offset`` [m], each
             (N, n_imu, 3); a floating root's ``base_velocity`` [m/s] and ``base_accel``
@@ -280,14 +279,11 @@ class Estimates:
         misfit: per row, the factor (>= 1) the stds carry for readings that fit the model
             worse than the sensor noise says: the square root of the recent mean NIS per
             channel (1 where they fit; see ``FilterSettings.honest_std``).
-        model_std: per row and tangent coordinate, the std [rad] the model check added
-            to ``q_std`` in quadrature (:mod:`limbtrack.modelcheck`; 0 where the check
-            filter agrees within the noise), or None without the check.
-        mounting_std: per row and tangent coordinate, the std [rad] added to ``q_std`` in
-            quadrature for the turns of the IMUs that no reading tells from a joint's angle
-            and that are held at their sites (a hinge whose starting angle is not stated,
-            a ball joint, a moving root: :func:`limbtrack.calibration.unknown_turn_std`),
-            or None where none is held or the sites are vouched for (``mounting=False``).
+        mounting_std: per row and tangent coordinate, the share [rad] of ``q_std`` (in
+            quadrature) that the mountings' uncertainty carries (:mod:`limbtrack.mounting`:
+            a turn of an IMU about its own hinge, which no reading tells from the joint's
+            angle, at its prior without a stated pose), or None where the sites are
+            vouched for (``mounting=False``).
         rotation_cov: the estimator's own, per rotation of its model (a ball joint, a moving
             root, a spherical triple: :mod:`limbtrack.spherical`) the covariance of its
             error and of its rate, shape (N, n_rot, 2, 3, 3) [rad^2], [(rad/s)^2]; None in
@@ -312,9 +308,9 @@ class Estimates:
     sensors: dict[str, np.ndarray] = field(default_factory=dict)
     misfit: np.ndarray | None = None
     innovation_sums: np.ndarray | None = None
-    model_std: np.ndarray | None = None
     mounting_std: np.ndarray | None = None
     rotation_cov: np.ndarray | None = field(default=None, repr=False)
+    nll: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return len(self.time)
@@ -401,8 +397,8 @@ class Estimates:
             {k: np.concatenate([p.sensors[k] for p in parts]) for k in first.sensors},
             None if first.misfit is None else cat("misfit"),
             np.sum(sums, axis=0) if len(sums) == len(parts) else None,
-            None if first.model_std is None else cat("model_std"),
             None if first.mounting_std is None else cat("mounting_std"),
+            nll=None if first.nll is None else cat("nll"),
         )
 
 
@@ -417,7 +413,8 @@ class Tracker:
         limb: the limb, its tracked joints and IMUs.
         settings: filter tuning (:class:`FilterSettings`).
         initial_pose: joint name -> its value known at the first sample: an angle [rad]
-            for a 1-DoF joint (a spherical triple's three angles all or none), a unit
+            for a 1-DoF joint, known to :data:`STATED_ANGLE_STD`, or ``(angle, std)`` [rad]
+            to say how well (a spherical triple's three angles all or none); a unit
             quaternion (x, y, z, w) for a ball joint. Joints not named are estimated from
             the first samples.
 
@@ -431,7 +428,8 @@ class Tracker:
         self,
         limb: Limb,
         settings: FilterSettings | None = None,
-        initial_pose: Mapping[str, float] | None = None,
+        initial_pose: Mapping[str, object] | None = None,
+        observability: object | None = None,
     ) -> None:
         #: The limb as given (the URDF's joints: what the estimates hold).
         self.user_limb = limb
@@ -443,8 +441,8 @@ class Tracker:
         from limbtrack.observability import analyze_observability
 
         #: What the IMUs cannot see (:class:`~limbtrack.observability.ObservabilityReport`,
-        #: of the URDF's joints).
-        self.observability = analyze_observability(self.user_limb)
+        #: of the URDF's joints; shared by the trackers :meth:`with_settings` makes).
+        self.observability = observability or analyze_observability(self.user_limb)
         lever_arms = bool(self.observability.lever_arm_only)
         #: Where the accelerometer noise came from: ``"given"``, or the limb's default,
         #: ``"fixed root"``, ``"floating root"`` or ``"lever arms"``
@@ -454,34 +452,34 @@ class Tracker:
         )
         #: The settings used: as given, with the noise's limb-dependent defaults filled in.
         self.settings = s = replace(s, noise=s.noise.for_limb(limb, lever_arms))
-        self.h = MeasurementModel(limb)
-        #: Whether the mounting is estimated throughout (``settings.mounting`` True).
-        self.calibrates_mounting = s.mounting is True
-        #: Report the std: widened by the turns of the IMUs held at their sites
-        #: (``Estimates.mounting_std``) and, smoothed, by the smoother's own check; off for
-        #: the filters that serve this one (the model check, the calibration), whose stds
-        #: are compared, not reported.
+        #: Report the std with the smoother's own check; off for the filters that serve
+        #: this one (the mounting's fit), whose stds are compared, not
+        #: reported.
         self.reports_std = True
-        self._held_turn_sums = np.zeros(1 + limb.nv)  # rows, sums of squares
-        #: The sites as given; :attr:`limb` is remounted when a calibration is kept.
+        #: The sites as given; :attr:`limb` is remounted when a fitted mounting is kept.
         self.given_limb = limb
-        #: The mounting calibrated at the start of the recording (``mounting="auto"`` with
-        #: a stated pose; :mod:`limbtrack.calibration`), or None.
-        self.mounting_calibration: MountingCalibration | None = None
+        #: The mountings the recording is tracked with and whose covariance the std
+        #: carries (:mod:`limbtrack.mounting`), set when a recording starts; None with the
+        #: sites vouched for (``mounting=False``) or as states (``"states"``).
+        self.mounting: MountingEstimate | None = None
+        #: With ``mounting="states"``: the mountings' prior covariance (6 n_imu, 6 n_imu),
+        #: per IMU [turn, offset] (default: the ProcessModel's stds, independent).
+        self.mount_prior: np.ndarray | None = None
         self.layout = L = StateLayout(
             limb.nv,
             len(limb.imus),
             s.gyro_bias,
             s.accel_bias,
-            self.calibrates_mounting,
+            s.mounting == "states",
             nq=limb.nq,
             base_accel=limb.floating,
         )
-        #: Record what the smoother needs (predicted and posterior covariances).
+        #: Record what the smoother needs (the posterior covariances and sensitivities).
         self.record = False
         self.last_out: dict | None = None
-        #: The starting pose as given (the URDF's joints), and as the estimator holds it.
-        self.user_initial_pose = dict(initial_pose or {})
+        #: The starting pose as given (the URDF's joints), as the estimator holds it, and
+        #: the std of each stated value (:data:`STATED_ANGLE_STD` unless given).
+        self.user_initial_pose, self.initial_std = _split_pose(initial_pose or {})
         self.initial_pose = self._estimator_pose(self.user_initial_pose)
         self.r_diag = s.noise.variances(len(limb.imus))
         #: Each IMU's gyro noise at rest [rad/s] and the still samples it was measured
@@ -495,31 +493,33 @@ class Tracker:
         self.divergence_nis = math.inf if s.divergence_nis is None else s.divergence_nis
         #: (sample index, reason) of every restart since the last reset.
         self.restarts: list[tuple[int, str]] = []
-        #: Configuration directions the accelerometers fix at rest: fewer than nv means the
-        #: starting pose is ambiguous without ``initial_pose``.
+        #: The row of the restart after which the heading about gravity, which the start
+        #: had fixed, was unknown (None: it was not lost).
+        self.heading_lost_at: int | None = None
         self.model = CompiledModel(limb)
         c = self.model.chain
         #: the smoothed estimates against the filtered ones (see :meth:`process`)
-        self._smooth_check = ModelCheck(
-            c.kind, c.iq, c.iv, limb.nv, SMOOTH_CHECK_TIME, SMOOTH_CHECK_EXCESS
-        )
+        self._smooth_check = SmootherCheck(c.kind, c.iq, c.iv, limb.nv)
+        #: Configuration directions the accelerometers fix at rest: fewer than nv means the
+        #: starting pose is ambiguous without ``initial_pose``.
         self.gravity_rank = gravity_rank(self.model)
-        #: Tangent coordinates of a heading no reading fixes and no starting pose states:
-        #: their reported std is at least :data:`UNKNOWN_HEADING_STD` (see _estimates).
+        # The heading about gravity, which no reading tells: its tangent direction in the
+        # estimator's chart (a rotation root's turn about the vertical, or a constant mix of
+        # 1-DoF angles such as a vertical first hinge), and whether the stated pose fixes
+        # it. Unstated, it starts with the std of a turn (UNKNOWN_HEADING_STD) and its
+        # joints have no limits: they hold the truth only up to a turn about gravity, which
+        # the start-up picks, and limits would cut that turned copy of the motion off (the
+        # error would leak into the joints that are seen: the 7-joint arm from an unknown
+        # start, elbow 36 deg off with limits, 0.1 deg without).
         heading = self._estimator_joints(self.observability.heading_joints)
-        unstated = heading and not heading <= set(self.initial_pose)
+        self._heading_direction = self._heading_tangent()
+        if limb.joints[0].is_rotation and self._heading_direction is not None:
+            heading = heading | {limb.joints[0].name}
+        unstated = bool(heading) and not heading <= set(self.initial_pose)
+        #: Tangent coordinates of a heading no reading fixes and no starting pose states.
         self.unknown_heading = np.array(
-            [bool(unstated) and name in heading for name in limb.tangent_joint], dtype=bool
+            [unstated and name in heading for name in limb.tangent_joint], dtype=bool
         )
-        # The joints of a heading no reading fixes hold the truth only up to a turn about
-        # gravity, which the start-up picks: their limits would cut that turned copy of the
-        # motion off, and the error would leak into the joints that are seen (measured, the
-        # 7-joint arm from an unknown start: elbow 36 deg off with limits, 0.1 deg without).
-        # (_set_heading_limits, once the update parameters exist.)
-        self._heading = np.array([name in heading for name in limb.tangent_joint], dtype=bool)
-        #: The row from which a restart lost a heading the starting pose had fixed (the
-        #: heading joints' std is then at least UNKNOWN_HEADING_STD), or None.
-        self.heading_lost_at: int | None = None
         self.state: TrackerState | None = None
         self.samples_done = 0
         #: The start-up solution the first start takes (0: the fit's best, i: its i-th
@@ -529,15 +529,10 @@ class Tracker:
         self._first_fit: tuple[tuple, StartState] | None = None  # (first rows, their fit)
         self.start_alternatives = 0
         self.start_scores: list[float] = []
-        #: The model check's second filter and its running comparison (from the first
-        #: chunk; see FilterSettings.model_check), and why it stopped if it failed.
-        self._check: Tracker | None = None
         #: Restarts after which :meth:`process` gives up with a LimbtrackError (None: no
-        #: limit); the model check's filter has :data:`CHECK_RESTART_BUDGET`, so that a
-        #: check that cannot follow the readings stops instead of restarting all along.
+        #: limit).
         self.restart_budget: int | None = None
-        self._model_check: ModelCheck | None = None
-        self.model_check_failed: str | None = None
+        self._mounting_sums = np.zeros(1 + limb.nv)  # rows, sums of the mounting's variance
         n = L.size
         lam, wm0, wc0, wi = ukf.sigma_weights(n, s.sigma_alpha, s.sigma_beta, s.sigma_kappa)
         clamp_q = np.full(limb.nv, -1, dtype=np.int64)
@@ -546,6 +541,11 @@ class Tracker:
                 clamp_q[j.idx_v] = j.idx_q
         self._layout_c = L.compiled()
         self._pp = process_params(L, s.process)
+        if L.mounting:  # constant parameters: no random walk
+            walk = self._pp.walk_var.copy()
+            walk[L.block("mount_rotation")] = 0.0
+            walk[L.block("mount_offset")] = 0.0
+            self._pp = self._pp._replace(walk_var=walk)
         self._params = ukf.UpdateParams(
             r_diag=self.r_diag,
             r_rest=self.r_diag.copy(),
@@ -573,6 +573,9 @@ class Tracker:
         )
         self._set_heading_limits(self.unknown_heading)
         self._scratch = scratch(self.model.chain)
+        self._consider = ukf.Consider(np.zeros((len(limb.imus), 6, 0)))
+        if s.mounting in ("auto", True):  # until a recording says more: the prior
+            self._set_mounting(self._mounting_prior())
 
     # ------------------------------------------------------------------ model pieces
     def predict_measurement(self, x: np.ndarray) -> np.ndarray:
@@ -627,11 +630,13 @@ class Tracker:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Mean and covariance explaining the readings Z_head (first rows of a (re)start).
 
-        At the first start the user's ``initial_pose`` is held; at a restart the previous
-        prediction is the prior (joints the sensors cannot see keep it) and the sensor
-        estimates (biases, mounting) are kept. ``informed``: the prediction's covariance is
-        the prior's too (a restart after a gap or a dropout, when the filter was tracking
-        well: the joints other IMUs kept seeing stay where they were).
+        At the first start the user's ``initial_pose`` is held, to its stated std, and a
+        heading about gravity it does not state starts with the std of a turn
+        (:data:`UNKNOWN_HEADING_STD`); at a restart the previous prediction is the prior
+        (joints the sensors cannot see keep it) and the sensor estimates (biases) are
+        kept. ``informed``: the prediction's covariance is the prior's too (a restart
+        after a gap or a dropout, when the filter was tracking well: the joints other IMUs
+        kept seeing stay where they were, and the heading keeps what it had).
         """
         s, L = self.settings, self.layout
         head = Z_head[: s.startup_samples]
@@ -642,7 +647,7 @@ class Tracker:
             )
         off = L.offset
         bias = previous[L.mean(L.bias)] if (previous is not None and L.gyro_bias) else None
-        # (the accelerometer bias and mounting are small next to the start-up fit's tolerance)
+        # (the accelerometer bias is small next to the start-up fit's tolerance)
         if bias is not None:
             head = head.copy()
             head[:, self._gyro_idx] -= bias
@@ -666,23 +671,26 @@ class Tracker:
         var[L.dq] = fit.q_std**2
         var[L.v] = fit.v_std**2
         var[L.a] = s.process.accel_std**2
-        b = L.block("base_accel")
+        base = L.block("base_accel")
         if L.base_accel:  # the root's velocity starts at zero, within its stationary std
             var[L.block("base_velocity")] = s.process.base_velocity_std**2
-            x[L.mean(b)] = fit.base_accel
-            var[b] = s.process.base_accel_std**2
+            x[L.mean(base)] = fit.base_accel
+            var[base] = s.process.base_accel_std**2
         P = np.diag(var)
-        if previous is None:  # a spherical triple's stated angles: their covariance, turned
+        if fit.q_cov is not None:
+            P[L.dq, L.dq] = fit.q_cov
+        if previous is None:
+            # a spherical triple's stated angles: their covariance, turned (M C M^T)
             for i, (group, joint, _) in enumerate(self.charts.groups):
                 if joint.name in self.initial_pose:
                     angles = [self.user_initial_pose[n] for n in group.names]
-                    b = slice(joint.idx_v, joint.idx_v + 3)
-                    P[b, b] = self.charts.angle_covariance(
-                        i, angles, np.eye(3) * KNOWN_ANGLE_STD**2
-                    )
-        sensors = slice(b.stop if b.stop > b.start else 3 * L.nv, L.size)
+                    std = [self.initial_std[n] for n in group.names]
+                    blk = slice(joint.idx_v, joint.idx_v + 3)
+                    P[blk, blk] = self.charts.angle_covariance(i, angles, np.diag(np.square(std)))
+            self._unknown_heading_prior(P)
+        sensors = slice(base.stop if base.stop > base.start else 3 * L.nv, L.size)
         if previous is not None and P_previous is not None:
-            # A restart keeps what was learnt about the sensors: biases and mounting.
+            # A restart keeps what was learnt about the sensors: biases (and mounting states).
             x[sensors.start + off :] = previous[sensors.start + off :]
             P[sensors, sensors] = P_previous[sensors, sensors]
         else:
@@ -695,14 +703,67 @@ class Tracker:
             ):
                 blk = L.block(name)
                 P[blk, blk] = np.eye(blk.stop - blk.start) * std**2
-            if L.mounting:
-                blk = L.block("mount_rotation")
-                for k, cov in enumerate(self.mount_rotation_prior()):
-                    i = blk.start + 3 * k
-                    P[i : i + 3, i : i + 3] = cov
+            if L.mounting and self.mount_prior is not None:  # [turn, offset] per IMU
+                rot, moff = L.block("mount_rotation"), L.block("mount_offset")
+                idx = np.concatenate(
+                    [
+                        np.r_[rot.start + 3 * k : rot.start + 3 * k + 3,
+                              moff.start + 3 * k : moff.start + 3 * k + 3]
+                        for k in range(len(self.limb.imus))
+                    ]
+                )  # fmt: skip
+                P[np.ix_(idx, idx)] = self.mount_prior
             if L.gyro_bias:
                 self._bias_from_static_start(head, x, P)
         return x, P
+
+    def _heading_tangent(self) -> np.ndarray | None:
+        """The heading about gravity as a unit tangent direction (nv,) of the estimator's
+        chart, when it is one fixed direction: a rotation root's turn about the vertical
+        (``M^T up``, its error being in the parent's axes), or a constant mix of 1-DoF
+        angles (a vertical first hinge). None when the chain has no heading or it turns
+        with the pose."""
+        limb = self.limb
+        up = -limb.gravity_world / np.linalg.norm(limb.gravity_world)
+        d = np.zeros(limb.nv)
+        if limb.joints[0].is_rotation:  # turning it about the vertical turns the whole limb
+            d[:3] = limb.model.jointPlacements[1].rotation.T @ up
+            return d
+        for direction in self.observability.absolute_unobservable:
+            if direction.about_gravity and not direction.pose_dependent:
+                names = self.user_limb.tangent_names
+                w = np.array([direction.weights.get(n, 0.0) for n in names])
+                if np.linalg.norm(w) == 0:
+                    return None
+                return w / np.linalg.norm(w)  # the same tangent: no triple at the root
+        return None
+
+    def _unknown_heading_prior(self, P: np.ndarray) -> None:
+        """A heading about gravity no stated pose fixes: the std of a turn along it (a
+        hinge with a range: the range's uniform std), whatever the start-up fit claimed
+        (no reading at rest tells it)."""
+        d = self._heading_direction
+        if d is None or not self.unknown_heading.any():
+            return
+        std = UNKNOWN_HEADING_STD
+        coords = np.flatnonzero(np.abs(d) > 1e-9)
+        if len(coords) == 1 and self.limb.scalar_mask[coords[0]]:
+            j = self.limb.joints[[jt.idx_v for jt in self.limb.joints].index(coords[0])]
+            if math.isfinite(j.upper - j.lower):
+                std = min(std, (j.upper - j.lower) / math.sqrt(12.0))
+        nv = self.limb.nv
+        # replace the variance along d: P <- P - (d^T P d) d d^T / ... (d unit) + std^2 d d^T
+        B = P[:nv, :nv]
+        Pd = B @ d
+        along = float(d @ Pd)
+        if along > 0:
+            B -= np.outer(Pd, Pd) / along
+        B += std**2 * np.outer(d, d)
+        P[:nv, :nv] = B
+        for r in range(nv, P.shape[0]):  # the rest loses its correlation with the heading
+            c = P[r, :nv] @ d
+            P[r, :nv] -= c * d
+            P[:nv, r] -= c * d
 
     def _fit_start(
         self,
@@ -720,6 +781,7 @@ class Tracker:
             head,
             s.noise,
             known=self.initial_pose if previous is None else None,
+            known_std=self._estimator_std() if previous is None else None,
             prior=None if previous is None else previous[L.q],
             prior_std=(
                 np.sqrt(np.clip(np.diag(P_previous)[L.dq], 0, None))
@@ -732,34 +794,10 @@ class Tracker:
             base_accel_std=s.process.base_accel_std,
         )
 
-    def mount_rotation_prior(self) -> list[np.ndarray]:
-        """Prior covariance (3, 3) of each IMU's mounting rotation [rad^2], in its axes.
-
-        A turn of the IMU about its segment's own hinge axis reads exactly as an offset of
-        that joint's angle, and any turn of an IMU on a ball joint or a moving root as a
-        turn of that joint: no reading tells them apart, so the mounting is not allowed to
-        move along those directions (it would soak up the angle). What is left is the tilt
-        of the IMU off the hinge axis, which the readings do see. A hinge whose starting
-        angle is stated (``initial_pose``) is the exception: the stated angle tells the two
-        apart, and the whole mounting is calibrated from it and the motion. What the
-        directions held here may leave in the angles is carried in their std
-        (:func:`~limbtrack.calibration.unknown_turn_std`).
-        """
-        std = self.settings.process.mount_std
-        fixed = (1e-4 * std) ** 2
-        out = []
-        for imu in self.limb.imus:
-            joint = self.limb.joints[imu.parent_joint - 1]
-            axis = self.model.chain.axis[imu.parent_joint]
-            if joint.is_rotation and joint.name not in self.initial_pose:
-                out.append(np.eye(3) * fixed)
-            elif joint.kind in ("revolute", "continuous") and joint.name not in self.initial_pose:
-                a = imu.T_joint_imu.rotation.T @ axis  # the hinge axis in the IMU's axes
-                aa = np.outer(a, a)
-                out.append(std**2 * (np.eye(3) - aa) + fixed * aa)
-            else:
-                out.append(np.eye(3) * std**2)
-        return out
+    def _estimator_std(self) -> dict[str, float]:
+        """The stated std of each joint of the estimator's starting pose [rad] (a ball
+        joint's, about each axis: as stated, by default :data:`STATED_ANGLE_STD`)."""
+        return {name: self.initial_std.get(name, STATED_ANGLE_STD) for name in self.initial_pose}
 
     def _bias_from_static_start(self, head: np.ndarray, x: np.ndarray, P: np.ndarray) -> None:
         """A still start (every IMU quiet over the start-up samples) reads its gyro bias."""
@@ -783,39 +821,54 @@ class Tracker:
         x, P = self._start_state(
             recording.measurements(self.limb.imu_names), recording.source, head_times=recording.time
         )
-        return TrackerState(x, P, math.nan, 0, _new_monitor(len(self.limb.imus)))
+        Sc = np.zeros((self.layout.size, self._consider.G.shape[2]))
+        return TrackerState(x, P, math.nan, 0, _new_monitor(len(self.limb.imus)), Sc=Sc)
 
     # ------------------------------------------------------------------ running
     def reset(self) -> None:
-        """Forget the state and any calibrated mounting: the next :meth:`process` starts
+        """Forget the state and any fitted mounting: the next :meth:`process` starts
         afresh."""
         self.state = None
         self.samples_done = 0
         self.restarts = []
+        self.heading_lost_at = None
         self.charts.reset()
-        self._held_turn_sums[:] = 0.0
+        self._mounting_sums[:] = 0.0
         self._smooth_check.means[:] = 0.0
-        if self.heading_lost_at is not None:
-            self.heading_lost_at = None
-            self._set_heading_limits(self.unknown_heading)
         if self.limb is not self.given_limb:
             self._use_limb(self.given_limb)
-        self.mounting_calibration = None
-        self._check = self._model_check = self.model_check_failed = None
+        if self.settings.mounting in ("auto", True):
+            self._set_mounting(self._mounting_prior())
 
     def _use_limb(self, limb: Limb) -> None:
         """Track ``limb`` (the same joints and IMUs, placed anew) from now on."""
         self.limb = limb
-        self.h = MeasurementModel(limb)
         self.model = CompiledModel(limb)
         self._scratch = scratch(self.model.chain)
 
+    def _mounting_prior(self) -> MountingEstimate:
+        """The sites as given, with their prior (before a recording says more)."""
+        stated = set(self.initial_pose)
+        held = structural_directions(self.given_limb, stated)
+        return as_given(
+            list(self.limb.imu_names), self.settings.process, "no recording yet", held, stated
+        )
+
+    def _set_mounting(self, estimate: MountingEstimate) -> None:
+        """Track with ``estimate``'s mountings held and their covariance carried."""
+        self.mounting = estimate
+        if estimate.kept:
+            self._use_limb(self.given_limb.remounted(estimate.placements(self.given_limb)))
+        elif self.limb is not self.given_limb:
+            self._use_limb(self.given_limb)
+        self._consider = ukf.Consider(estimate.consider_map(self.limb))
+
     @property
-    def held_turn_std(self) -> dict[str, float]:
-        """Per joint whose std carries the turns of IMUs held at their sites, the std
-        added, RMS over the rows tracked since :meth:`reset` [rad] (``Estimates.mounting_std``;
-        a ball joint or a moving root: over its three coordinates)."""
-        rows, sums = self._held_turn_sums[0], self._held_turn_sums[1:]
+    def mounting_std_added(self) -> dict[str, float]:
+        """Per joint whose std carries the mountings' uncertainty, the std it adds, RMS over
+        the rows tracked since :meth:`reset` [rad] (``Estimates.mounting_std``, of the
+        estimator's joints; a rotation: over its three coordinates)."""
+        rows, sums = self._mounting_sums[0], self._mounting_sums[1:]
         if rows == 0:
             return {}
         out = {}
@@ -823,46 +876,37 @@ class Tracker:
             if j.kind == "prismatic":
                 continue
             ms = float(sums[j.idx_v : j.idx_v + j.nv].mean() / rows)
-            if ms > HELD_TURN_NOTED**2:
+            if ms > MOUNTING_STD_NOTED**2:
                 out[j.name] = math.sqrt(ms)
         return out
-
-    @property
-    def calibrates_at_start(self) -> bool:
-        """The mounting is calibrated from the start of a recording before it is tracked
-        (``mounting="auto"`` with a stated starting pose)."""
-        return self.settings.mounting == "auto" and bool(self.initial_pose)
 
     def process(self, recording: Recording, smooth: bool = False) -> Estimates:
         """Filter the next chunk of a recording (stateful: chunks continue each other).
 
-        Returns the estimates of the URDF's joints (:attr:`user_limb`); see
-        :meth:`_process_chunk` for the rest.
-        """
-        return self._to_user(self._process_chunk(recording, smooth))
-
-    def _process_chunk(self, recording: Recording, smooth: bool = False) -> Estimates:
-        """Filter the next chunk of a recording, estimates of the estimator's model.
-
         Restarts (after a long gap, a run of rejected samples, or divergence) are flagged
         :attr:`Flag.REINITIALIZED` and listed in :attr:`restarts`. The first chunk after a
-        :meth:`reset` first calibrates the mounting when :attr:`calibrates_at_start`
-        (:attr:`mounting_calibration`).
+        :meth:`reset` first fits the mountings (:attr:`mounting`, unless
+        ``mounting=False``).
 
         Args:
             recording: the next samples.
             smooth: return Rauch-Tung-Striebel smoothed estimates of this chunk (each uses
                 the chunk's later samples too; the filter itself continues unchanged).
                 Memory grows as rows x states^2 for the chunk.
+
+        Returns:
+            The estimates of the URDF's joints (:attr:`user_limb`).
         """
-        if self.samples_done == 0 and self.state is None and not self.initial_pose:
+        return self._to_user(self._process_chunk(recording, smooth))
+
+    def _process_chunk(self, recording: Recording, smooth: bool = False) -> Estimates:
+        """Filter the next chunk of a recording, estimates of the estimator's model."""
+        first = self.samples_done == 0 and self.state is None
+        if first and not self.initial_pose:
             self._choose_start(recording)
-        if self.samples_done == 0 and self.state is None and self.calibrates_at_start:
-            cal = calibrate_mounting(self, recording)
-            self.mounting_calibration = cal
-            if cal.kept:
-                self._use_limb(self.given_limb.remounted(cal.placements(self.given_limb)))
-        record_before, state_before = self.record, self.state
+        if first and self.settings.mounting in ("auto", True):
+            self._set_mounting(calibrate(self, recording))
+        record_before = self.record
         self.record = record_before or smooth
         try:
             estimates = self._process(recording)
@@ -874,85 +918,30 @@ class Tracker:
             out = self.last_out
             if out is None:  # pragma: no cover - record was set above
                 raise RuntimeError("the filter did not record its covariances")
-            xs, Ps = rts_smooth(self, recording.time, out)
+            xs, Ps, Scs = rts_smooth(self, recording.time, out)
             smoothed = {
                 **out,
                 "x": xs,
-                "var": np.diagonal(Ps, axis1=1, axis2=2),
-                "rot": self._rotation_blocks(Ps),
+                "var": np.diagonal(Ps, axis1=1, axis2=2) + np.sum(Scs**2, axis=2),
+                "cvar": np.sum(Scs[:, : self.layout.nv] ** 2, axis=2),
+                "rot": self._rotation_blocks(Ps, Scs),
             }
             filtered, estimates = estimates, self._estimates(recording.time, smoothed)
             # the smoother against the filter: a difference beyond what their covariances
-            # allow is a moment the process model failed (modelcheck.SMOOTH_CHECK_TIME)
+            # allow is a moment the process model failed (limbtrack.smoothcheck)
             if self.reports_std:
                 smoother_added = self._smooth_check.added_variance(
                     recording.time, estimates.q, estimates.q_std**2, filtered.q, filtered.q_std**2
                 )
             if not record_before:
                 self.last_out = None
-        if self.settings.model_check and self.model_check_failed is None:
-            self._cross_check(recording, estimates, smooth, state_before)
-        if smooth and self.reports_std:  # after the model check, which compares own stds
+        if smooth and self.reports_std:
             estimates.q_std = np.sqrt(estimates.q_std**2 + smoother_added)
-        if self.settings.mounting is not False and self.reports_std:
-            turn = unknown_turn_std(self, estimates)
-            if turn is not None:
-                estimates.q_std = np.sqrt(estimates.q_std**2 + turn**2)
-                estimates.mounting_std = turn
-                ok = np.isfinite(turn).all(axis=1)
-                self._held_turn_sums += np.array([ok.sum(), *np.sum(turn[ok] ** 2, axis=0)])
+        if estimates.mounting_std is not None:
+            ok = np.isfinite(estimates.mounting_std).all(axis=1)
+            m = estimates.mounting_std[ok]
+            self._mounting_sums += np.array([ok.sum(), *np.sum(m**2, axis=0)])
         return estimates
-
-    def _cross_check(
-        self,
-        recording: Recording,
-        estimates: Estimates,
-        smooth: bool,
-        state_before: TrackerState | None,
-    ) -> None:
-        """The model check (:mod:`limbtrack.modelcheck`): track the chunk with the check
-        filter and widen ``estimates.q_std`` by the disagreement the noise does not explain.
-
-        The check filter starts from the same start-up solution and holds the same
-        calibrated mounting as this one; its own restarts are its own.
-        """
-        if self._check is None:
-            mounting = self.settings.mounting is True
-            check = self.with_settings(
-                noise=check_noise(self.settings.noise),
-                model_check=False,
-                start_window=None,
-                mounting=mounting,
-                divergence_nis=None,
-            )
-            check._start_choice, check._first_fit = self._start_choice, self._first_fit
-            check.reports_std = False
-            check.restart_budget = CHECK_RESTART_BUDGET
-            if self.limb is not self.given_limb:
-                check._use_limb(self.limb)
-            c = self.model.chain
-            self._check, self._model_check = check, ModelCheck(c.kind, c.iq, c.iv, self.limb.nv)
-        check, means = self._check, self._model_check
-        if state_before is not None and state_before.check is not None:  # a state restored
-            if state_before.check is not check.state:
-                check.state = state_before.check.copy()
-                check.samples_done = check.state.samples
-                means.means[:] = state_before.check_means
-        try:
-            other = check._process_chunk(recording, smooth=smooth)
-        except LimbtrackError as e:  # the check alone failed: the run goes on without it
-            start = self.samples_done - len(recording) + 1
-            self.model_check_failed = (
-                f"the check filter stopped in rows {start}-{self.samples_done}: {e}"
-            )
-            return
-        added = means.added_variance(
-            recording.time, estimates.q, estimates.q_std**2, other.q, other.q_std**2
-        )
-        estimates.q_std = np.sqrt(estimates.q_std**2 + added)
-        estimates.model_std = np.sqrt(added)
-        if self.state is not None:
-            self.state.check, self.state.check_means = check.state, means.means.copy()
 
     def clamp_many(self, X: np.ndarray) -> None:
         """Clamp the 1-DoF angles of many means (N, nx) to the joint limits in place."""
@@ -967,51 +956,63 @@ class Tracker:
         L = self.layout
         Z = np.ascontiguousarray(recording.measurements(self.limb.imu_names), dtype=float)
         time = np.ascontiguousarray(recording.time, dtype=float)
+        p = self._consider.G.shape[2]
+        m = L.size
         out = {
             "x": np.empty((n, L.mean_size)),
-            "var": np.empty((n, L.size)),
+            "var": np.empty((n, m)),
+            "cvar": np.zeros((n, L.nv)),
             "flags": np.zeros(n, dtype=np.int64),
             "nis": np.empty(n),
+            "nll": np.zeros(n),
             "nis_mean": np.empty(n),
             "innovation_sums": np.zeros((Z.shape[1], ukf.INNOVATION_SUMS)),
             "rot": np.empty((n, sum(j.is_rotation for j in self.limb.joints), 2, 3, 3)),
         }
-        m = L.size
         if self.record:
-            out.update(P=np.empty((n, m, m)), xp=np.empty((n, L.mean_size)), Pp=np.empty((n, m, m)))
+            out.update(P=np.empty((n, m, m)), Sc=np.empty((n, m, p)))
         outputs = ukf.Outputs(
             out["x"],
             out["var"],
+            out["cvar"],
             out["flags"],
             out["nis"],
+            out["nll"],
             out["nis_mean"],
             out["innovation_sums"],
             self.record,
             out.get("P", np.empty((1, 1, 1))),
-            out.get("xp", np.empty((1, 1))),
-            out.get("Pp", np.empty((1, 1, 1))),
+            out.get("Sc", np.empty((1, 1, max(p, 1)))),
             out["rot"],
         )
         first_flags = 0
         if self.state is None:
             self._learn_rest_noise(Z, time)
             x, P = self._start_state(Z, recording.source, head_times=time)
+            Sc = np.zeros((m, p))
+            if p and self.mounting is not None:  # the start reads a held turn as its joint's
+                Sc[: L.nv] = start_sensitivity(
+                    self.limb, self.mounting.prior, self._consider.G, x[L.q]
+                )
             monitor, t_prev = _new_monitor(len(self.limb.imus)), None
         else:
             st = self.state
             x, P, monitor, t_prev = st.x.copy(), st.P.copy(), st.monitor.copy(), st.time
+            Sc = st.Sc.copy() if st.Sc.shape == (m, p) else np.zeros((m, p))
             if st.restart_pending:
                 x, P = self._start_state(Z, recording.source, st.x, st.P, time)
                 monitor[:3], monitor[6:] = 0.0, 0.0
                 t_prev, first_flags = None, int(Flag.REINITIALIZED)
                 self.restarts.append((self.samples_done, "pending from the previous chunk"))
-                self._check_heading(P, self.samples_done)
+        if self.record:  # where the chunk's first update starts from
+            out.update(x_start=x.copy(), P_start=P.copy())
         rest = self._rest_mask(Z, time, x, monitor, t_prev)
         k, last_restart, pending = 0, -1, False
         while True:
             code, k = ukf.run(
                 x,
                 P,
+                Sc,
                 monitor,
                 t_prev is not None,
                 0.0 if t_prev is None else float(t_prev),
@@ -1024,6 +1025,7 @@ class Tracker:
                 self._layout_c,
                 self._pp,
                 self._params,
+                self._consider,
                 self._scratch,
                 outputs,
             )
@@ -1044,15 +1046,33 @@ class Tracker:
                 break
             if lost == "gap":  # the prediction across the gap: what was known, widened
                 t_last = time[k - 1] if k > 0 else t_prev
-                x, P = self._predicted(x, P, float(time[k] - t_last))
+                x, P, Sc = self._predicted(x, P, Sc, float(time[k] - t_last))
             x, P = self._start_state(Z[k:], recording.source, x, P, time[k:], lost is not None)
-            self._check_heading(P, self.samples_done + k)
+            self._report_heading(P, self.samples_done + k)
             monitor[:3], monitor[6:] = 0.0, 0.0
             t_prev, first_flags, last_restart = None, int(Flag.REINITIALIZED), k
         self.samples_done += n
         self.last_out = out if self.record else None
-        self.state = TrackerState(x, P, float(time[-1]), self.samples_done, monitor, pending)
+        self.state = TrackerState(x, P, float(time[-1]), self.samples_done, monitor, pending, Sc=Sc)
         return self._estimates(recording.time, out)
+
+    def _report_heading(self, P: np.ndarray, row: int) -> None:
+        """After a restart at ``row``: say so when the heading about gravity the start had
+        fixed is now unknown (its std along the heading above :data:`HEADING_LOST_STD`)."""
+        d = self._heading_direction
+        if d is None or self.unknown_heading.any() or self.heading_lost_at is not None:
+            return
+        nv = self.limb.nv
+        std = math.sqrt(max(float(d @ P[:nv, :nv] @ d), 0.0))
+        if std <= HEADING_LOST_STD:
+            return
+        self.heading_lost_at = row
+        k, why = self.restarts[-1]
+        self.restarts[-1] = (
+            k,
+            f"{why}; the heading about gravity was lost (std {math.degrees(std):.0f} deg at "
+            "the restart): no reading fixes it, and its joints carry that std from here",
+        )
 
     def _learn_rest_noise(self, Z: np.ndarray, time: np.ndarray) -> None:
         """The gyro noise at rest: given, or measured from the still periods of the first
@@ -1155,7 +1175,8 @@ class Tracker:
         scores: list[float] = []
         choice = 0
         while choice == 0 or choice <= self.start_alternatives:
-            probe = self.with_settings(mounting=False, start_window=None, model_check=False)
+            probe = self.with_settings(mounting=False, start_window=None)
+            probe.reports_std = False
             probe._start_choice, probe._first_fit = choice, self._first_fit
             try:
                 est = probe._process_chunk(window)  # a new tracker: from the window's start
@@ -1174,24 +1195,6 @@ class Tracker:
         self.start_scores = scores
         self._start_choice = int(np.argmin(scores)) if np.isfinite(scores).any() else 0
 
-    def _check_heading(self, P: np.ndarray, row: int) -> None:
-        """After a restart at ``row``: has the heading about gravity been lost?"""
-        lost = self._heading & ~self.unknown_heading
-        if self.heading_lost_at is not None or not lost.any():
-            return
-        std = np.sqrt(np.clip(np.diag(P)[self.layout.dq][lost], 0, None))
-        if std.max() <= HEADING_LOST_STD:
-            return
-        self.heading_lost_at = row
-        self._set_heading_limits(self.unknown_heading | self._heading)
-        k, why = self.restarts[-1]
-        self.restarts[-1] = (
-            k,
-            f"{why}; the heading about gravity was lost (std {math.degrees(std.max()):.0f} "
-            f"deg at the restart, no reading fixes it): its joints carry a std of at least "
-            f"{math.degrees(UNKNOWN_HEADING_STD):.0f} deg from here",
-        )
-
     def _set_heading_limits(self, unbounded: np.ndarray) -> None:
         """The filter's joint limits: the URDF's, relaxed by ``limit_margin``, and none on
         the ``unbounded`` tangent coordinates (a heading no reading fixes: see __init__)."""
@@ -1203,15 +1206,18 @@ class Tracker:
             upper=np.where(np.isfinite(upper), upper, 1e300),
         )
 
-    def _predicted(self, x: np.ndarray, P: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """The process model's prediction dt [s] ahead of (x, P): mean, ``F P F^T + Q``."""
+    def _predicted(
+        self, x: np.ndarray, P: np.ndarray, Sc: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The process model's prediction dt [s] ahead of (x, P, Sc): mean, ``F P F^T +
+        Q``, ``F Sc``."""
         n = self.layout.size
         F, Q = np.empty((n, n)), np.empty((n, n))
         chain = self.model.chain
         transition(chain.kind, chain.iq, chain.iv, self._layout_c, self._pp, x, dt, F, Q)
         x_next = np.empty_like(x)
         predict_mean(chain.kind, chain.iq, chain.iv, self._layout_c, self._pp, x, dt, x_next)
-        return x_next, F @ P @ F.T + Q
+        return x_next, F @ P @ F.T + Q, F @ Sc
 
     def track(self, recording: Recording, smooth: bool = False) -> Estimates:
         """Filter (or, with ``smooth``, filter and smooth) a whole recording from its start."""
@@ -1231,25 +1237,14 @@ class Tracker:
         if self.settings.honest_std:
             misfit = np.sqrt(np.clip(np.nan_to_num(out["nis_mean"], nan=1.0), 1.0, None))
         std = np.sqrt(np.clip(V, 0, None)) * misfit[:, None]
-        # A heading that nothing fixes (no reading, no stated starting pose) is unknown in
-        # absolute terms whatever the covariance, which a linear update shrinks: say so.
-        head = np.flatnonzero(self.unknown_heading)
-        if head.size:
-            std[:, L.dq][:, head] = np.maximum(std[:, L.dq][:, head], UNKNOWN_HEADING_STD)
         q = X[:, L.q].copy()
-        unbounded = [(self.unknown_heading, 0)]
-        if self.heading_lost_at is not None:  # ... or that a restart lost
-            first = max(0, self.heading_lost_at - (self.samples_done - N))
-            cols = L.dq.start + np.flatnonzero(self._heading)
-            std[first:, cols] = np.maximum(std[first:, cols], UNKNOWN_HEADING_STD)
-            unbounded.append((self._heading, first))
-        # Their angles, free of the limits, may wind past a turn: report each hinge's
-        # angle as the turn-equivalent one nearest the middle of its URDF range.
-        for mask, first in unbounded:
-            for j in self.limb.joints:
-                if j.kind == "revolute" and mask[j.idx_v] and math.isfinite(j.upper - j.lower):
-                    mid = 0.5 * (j.lower + j.upper)
-                    q[first:, j.idx_q] = wrap_angle(q[first:, j.idx_q], mid)
+        # A heading no reading fixes holds the truth only up to a turn: its hinges, free
+        # of their limits, may wind past one; report each as the turn-equivalent angle
+        # nearest the middle of its URDF range.
+        for j in self.limb.joints:
+            if j.kind == "revolute" and self.unknown_heading[j.idx_v]:
+                if math.isfinite(j.upper - j.lower):
+                    q[:, j.idx_q] = wrap_angle(q[:, j.idx_q], 0.5 * (j.lower + j.upper))
         sensors = {}
         for name in (
             "base_velocity",
@@ -1262,6 +1257,9 @@ class Tracker:
             b = L.block(name)
             if b.stop > b.start:
                 sensors[name] = X[:, L.mean(b)].reshape(N, -1, 3).copy()
+        mounting_std = None
+        if self._consider.G.shape[2] > 0:
+            mounting_std = np.sqrt(np.clip(out["cvar"], 0, None))
         return Estimates(
             np.asarray(time, float).copy(),
             list(self.limb.joints),
@@ -1275,25 +1273,33 @@ class Tracker:
             sensors,
             misfit,
             out["innovation_sums"].copy() if "innovation_sums" in out else None,
+            mounting_std=mounting_std,
             rotation_cov=out.get("rot"),
+            nll=out.get("nll"),
         )
 
-    def _rotation_blocks(self, P: np.ndarray) -> np.ndarray:
+    def _rotation_blocks(self, P: np.ndarray, Sc: np.ndarray | None = None) -> np.ndarray:
         """The covariance blocks (N, n_rot, 2, 3, 3) of every rotation's error and rate in
-        covariances P (N, n, n) (as the filter's ``rot`` output)."""
+        covariances P (N, n, n) and, with sensitivities Sc (N, n, p), the parameters'
+        share ``Sc Sc^T`` (as the filter's ``rot`` output)."""
         nv = self.limb.nv
         blocks = []
         for j in self.limb.joints:
             if j.is_rotation:
-                e = slice(j.idx_v, j.idx_v + 3)
-                w = slice(nv + j.idx_v, nv + j.idx_v + 3)
-                blocks.append(np.stack([P[:, e, e], P[:, w, w]], axis=1))
+                pair = []
+                for o in (j.idx_v, nv + j.idx_v):
+                    e = slice(o, o + 3)
+                    C = P[:, e, e]
+                    if Sc is not None and Sc.shape[2]:
+                        C = C + np.einsum("nip,njp->nij", Sc[:, e], Sc[:, e])
+                    pair.append(C)
+                blocks.append(np.stack(pair, axis=1))
         return np.stack(blocks, axis=1) if blocks else np.empty((len(P), 0, 2, 3, 3))
 
     def _to_user(self, est: Estimates) -> Estimates:
         """Estimates of the estimator's model as the URDF's joints (:class:`Charts`): a
         spherical triple's rotation as its three angles, their std from the rotation's
-        covariance (scaled by what was added to its diagonal: misfit, model check)."""
+        covariance (scaled by what was added to its diagonal: the misfit, the smoother check)."""
         if self.charts.identity:
             est.rotation_cov = None
             return est
@@ -1313,16 +1319,18 @@ class Tracker:
         q, v, a, var_q, var_v = self.charts.to_user(
             est.q, est.velocity, est.acceleration, est.q_std**2, est.velocity_std**2, cov_q, cov_v
         )
+        end = [None if x is None else x.copy() for x in self.charts.last_angles]
 
         def diagonal(std: np.ndarray | None) -> np.ndarray | None:
+            """A diagonal variance of the estimator's tangent as the URDF joints' std."""
             if std is None:
                 return None
             self.charts.last_angles = [None if x is None else x.copy() for x in last]
-            return np.sqrt(self.charts.to_user(est.q, est.velocity, est.acceleration, std**2,
-                                               std**2)[3])
+            return np.sqrt(
+                self.charts.to_user(est.q, est.velocity, est.acceleration, std**2, std**2)[3]
+            )
 
-        end = self.charts.last_angles
-        model_std, mounting_std = diagonal(est.model_std), diagonal(est.mounting_std)
+        mounting_std = diagonal(est.mounting_std)
         self.charts.last_angles = end
         return Estimates(
             est.time,
@@ -1337,16 +1345,18 @@ class Tracker:
             est.sensors,
             est.misfit,
             est.innovation_sums,
-            model_std,
-            mounting_std,
+            mounting_std=mounting_std,
+            nll=est.nll,
         )
 
     def with_settings(self, **changes: object) -> Tracker:
-        """A new tracker for the same limb with some settings changed."""
+        """A new tracker for the same limb with some settings changed (the same
+        observability report, the same sites as given)."""
         tracker = Tracker(
             self.user_limb,
             replace(self.settings, **changes),  # type: ignore[arg-type]
-            self.user_initial_pose,
+            {n: (v, self.initial_std[n]) for n, v in self.user_initial_pose.items()},
+            observability=self.observability,
         )
         if self.given_limb is not self.charts.est:  # sites given anew (a remounted limb)
             tracker.given_limb = self.given_limb
@@ -1383,7 +1393,7 @@ class Tracker:
                 raise LimbtrackError(f"initial angle of {name!r} must be finite [rad], got {value}")
             else:
                 out[name] = float(value)
-        for group, joint, trio in self.charts.groups:
+        for group, joint, _ in self.charts.groups:
             stated = [n for n in group.names if n in pose]
             if not stated:
                 continue
@@ -1393,10 +1403,29 @@ class Tracker:
                     f"the starting angles of {', '.join(group.names)} are one rotation (their "
                     f"axes meet), so give all three or none; missing: {', '.join(missing)}"
                 )
-            angles = [float(pose[n]) for n in group.names]
+            angles = [float(pose[n]) for n in group.names]  # type: ignore[arg-type]
             import pinocchio as pin
 
             out[joint.name] = pin.Quaternion(group.rotation(angles)).coeffs().copy()
             for n in group.names:
                 del out[n]
         return out
+
+
+def _split_pose(pose: Mapping[str, object]) -> tuple[dict[str, object], dict[str, float]]:
+    """A starting pose's values and the std of each: a value alone is known to
+    :data:`STATED_ANGLE_STD`, ``(value, std)`` to std [rad] (a quaternion: the default)."""
+    values: dict[str, object] = {}
+    stds: dict[str, float] = {}
+    for name, item in pose.items():
+        if isinstance(item, tuple) and len(item) == 2 and np.ndim(item[0]) == 0:
+            value, std = item
+            if not (isinstance(std, (int, float)) and math.isfinite(std) and std > 0):
+                raise LimbtrackError(
+                    f"the stated accuracy of {name!r}'s starting angle must be a positive "
+                    f"std [rad], got {std!r}"
+                )
+            values[name], stds[name] = value, float(std)
+        else:
+            values[name], stds[name] = item, STATED_ANGLE_STD
+    return values, stds

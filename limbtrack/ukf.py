@@ -68,14 +68,25 @@ UpdateParams = namedtuple(
     "restart_rejects divergence_nis cooldown adapt_time robust_c",
 )
 
-#: Outputs: x (N, nx) posterior mean; var (N, n) its tangent variances; flags (N,); nis
-#: (N,); nis_mean (N,) the running mean NIS per channel (about 1 s); innovation_sums (m,
-#: INNOVATION_SUMS) sums over the samples of each reading channel's innovation (added to, not
-#: reset: see :data:`INNOVATION_SUMS`); record (bool) and, when true, P (N, n, n) posterior,
-#: xp (N, nx) and Pp (N, n, n) predicted (for the smoother); rot (N, n_rot, 2, 3, 3) per
-#: rotation (ball joint, moving root, in chain order) the covariance blocks of its error
-#: and of its rate.
-Outputs = namedtuple("Outputs", "x var flags nis nis_mean innovation_sums record P xp Pp rot")
+#: Outputs: x (N, nx) posterior mean; var (N, n) its tangent variances, the considered
+#: parameters' share included (``diag(P + Sc Sc^T)``); cvar (N, nv) that share of the
+#: configuration's (``diag(Sc Sc^T)``); flags (N,); nis (N,); nll (N,) the
+#: negative log-likelihood of the sample's readings given the ones before,
+#: ``(y^T S^-1 y + log det S + m log 2 pi) / 2`` (0 without a reading); nis_mean (N,) the
+#: running mean NIS per channel (about 1 s); innovation_sums (m, INNOVATION_SUMS) sums over
+#: the samples of each reading channel's innovation (added to, not reset: see
+#: :data:`INNOVATION_SUMS`); record (bool) and, when true, P (N, n, n) the filter's own
+#: posterior covariance and Sc (N, n, p) its sensitivity to the considered parameters (for
+#: the smoother); rot (N, n_rot, 2, 3, 3) per rotation (ball joint, moving root, in chain
+#: order) the covariance blocks of its error and of its rate, the parameters' share included.
+Outputs = namedtuple("Outputs", "x var cvar flags nis nll nis_mean innovation_sums record P Sc rot")
+#: Considered parameters (:mod:`limbtrack.mounting`): each IMU's mounting, held at the
+#: value the filter uses, whose uncertainty the filter carries in its std without
+#: estimating it. G (n_imu, 6, p): per IMU the map from p whitened parameters xi ~ N(0, I)
+#: to its mounting error [turn of its axes (3) [rad], offset (3) [m]]; the filter
+#: propagates its error's sensitivity ``Sc = d error / d xi`` (n, p) and adds ``Sc Sc^T``
+#: to the covariance it reports (p = 0: none).
+Consider = namedtuple("Consider", "G")
 #: Columns of ``Outputs.innovation_sums``, per reading channel a with innovation
 #: ``y_a = z_a - z_hat_a`` and predicted variance ``S_aa`` (sensor noise included): samples
 #: updated with it, sum of ``min(y_a^2 / S_aa, NIS_CAP)`` (its mean is 1 for a consistent
@@ -340,6 +351,96 @@ def predict_readings(chain, lay, par, xs, R_ji, t_ji, dR, scr, z):  # pragma: no
     add_biases(lay, xs, z)
 
 
+@njit(cache=True)
+def mounting_jacobians(chain, lay, xs, R_ji, t_ji, scr, z, J):  # pragma: no cover - compiled
+    """Per IMU k the derivative (6, 6) of its readings [gyro, accelerometer] in its
+    mounting [turn of its axes, offset in its joint's frame] at the mean xs, whose
+    kinematics are in the scratch and readings in z: with R = R_joint_imu,
+    ``d/dturn = [z]_x`` (the axes turned by ``R exp(turn)``) for both sensors, and
+    ``d f / d offset = R^T ([dw]_x + [w]_x [w]_x)`` (w, dw the joint's rate and angular
+    acceleration in its frame); the gyro does not see the offset. Biases add to the
+    readings and drop out."""
+    for k in range(lay.n_imu):
+        j = chain.imu_joint[k]
+        for a in range(6):
+            for b in range(6):
+                J[k, a, b] = 0.0
+        # the kinematic part of the readings (the biases add in the sensor's own axes and
+        # do not turn with it): gyro and specific force in the IMU's axes
+        gx, gy, gz = z[6 * k], z[6 * k + 1], z[6 * k + 2]
+        fx, fy, fz = z[6 * k + 3], z[6 * k + 4], z[6 * k + 5]
+        if lay.gbias >= 0:
+            o = lay.gbias + lay.off + 3 * k
+            gx -= xs[o]
+            gy -= xs[o + 1]
+            gz -= xs[o + 2]
+        if lay.abias >= 0:
+            o = lay.abias + lay.off + 3 * k
+            fx -= xs[o]
+            fy -= xs[o + 1]
+            fz -= xs[o + 2]
+        # [v]_x
+        J[k, 0, 1], J[k, 0, 2], J[k, 1, 0] = -gz, gy, gz
+        J[k, 1, 2], J[k, 2, 0], J[k, 2, 1] = -gx, -gy, gx
+        J[k, 3, 1], J[k, 3, 2], J[k, 4, 0] = -fz, fy, fz
+        J[k, 4, 2], J[k, 5, 0], J[k, 5, 1] = -fx, -fy, fx
+        wx, wy, wz = scr.w[j, 0], scr.w[j, 1], scr.w[j, 2]
+        ax, ay, az = scr.dw[j, 0], scr.dw[j, 1], scr.dw[j, 2]
+        # A = [dw]_x + [w]_x [w]_x = [dw]_x + w w^T - |w|^2 I (joint frame)
+        w2 = wx * wx + wy * wy + wz * wz
+        A00, A01, A02 = wx * wx - w2, -az + wx * wy, ay + wx * wz
+        A10, A11, A12 = az + wy * wx, wy * wy - w2, -ax + wy * wz
+        A20, A21, A22 = -ay + wz * wx, ax + wz * wy, wz * wz - w2
+        for r in range(3):  # rows of R^T A
+            R0, R1, R2 = R_ji[k, 0, r], R_ji[k, 1, r], R_ji[k, 2, r]
+            J[k, 3 + r, 3] = R0 * A00 + R1 * A10 + R2 * A20
+            J[k, 3 + r, 4] = R0 * A01 + R1 * A11 + R2 * A21
+            J[k, 3 + r, 5] = R0 * A02 + R1 * A12 + R2 * A22
+
+
+@njit(cache=True)
+def _consider_innovation(Sc, L, D, J_th, G, idx, mv, n, n_c, Y, M):  # pragma: no cover
+    """M (mv, p) = H Sc + H_theta G for the mv channels idx of an update: H = D^T L^-1 / 2
+    (D the sigma points' reading differences, L the scaled factor of P), H_theta G per IMU
+    (J_th (n_imu, 6, 6), G (n_imu, 6, p)). Y (n, p) is scratch."""
+    for c in range(n_c):  # Y = L^-1 Sc (forward substitution)
+        for r in range(n):
+            acc = Sc[r, c]
+            for t in range(r):
+                acc -= L[r, t] * Y[t, c]
+            Y[r, c] = acc / L[r, r]
+    for a in range(mv):
+        ch = idx[a]
+        imu, row = ch // 6, ch % 6
+        for c in range(n_c):
+            acc = 0.0
+            for r in range(n):
+                acc += D[r, a] * Y[r, c]
+            acc *= 0.5
+            for b in range(6):
+                acc += J_th[imu, row, b] * G[imu, b, c]
+            M[a, c] = acc
+
+
+@njit(cache=True)
+def _consider_update(Sc, W, Li, M, mv, n, n_c, N):  # pragma: no cover - compiled
+    """The sensitivity of the state's error to the considered parameters after an update
+    with the filter's own gain K = W Li: ``Sc -= K M`` (N = Li M is scratch). The filter's
+    own P loses W W^T as always; the total covariance is P + Sc Sc^T."""
+    for a in range(mv):
+        for c in range(n_c):
+            acc = 0.0
+            for b in range(a + 1):
+                acc += Li[a, b] * M[b, c]
+            N[a, c] = acc
+    for r in range(n):
+        for c in range(n_c):
+            acc = 0.0
+            for a in range(mv):
+                acc += W[r, a] * N[a, c]
+            Sc[r, c] -= acc
+
+
 @njit(cache=True, inline="always")
 def _returning(isums, out, code, k):  # pragma: no cover - compiled
     """Add the run's innovation sums to the outputs' and return (code, k)."""
@@ -354,6 +455,7 @@ def _returning(isums, out, code, k):  # pragma: no cover - compiled
 def run(
     x,
     P,
+    Sc,
     monitor,
     have_prev,
     t_prev,
@@ -366,10 +468,21 @@ def run(
     lay,
     pp,
     par,
+    cons,
     scr,
     out,
 ):  # pragma: no cover - compiled
-    """Filter samples ``start..`` of a chunk; x (nx,), P (n, n) and monitor (6,) in place.
+    """Filter samples ``start..`` of a chunk; x (nx,), P (n, n), Sc (n, p) and monitor
+    (6 + n_imu,) in place.
+
+    Sc is the sensitivity of the state's error to the considered parameters (:data:`Consider`),
+    a consider analysis: ``Sc <- F Sc`` at the prediction; at an update the gain K is the
+    filter's own (the parameters taken at their values), and with ``M = H Sc + H_theta G``
+    (H the readings' statistical linearisation ``D^T L^-1 / 2`` from the sigma points,
+    H_theta the derivative of an IMU's readings in its mounting at the mean) ``Sc <- Sc - K
+    M``; a zero-velocity update likewise (``M = Sc[i]``). The parameters are never updated;
+    the covariance reported is ``P + Sc Sc^T``, the state's error from the noises and the
+    start (P) and from the parameters' own uncertainty (Sc Sc^T), independent of each other.
 
     monitor: consecutive rejects, mean NIS per channel (about 1 s), seconds since the last
     (re)start, (unused here), gyro and accelerometer noise scales, then per IMU the seconds
@@ -421,6 +534,13 @@ def run(
     unit_b = np.zeros(3)
     col_buf = np.empty(m)
     isums = np.zeros((m, INNOVATION_SUMS))  # local (no aliasing: faster), added on return
+    n_c = Sc.shape[1]
+    Sc_tmp = np.empty((n, n_c))
+    Y_c = np.empty((n, n_c))
+    M_c = np.empty((m, n_c))
+    N_c = np.empty((m, n_c))
+    J_th = np.empty((lay.n_imu, 6, 6))  # per IMU d readings / d [turn, offset] at the mean
+    log2pi = math.log(2.0 * math.pi)
     sqrt_scale = math.sqrt(n + par.lam)
     last_dt = -1.0
     rotations = False
@@ -449,7 +569,7 @@ def run(
             monitor[2] += dt
             # F and Q depend on dt alone for 1-DoF joints (and on the mean for rotations):
             # an unchanged step reuses them
-            if rotations or dt != last_dt:
+            if rotations or abs(dt - last_dt) > 1e-9 * dt:
                 transition(chain.kind, chain.iq, chain.iv, lay, pp, x, dt, F, Q)
                 last_dt = dt
                 for r in range(n):  # the nonzeros of each row of F
@@ -476,13 +596,19 @@ def run(
                         s += FP[r, cc] * F[c, cc]
                     P[r, c] = s
                     P[c, r] = s
+            if n_c > 0:  # Sc = F Sc
+                for r in range(n):
+                    for c in range(n_c):
+                        Sc_tmp[r, c] = 0.0
+                    for t in range(nz_cnt[r]):
+                        cc = nz_col[r, t]
+                        f = F[r, cc]
+                        for c in range(n_c):
+                            Sc_tmp[r, c] += f * Sc[cc, c]
+                for r in range(n):
+                    for c in range(n_c):
+                        Sc[r, c] = Sc_tmp[r, c]
         have_prev = True
-        if out.record:
-            for r in range(nx):
-                out.xp[k, r] = x[r]
-            for r in range(n):
-                for c in range(n):
-                    out.Pp[k, r, c] = P[r, c]
         t_prev = time[k]
         # ------------------------------------------------------------------ update
         mv = 0
@@ -515,6 +641,7 @@ def run(
                 if math.isfinite(Z[k, 6 * j + c]):
                     monitor[6 + j] = 0.0
         nis = math.nan
+        nll = 0.0
         if mv > 0:
             # L L^T = (n + lambda) P: the factor of P, scaled
             if not _factor(P, L, n, sqrt_scale):
@@ -523,6 +650,8 @@ def run(
             for i in range(nx):
                 xs[i] = x[i]
             predict_readings(chain, lay, par, xs, Rm, tm, dR, scr, z0)
+            if n_c > 0:
+                mounting_jacobians(chain, lay, xs, Rm, tm, scr, z0, J_th)
             if n_lin > 0:
                 # the readings' derivative in the linear tail (accelerations, the root's
                 # acceleration, biases) at the mean's orientations; the root's velocity
@@ -650,12 +779,15 @@ def run(
             # whitened innovation u = Ls^-1 y: NIS = |u|^2
             _lower_inverse(Ls, Li, mv)
             nis = 0.0
+            logdet = 0.0
             for a in range(mv):
                 acc_ = 0.0
                 for b in range(a + 1):
                     acc_ += Li[a, b] * y[b]
                 sol[a] = acc_
                 nis += acc_ * acc_
+                logdet += 2.0 * math.log(Ls[a, a])
+            nll = 0.5 * (nis + logdet + mv * log2pi)
             w_ema = min(1.0, dt / 1.0) if dt > 0.0 else 0.01
             monitor[1] += w_ema * (min(nis / mv, NIS_CAP) - monitor[1])
             if par.adapt_time > 0.0:
@@ -712,6 +844,11 @@ def run(
                 for r in range(n):
                     for c in range(n):
                         P[r, c] -= WW[r, c]
+                if n_c > 0:
+                    # consider analysis: the gain is the filter's own; the error the
+                    # parameters leave moves as Sc -= K M, M = H Sc + H_theta G
+                    _consider_innovation(Sc, L, D, J_th, cons.G, idx, mv, n, n_c, Y_c, M_c)
+                    _consider_update(Sc, W, Li, M_c, mv, n, n_c, N_c)
                 apply_step(chain, lay, x, delta, x)
         else:
             flags |= PREDICT_ONLY
@@ -733,16 +870,31 @@ def run(
                     rv = par.zupt_var[2]
                 else:
                     rv = par.zupt_var[3]
-                sv = P[i, i] + rv
                 xi = x[i + off] + dtot[i]
-                for r in range(n):
-                    gain[r] = P[r, i] / sv
-                    prow[r] = P[i, r]
-                for r in range(n):
-                    dtot[r] -= gain[r] * xi
-                for r in range(n):
-                    for c in range(n):
-                        P[r, c] -= gain[r] * prow[c]
+                if n_c == 0:
+                    sv = P[i, i] + rv
+                    for r in range(n):
+                        gain[r] = P[r, i] / sv
+                        prow[r] = P[i, r]
+                    for r in range(n):
+                        dtot[r] -= gain[r] * xi
+                    for r in range(n):
+                        for c in range(n):
+                            P[r, c] -= gain[r] * prow[c]
+                else:  # consider analysis, as the readings' update: M = Sc[i]
+                    sv = P[i, i] + rv
+                    for r in range(n):
+                        gain[r] = P[r, i] / sv
+                        prow[r] = P[i, r]
+                    for r in range(n):
+                        dtot[r] -= gain[r] * xi
+                    for r in range(n):
+                        for c in range(n):
+                            P[r, c] -= gain[r] * prow[c]
+                    for c in range(n_c):
+                        m_c = Sc[i, c]
+                        for r in range(n):
+                            Sc[r, c] -= gain[r] * m_c
             apply_step(chain, lay, x, dtot, x)
         for r in range(n):
             for c in range(r + 1, n):
@@ -759,22 +911,34 @@ def run(
         for i in range(nx):
             out.x[k, i] = x[i]
         for i in range(n):
-            out.var[k, i] = P[i, i]
+            c_ = 0.0
+            for c in range(n_c):
+                c_ += Sc[i, c] * Sc[i, c]
+            out.var[k, i] = P[i, i] + c_
+            if i < nv:
+                out.cvar[k, i] = c_
         r_ = 0
         for jj in range(1, chain.kind.shape[0]):
             if chain.kind[jj] != REVOLUTE and chain.kind[jj] != PRISMATIC:
                 b = chain.iv[jj]
-                for r in range(3):
-                    for c in range(3):
-                        out.rot[k, r_, 0, r, c] = P[b + r, b + c]
-                        out.rot[k, r_, 1, r, c] = P[nv + b + r, nv + b + c]
+                for blk in range(2):
+                    o = b + blk * nv
+                    for r in range(3):
+                        for c in range(3):
+                            v_ = P[o + r, o + c]
+                            for t in range(n_c):
+                                v_ += Sc[o + r, t] * Sc[o + c, t]
+                            out.rot[k, r_, blk, r, c] = v_
                 r_ += 1
         if out.record:
             for r in range(n):
                 for c in range(n):
                     out.P[k, r, c] = P[r, c]
+                for c in range(n_c):
+                    out.Sc[k, r, c] = Sc[r, c]
         out.flags[k] = flags
         out.nis[k] = nis
+        out.nll[k] = nll
         out.nis_mean[k] = monitor[1]
         if monitor[0] >= par.restart_rejects or (
             monitor[1] > par.divergence_nis and monitor[2] > par.cooldown

@@ -50,6 +50,21 @@ def rmse_deg(estimate: np.ndarray, truth: np.ndarray, skip: int = 0) -> np.ndarr
     return np.degrees(np.sqrt(np.mean((estimate[skip:] - truth[skip:]) ** 2, axis=0)))
 
 
+def away_from_gimbal_lock(limb: Limb, q: np.ndarray, margin_deg: float = 15.0) -> np.ndarray:
+    """Rows (N,) of URDF joint angles q (N, nq) where every spherical triple of ``limb`` is
+    at least ``margin_deg`` from gimbal lock (its three axes at least that far from lying
+    in one plane). At gimbal lock a triple's rotation fixes only a sum of two of its
+    angles, so their split is not an error of the tracked rotation."""
+    ok = np.ones(len(q), dtype=bool)
+    index = {j.name: j for j in limb.joints}
+    for group in limb.spherical:
+        cols = [index[n].idx_q for n in group.names]
+        for k, angles in enumerate(q[:, cols]):
+            M = group.jacobian(angles)
+            ok[k] &= np.linalg.svd(M, compute_uv=False)[-1] >= np.sin(np.radians(margin_deg))
+    return ok
+
+
 def write_motion_csv(path: Path, limb: Limb, trajectory, std: np.ndarray | None = None) -> Path:
     """A known motion of a 1-DoF chain written as an estimates CSV (angles, their 1-sigma
     [rad], zero flags): the input of ``plan --motion/--truth`` and ``view`` in the tests."""

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import away_from_gimbal_lock
 
 import limbtrack as lt
 from limbtrack.io import Recording
 from limbtrack.simulate import imu_readings, random_trajectory
-from limbtrack.tracker import UNKNOWN_HEADING_STD
+from limbtrack.tracker import HEADING_LOST_STD
 
 NOISE = lt.SensorNoise(0.01, 0.05)
 
@@ -46,13 +47,15 @@ def test_one_imu_dropping_out_restarts_only_what_it_lost(arm, seed, seconds):
     ]
     assert tracker.heading_lost_at is None  # the upper arm and wrist IMUs kept it
     err = np.abs(est.angle - truth.q)
-    # Measured: |error| / std at most 1.2 after the dropout, and 1.5 deg. Before, the
-    # first update from the wrist's 60 deg wide prediction landed up to 107 deg off at
-    # 11 std; a restart that searched every joint anew turned the shoulder 82 deg.
+    # Measured: |error| / std at most 0.8 after the dropout, and 2.6 deg away from the
+    # shoulder's gimbal lock. Before, the first update from the wrist's 60 deg wide
+    # prediction landed up to 107 deg off at 11 std; a restart that searched every joint
+    # anew turned the shoulder 82 deg.
     assert (err[a:] < 3.0 * est.angle_std[a:]).all()
-    assert np.degrees(err[b:]).max() < 3.0
+    away = away_from_gimbal_lock(arm, truth.q)
+    assert np.degrees(err[b:][away[b:]]).max() < 3.0
     shoulder = [arm.joint_names.index(n) for n in arm.joint_names if n.startswith("shoulder")]
-    assert np.degrees(err[:, shoulder]).max() < 3.0
+    assert np.degrees(err[away][:, shoulder]).max() < 3.0
 
 
 @pytest.mark.parametrize("seed", [3, 5])
@@ -78,26 +81,34 @@ def test_a_gyro_back_after_its_accelerometer_alone_restarts_what_it_alone_saw(ar
 
 
 def test_a_time_gap_that_loses_the_heading_says_so(arm):
+    """0.3 s with no reading: the restart starts from the prediction across the gap, whose
+    heading about gravity no reading after it fixes; the std along it stays what the
+    prediction left (24 deg, 5 deg before the gap), and the restart says so."""
     rec, truth = _case(arm, 5)
     a, b = 800, 830  # 0.3 s of rows missing
     keep = np.r_[0:a, b : len(rec.time)]
     rec = Recording(rec.time[keep], rec.imu_names, rec.gyro[keep], rec.accel[keep], "gap")
     q = truth.q[keep]
     tracker = lt.Tracker(arm, initial_pose=_stated(arm, truth))
+    tracker.record = True
     est = tracker.track(rec)
     [(row, why)] = tracker.restarts
     assert row == a and why.startswith("time gap before t = 8.300 s")
-    assert "the heading about gravity was lost" in why and "at least 57 deg from here" in why
+    assert "the heading about gravity was lost" in why, why
     assert tracker.heading_lost_at == a
-    heading = [arm.joint_names.index(n) for n in tracker.observability.heading_joints]
-    assert heading  # the shoulder turns the arm about gravity
-    assert (est.angle_std[a:, heading] >= UNKNOWN_HEADING_STD).all()
-    assert (np.median(est.angle_std[:a, heading], axis=0) < np.radians(1.0)).all()
-    # Measured: the shoulder 5-19 deg off after the restart; the std covers it
-    # (|error| / std at most 1.5; before: 146 deg off later, 300 std at 0.5 deg).
+    d, nv = tracker._heading_direction, arm.nv
+    P = tracker.last_out["P"][:, :nv, :nv]
+    along = np.sqrt(np.einsum("i,nij,j->n", d, P, d))
+    print("heading std deg before, after the gap, at the end", np.degrees(along[[a - 1, a, -1]]))
+    assert along[a] > HEADING_LOST_STD and along[a - 1] < HEADING_LOST_STD
+    assert (along[a:] >= 0.999 * along[a]).all()  # no reading after the gap tells it
+    # and the joints' std covers their error, away from the shoulder's gimbal lock (where
+    # the linearised Euler angles' std does not hold)
     err = np.abs(est.angle - q)
-    assert (err[a:] < 3.5 * est.angle_std[a:]).all()
-    # reset() forgets the loss: the next run starts with the stated pose's heading
-    again = tracker.track(rec.slice(0, a))
+    away = away_from_gimbal_lock(arm, q, margin_deg=25.0)
+    z = (err / est.angle_std)[a:][away[a:]]
+    print("largest |error| / std after the gap", z.max(axis=0).round(2))
+    assert (z < 3.5).all()
+    # reset() forgets the loss
+    tracker.track(rec.slice(0, a))
     assert tracker.heading_lost_at is None
-    assert (np.median(again.angle_std[:, heading], axis=0) < np.radians(1.0)).all()

@@ -2,7 +2,9 @@
 
 Realistic noise per sample at 100 Hz: gyro 0.005 rad/s, accelerometer 0.03 m/s^2. Every
 case must track each joint below 1 deg RMSE over 30 s of smooth random motion, counted
-after the first 0.5 s (the joint rates at the start are not given and settle by then).
+after the first 0.5 s (the joint rates at the start are not given and settle by then) and,
+for a spherical triple (the human shoulder), away from its gimbal lock, where only a sum
+of two of its angles is defined (there its std says so).
 """
 
 from __future__ import annotations
@@ -12,13 +14,13 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import rmse_deg
+from conftest import away_from_gimbal_lock, rmse_deg
 
 from limbtrack.catalog import find_urdf
 from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import SensorNoise
 from limbtrack.simulate import imu_readings, random_trajectory
-from limbtrack.tracker import FilterSettings, Tracker
+from limbtrack.tracker import UNKNOWN_HEADING_STD, FilterSettings, Tracker
 
 NOISE = SensorNoise(gyro=0.005, accel=0.03)
 HUMAN_ARM = [
@@ -75,7 +77,10 @@ def test_known_start_tracks_every_joint_below_one_degree(name, seed):
         limb, FilterSettings(noise=NOISE), initial_pose=dict(zip(limb.joint_names, truth.theta[0]))
     )
     est = tracker.track(rec)
-    rmse = rmse_deg(est.angle, truth.theta, skip=50)
+    away = away_from_gimbal_lock(limb, truth.theta)
+    away[:50] = False
+    assert away.mean() > 0.5
+    rmse = rmse_deg(est.angle[away], truth.theta[away])
     print(name, seed, dict(zip(limb.joint_names, rmse.round(3))))
     assert np.all(rmse < 1.0), dict(zip(limb.joint_names, rmse))
     assert not tracker.restarts
@@ -124,15 +129,30 @@ def test_an_unknown_heading_does_not_leak_into_the_joints_that_are_seen(seed):
     bias = np.random.default_rng(seed).normal(0, 0.01, (len(limb.imus), 3))
     rec = imu_readings(limb, truth, NOISE, seed=200 + seed, gyro_bias=bias)
     tracker = Tracker(limb, FilterSettings())
-    heading = tracker.unknown_heading
+    heading = np.isin(limb.joint_names, tracker.observability.heading_joints)
     assert list(np.array(limb.joint_names)[heading]) == [
         "shoulder_flexion", "shoulder_abduction", "shoulder_rotation"
     ]  # fmt: skip
+    tracker.record = True
     est = tracker.track(rec)
     seen = rmse_deg(est.angle, truth.theta, skip=100)[~heading]
     print("seen joints RMSE", seen.round(2))
     assert np.all(seen < 1.0)
-    assert np.all(np.degrees(est.angle_std[:, heading]) >= 57.0)  # and the heading says so
+    # the heading keeps the variance of its prior (a turn's), whatever the readings: in
+    # the estimator's tangent, along the shoulder's turn about gravity
+    d = tracker._heading_direction
+    nv = len(d)
+    out = tracker.last_out
+    prior = float(d @ out["P_start"][:nv, :nv] @ d)
+    along = np.einsum("i,nij,j->n", d, out["P"][:, :nv, :nv], d)
+    print(
+        "heading std deg: prior",
+        np.degrees(np.sqrt(prior)),
+        "least",
+        np.degrees(np.sqrt(along.min())),
+    )
+    assert np.sqrt(prior) >= 0.99 * UNKNOWN_HEADING_STD
+    assert (along >= 0.999 * prior).all()
 
 
 def test_several_imus_enter_one_update():

@@ -182,10 +182,13 @@ def test_xsens_knee_tracks_plausibly(xsens, knee):
     """
     sites, tracker, est = knee
     assert tracker.restarts == []
-    # the stated standing start lets the default calibrate the mounting; on the skin it
-    # soaks up soft tissue (turns of 39 and 41 deg), and is not kept
-    cal = tracker.mounting_calibration
-    assert not cal.kept and "turned IMU 'thigh'" in cal.reason, cal.reason
+    # the default fits the mounting on the first half and judges it on the rest; on the
+    # skin a fit soaks up soft tissue: whatever it keeps lies within the mountings' prior
+    # (a few degrees and centimetres), and the std carries its uncertainty
+    m = tracker.mounting
+    print(m.reason)
+    assert (np.linalg.norm(m.value[:, :3], axis=1) < np.radians(15.0)).all(), m.reason
+    assert est.mounting_std is not None
     assert np.all(np.isfinite(est.angle)) and np.all(np.isfinite(est.angle_std))
     knee_deg = np.degrees(est.angle[:, est.joint_names.index("knee_flexion")])
     assert np.mean((knee_deg > -15) & (knee_deg < 150)) >= 0.99  # joint limits are off

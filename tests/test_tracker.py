@@ -52,8 +52,11 @@ def test_known_start_pose_is_used(elbow, elbow_recording):
 
 def test_two_halves_equal_one_run(elbow, elbow_recording):
     rec, _ = elbow_recording
-    whole = Tracker(elbow).track(rec)
-    tracker = Tracker(elbow)
+    # (the mounting is fitted on the first chunk a tracker gets: held as given here, so
+    # that both runs track with the same sites)
+    settings = FilterSettings(mounting=False)
+    whole = Tracker(elbow, settings).track(rec)
+    tracker = Tracker(elbow, settings)
     a = tracker.process(rec.slice(0, 777))
     b = tracker.process(rec.slice(777, len(rec)))
     assert np.allclose(np.concatenate([a.angle, b.angle]), whole.angle, atol=1e-12)
@@ -69,9 +72,9 @@ def test_state_can_be_saved_and_restored(elbow, elbow_recording):
     tracker.state = saved
     again = tracker.process(rec.slice(500, 900))
     assert np.array_equal(first.angle, again.angle)
-    # the model check's filter and running means are part of the state
+    # the mounting's sensitivities are part of the state
     assert np.array_equal(first.angle_std, again.angle_std)
-    assert np.array_equal(first.model_std, again.model_std)
+    assert np.array_equal(first.mounting_std, again.mounting_std)
 
 
 def test_uncertainty_shrinks_after_start(elbow, elbow_recording):
@@ -171,7 +174,7 @@ def test_prismatic_chain_is_tracked():
     tracker = Tracker(
         limb,
         FilterSettings(noise=SensorNoise(0.005, 0.03)),
-        initial_pose=dict(zip(limb.joint_names, truth.theta[0])),
+        initial_pose={n: (v, 1e-4) for n, v in zip(limb.joint_names, truth.theta[0])},
     )
     est = tracker.track(rec)
     # The hinge is seen by gravity; the slide's position only through its double-integrated

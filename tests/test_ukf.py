@@ -49,8 +49,8 @@ def test_compiled_filter_equals_reference(name):
     est = tracker.track(rec)
     out = tracker.last_out
     ref = ReferenceFilter(tracker)
-    x0 = out["xp"][0]
-    P0 = out["Pp"][0]
+    x0 = out["x_start"]
+    P0 = out["P_start"]
     xs, Ps = ref.run(x0, P0, rec.time, rec.measurements(limb.imu_names))
     dx = np.array([ref.minus(a, b) for a, b in zip(out["x"], xs)])
     print(
