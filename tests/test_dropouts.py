@@ -14,6 +14,7 @@ from conftest import away_from_gimbal_lock
 
 import limbtrack as lt
 from limbtrack.io import Recording
+from limbtrack.manifold import difference
 from limbtrack.simulate import imu_readings, random_trajectory
 from limbtrack.tracker import HEADING_LOST_STD
 
@@ -96,12 +97,20 @@ def test_a_time_gap_that_loses_the_heading_says_so(arm):
     assert row == a and why.startswith("time gap before t = 8.300 s")
     assert "the heading about gravity was lost" in why, why
     assert tracker.heading_lost_at == a
-    d, nv = tracker._heading_direction, arm.nv
-    P = tracker.last_out["P"][:, :nv, :nv]
-    along = np.sqrt(np.einsum("i,nij,j->n", d, P, d))
+    d, nv = tracker._heading_direction, tracker.limb.nv
+    out = tracker.last_out
+    along = np.sqrt(np.einsum("i,nij,j->n", d, out["P"][:, :nv, :nv], d))
     print("heading std deg before, after the gap, at the end", np.degrees(along[[a - 1, a, -1]]))
     assert along[a] > HEADING_LOST_STD and along[a - 1] < HEADING_LOST_STD
-    assert (along[a:] >= 0.999 * along[a]).all()  # no reading after the gap tells it
+    # the heading's error after the gap, in the estimator's tangent, within its std
+    chain, L = tracker.model.chain, tracker.layout
+    q_est_true = tracker.charts.to_estimator(q)[0]
+    e = np.empty((len(q), nv))
+    for k in range(len(q)):
+        difference(chain.kind, chain.iq, chain.iv, out["x"][k, L.q], q_est_true[k], e[k])
+    z = np.abs(e[a:] @ d) / along[a:]
+    print("heading |error| / std after the gap: largest", z.max().round(2))
+    assert (z < 3.0).all()
     # and the joints' std covers their error, away from the shoulder's gimbal lock (where
     # the linearised Euler angles' std does not hold)
     err = np.abs(est.angle - q)

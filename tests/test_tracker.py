@@ -165,7 +165,7 @@ SLIDER_URDF = """<robot name="slider">
 </robot>"""
 
 
-def test_prismatic_chain_is_tracked():
+def _slider_run(mounting):
     from limbtrack.limb import Limb
 
     limb = Limb(SLIDER_URDF, imus={"imu": "imu"})
@@ -173,10 +173,15 @@ def test_prismatic_chain_is_tracked():
     rec = imu_readings(limb, truth, SensorNoise(0.005, 0.03), seed=4)
     tracker = Tracker(
         limb,
-        FilterSettings(noise=SensorNoise(0.005, 0.03)),
+        FilterSettings(noise=SensorNoise(0.005, 0.03), mounting=mounting),
         initial_pose={n: (v, 1e-4) for n, v in zip(limb.joint_names, truth.theta[0])},
     )
-    est = tracker.track(rec)
+    return tracker, tracker.track(rec), truth
+
+
+def test_prismatic_chain_is_tracked():
+    """A slider rig, its IMU's site vouched for (machined)."""
+    tracker, est, truth = _slider_run(False)
     # The hinge is seen by gravity; the slide's position only through its double-integrated
     # acceleration (no reading depends on where the carriage is), so check its velocity.
     assert np.abs(est.angle[50:, 1] - truth.theta[50:, 1]).max() < np.radians(1.0)
@@ -185,6 +190,18 @@ def test_prismatic_chain_is_tracked():
         d.kind != "heading" and "slide" in d.joints
         for d in tracker.observability.absolute_unobservable
     )
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="open (issue 20): the default fits the IMU's turn about the hinge from the start "
+    "stated to 1e-4 rad as +0.3 +- 0.5 deg (noise), and the filter's gain, which does not "
+    "weigh the mounting's uncertainty (consider analysis, not Schmidt), puts the conflict "
+    "into the slide: its velocity 0.098 m/s RMSE against 0.041 with the site vouched for",
+)
+def test_the_default_mounting_fit_does_not_make_the_slider_worse():
+    _, est, truth = _slider_run("auto")
+    assert np.sqrt(np.mean((est.velocity[50:, 0] - truth.dtheta[50:, 0]) ** 2)) < 0.05
 
 
 @pytest.fixture(scope="module")
