@@ -256,8 +256,10 @@ def imu_jacobians(
     out = np.zeros((len(limb.imus), 6, 3 * nv + 2 * len(base)))
     for k, imu in enumerate(limb.imus):
         fid = imu.frame_id
-        dv_dq, da_dq, da_dv, da_da = pin.getFrameAccelerationDerivatives(
-            model, data, fid, pin.LOCAL
+        # Pinocchio hands a one-column matrix back as a flat (6,) array: keep them (6, nv)
+        dv_dq, da_dq, da_dv, da_da = (
+            np.asarray(m).reshape(6, model.nv)
+            for m in pin.getFrameAccelerationDerivatives(model, data, fid, pin.LOCAL)
         )
         J = da_da  # d a / d ddq is the frame Jacobian (LOCAL)
         vel = pin.getFrameVelocity(model, data, fid, pin.LOCAL)
@@ -389,7 +391,9 @@ def heading_directions(limb: Limb, theta: np.ndarray, n_fit: int = 24) -> np.nda
         pin.updateFramePlacements(model, data)
         J = np.vstack(
             [
-                pin.getFrameJacobian(model, data, i.frame_id, pin.LOCAL_WORLD_ALIGNED)
+                np.asarray(
+                    pin.getFrameJacobian(model, data, i.frame_id, pin.LOCAL_WORLD_ALIGNED)
+                ).reshape(6, model.nv)
                 for i in limb.imus
             ]
         )
