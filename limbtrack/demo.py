@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import shlex
-import shutil
 import tempfile
 import time
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from limbtrack import writer
 from limbtrack.catalog import find_urdf
 from limbtrack.errors import OutputError
 from limbtrack.io import Recording
@@ -195,6 +195,19 @@ def next_command(paths: dict[str, Path]) -> str:
     )
 
 
+def output_paths(out_dir: str | Path) -> dict[str, Path]:
+    """What the demo writes into ``out_dir``, by kind."""
+    out = Path(out_dir)
+    return {
+        "summary": out / "summary.json",
+        "angles": out / "angles.csv",
+        "figure": out / "figure.png",
+        "truth": out / "truth.csv",
+        "urdf": out / f"{DEMO_URDF}.urdf",
+        "recording": out / "recording.csv",
+    }
+
+
 def write_outputs(result: DemoResult, out_dir: str | Path) -> dict[str, Path]:
     """Write ``summary.json``, ``angles.csv``, ``figure.png`` and the data to try into out_dir.
 
@@ -220,40 +233,37 @@ def write_outputs(result: DemoResult, out_dir: str | Path) -> dict[str, Path]:
         "us_per_step": result.us_per_step,
         "realtime_factor": result.realtime_factor,
     }
-    paths = {
-        "summary": out / "summary.json",
-        "angles": out / "angles.csv",
-        "figure": out / "figure.png",
-        "truth": out / "truth.csv",
-        "urdf": out / f"{DEMO_URDF}.urdf",
-    }
+    paths = output_paths(out)
     if result.recording is not None:
-        paths["recording"] = out / "recording.csv"
         result.recording.to_csv(paths["recording"])
-    shutil.copyfile(find_urdf(DEMO_URDF), paths["urdf"])
-    np.savetxt(
-        paths["truth"],
-        np.column_stack([truth.time, truth.theta]),
-        delimiter=",",
-        header=",".join(["time", *truth.joint_names]),
-        comments="",
-        fmt="%.10g",
-    )
-    paths["summary"].write_text(json.dumps(summary, indent=2) + "\n")
+    else:
+        del paths["recording"]
+    writer.write_bytes(paths["urdf"], find_urdf(DEMO_URDF).read_bytes(), what="URDF")
+    with writer.atomic_text(paths["truth"], what="truth") as f:
+        np.savetxt(
+            f,
+            np.column_stack([truth.time, truth.theta]),
+            delimiter=",",
+            header=",".join(["time", *truth.joint_names]),
+            comments="",
+            fmt="%.10g",
+        )
+    writer.write_text(paths["summary"], json.dumps(summary, indent=2) + "\n", what="summary")
     header = ["time"]
     for n in est.joint_names:
         header += [f"{n}_true", n, f"{n}_std"]
     cols = [truth.time]
     for j in range(len(est.joint_names)):
         cols += [truth.theta[:, j], est.angle[:, j], est.angle_std[:, j]]
-    np.savetxt(
-        paths["angles"],
-        np.column_stack(cols),
-        delimiter=",",
-        header=",".join(header),
-        comments="",
-        fmt="%.6f",
-    )
+    with writer.atomic_text(paths["angles"], what="angles") as f:
+        np.savetxt(
+            f,
+            np.column_stack(cols),
+            delimiter=",",
+            header=",".join(header),
+            comments="",
+            fmt="%.6f",
+        )
     from limbtrack.plot import plot_angles
 
     plot_angles(

@@ -24,12 +24,9 @@ by identity), and a failed write is an :class:`~limbtrack.errors.OutputError` na
 from __future__ import annotations
 
 import bisect
-import contextlib
 import csv
 import math
 import numbers
-import os
-import tempfile
 from array import array
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -38,6 +35,7 @@ from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
+from limbtrack import writer
 from limbtrack.errors import (
     MissingColumns,
     NoTimeColumn,
@@ -119,7 +117,7 @@ class Recording:
         """Write in the recording CSV format (see the module docstring)."""
         header = ["time"] + [c for n in self.imu_names for c in imu_columns(n)]
         table = np.column_stack([self.time, self.measurements()])
-        with open(path, "w", newline="") as f:
+        with writer.open_text(path, what="recording") as f:
             f.write(",".join(header) + "\n")
             np.savetxt(f, table, delimiter=",", fmt="%.10g")
 
@@ -460,39 +458,15 @@ def read_recording_csv(
     )
 
 
-def _identity(path: Path) -> tuple[int, int] | str:
-    """What makes two paths the same file: (device, inode) if it exists (a hard link or a
-    symbolic link to it is the same file), else its resolved path."""
-    try:
-        st = os.stat(path)
-    except OSError:
-        return os.path.realpath(path)
-    return (st.st_dev, st.st_ino)
-
-
-def check_outputs(outputs: Sequence[str | Path], inputs: Sequence[str | Path]) -> None:
-    """Raise if an output is one of the inputs or two outputs are one file.
-
-    Files are compared by identity (device and inode), not by name: a hard link or a
-    symbolic link to an input is that input.
+def check_outputs(outputs: Sequence, inputs: Sequence = ()) -> None:
+    """Raise if an output is not a regular file or a new name, is one of the inputs, or two
+    outputs are one file (:func:`limbtrack.writer.check_outputs`; by identity: a hard link
+    or a symbolic link to an input is that input).
 
     Raises:
-        OutputError: naming both paths.
+        OutputError: naming the path(s).
     """
-    by_identity = {_identity(Path(p)): Path(p) for p in inputs}
-    seen: dict[tuple[int, int] | str, Path] = {}
-    for out in map(Path, outputs):
-        key = _identity(out)
-        if key in by_identity:
-            same = by_identity[key]
-            what = "itself" if os.path.abspath(out) == os.path.abspath(same) else f"{same}"
-            raise OutputError(
-                f"output {out} is the recording {what}; choose another file "
-                "(the recording is never overwritten)"
-            )
-        if key in seen:
-            raise OutputError(f"outputs {seen[key]} and {out} are the same file")
-        seen[key] = out
+    writer.check_outputs(outputs, inputs)
 
 
 def require_file(path: Path, what: str = "recording") -> None:
@@ -501,56 +475,27 @@ def require_file(path: Path, what: str = "recording") -> None:
         return
     if path.is_dir():
         raise RecordingError(f"{what} {path} is a folder, not a file")
+    if path.exists():
+        raise RecordingError(f"{what} {path} is not a regular file")
     raise RecordingError(f"{what} {path} does not exist")
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+#: A text file that appears complete or not at all (:func:`limbtrack.writer.atomic_text`).
+atomic_text = writer.atomic_text
 
 
-@contextlib.contextmanager
-def atomic_text(path: Path) -> Iterator[TextIO]:
-    """A text file in ``path``'s folder that replaces ``path`` only when the block
-    succeeds, with the permissions a file opened for writing gets (not mkstemp's 0600)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would outlive the replace
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
-            yield f
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def prepare_output(out: str | Path, inputs: Sequence[str | Path] = ()) -> Path:
+def prepare_output(out: str | Path, inputs: Sequence = ()) -> Path:
     """Check that ``out`` can be written without touching ``inputs``, and create its folder
     (and the folders above it) if they do not exist.
 
     Raises:
-        OutputError: ``out`` is one of the inputs (by identity), is a folder, or its folder
-            cannot be created (a file in the way, no permission); one line naming the path.
+        OutputError: ``out`` is one of the inputs (by identity), is a folder, a device, a
+            FIFO or a socket, or its folder cannot be created (a file in the way, no
+            permission); one line naming the path.
     """
     out = Path(out)
     check_outputs([out], inputs)
-    if out.is_dir():
-        raise OutputError(f"output {out} is a folder; give a file name")
-    parent = out.parent
-    ancestor = parent
-    while not ancestor.exists() and ancestor != ancestor.parent:
-        ancestor = ancestor.parent
-    if ancestor.exists() and not ancestor.is_dir():
-        raise OutputError(f"cannot create the folder {parent} for {out}: {ancestor} is a file")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(
-            f"cannot create the folder {parent} for {out}: {e.strerror or e}"
-        ) from None
+    writer.make_parent(out)
     return out
 
 
@@ -572,10 +517,7 @@ class EstimatesWriter:
         self.columns = ["time", *columns, "flags"]
         self.rows = 0
         self._failed = False
-        try:
-            self._file: TextIO = open(self.path, "w", newline="")
-        except OSError as e:
-            raise OutputError(f"cannot write estimates to {self.path}: {e.strerror or e}") from None
+        self._file: TextIO = writer.open_text(self.path, what="estimates")
         self._append(",".join(self.columns) + "\n")
 
     def _append(self, text: str) -> None:

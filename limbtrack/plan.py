@@ -45,6 +45,7 @@ from limbtrack.limb import ImuSite, Limb
 from limbtrack.measurement import SensorNoise
 from limbtrack.process import ProcessModel
 from limbtrack.simulate import Trajectory, imu_readings, random_trajectory
+from limbtrack.writer import save_figure
 
 #: Largest number of subsets searched exhaustively.
 MAX_EXHAUSTIVE = 64
@@ -756,10 +757,10 @@ def plot_plan(
     what = "a smoother's" if result.smoothed else "a filter's"
     fig.suptitle(title or f"posterior Cramér–Rao bound per joint (1-sigma, {what})")
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    try:
+        return save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
 
 
 # ---------------------------------------------------------------------- command line

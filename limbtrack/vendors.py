@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from limbtrack.errors import MissingColumns, RecordingError, TimeStampError, _listing
+from limbtrack.errors import MissingColumns, OutputError, RecordingError, TimeStampError, _listing
 from limbtrack.io import AXES, Recording
 
 StrPath = str | os.PathLike[str]
@@ -471,6 +471,8 @@ def convert_to_csv(
             rec = read_openaxes(paths, 125.0 if rate_hz is None else rate_hz)
     try:
         rec.to_csv(Path(out))
+    except OutputError as e:  # from limbtrack.writer: already names the file
+        raise RecordingError(str(e)) from None
     except OSError as e:
         raise RecordingError(f"cannot write recording {out}: {e}") from None
     return rec

@@ -243,13 +243,20 @@ def test_ring_recording_without_time_column(shared_data):
         read_recording_csv(path, ["seg1"])
 
 
-def test_writer_on_a_full_disk_names_the_file(tmp_path):
+def test_writer_refuses_a_device_and_leaves_it(tmp_path):
+    """A device node made in tmp_path stands in for /dev/full (which the writer would
+    otherwise fill or replace): refused by name before anything is written."""
     import os
+    import stat
 
-    if not os.path.exists("/dev/full"):
-        pytest.skip("no /dev/full on this system")
-    with pytest.raises(OutputError, match=r"cannot write estimates to /dev/full: No space left"):
-        EstimatesWriter("/dev/full", ["a"])
+    device = tmp_path / "full"
+    try:
+        os.mknod(device, 0o666 | stat.S_IFCHR, os.makedev(1, 7))  # /dev/full's numbers
+    except PermissionError:
+        pytest.skip("making a device node needs root")
+    with pytest.raises(OutputError, match=r"estimates .*full is a character device, not a regular"):
+        EstimatesWriter(device, ["a"])
+    assert stat.S_ISCHR(os.stat(device).st_mode)
 
 
 def test_writer_error_mid_run_keeps_the_rows_before(tmp_path, monkeypatch):
