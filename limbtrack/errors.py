@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
+import warnings
 from collections.abc import Iterator, Sequence
 
 
@@ -29,6 +30,23 @@ class LimbtrackError(Exception):
 
 class URDFError(LimbtrackError):
     """The URDF could not be found or parsed."""
+
+
+class URDFDefect(URDFError):
+    """A URDF that is XML but not a kinematic tree limbtrack can read (see
+    :mod:`limbtrack.urdf_checks`).
+
+    Attributes:
+        source: the file, or "the URDF text".
+        element: the joint or link at fault, as words (``joint 'elbow'``).
+        problem: what is wrong with it and what would be valid.
+    """
+
+    def __init__(self, source: str, element: str, problem: str) -> None:
+        self.source = source
+        self.element = element
+        self.problem = problem
+        super().__init__(f"{source}: {element} {problem}")
 
 
 class FrameNotFound(LimbtrackError):
@@ -177,3 +195,17 @@ def interrupted(e: BaseException | None) -> bool:
         seen.add(id(e))
         e = e.__cause__ or e.__context__
     return False
+
+
+@contextlib.contextmanager
+def quiet_libraries() -> Iterator[None]:
+    """Within the block, the warnings of the libraries limbtrack builds on are not shown:
+    numpy's floating-point warnings (an overflow on a reading of 1e300, which limbtrack's
+    checks flag in their own words) and the ``warnings`` module's (limbtrack itself never
+    warns through it: its warnings are lines of its own). The command line and the batch
+    workers run under it."""
+    import numpy as np
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        yield

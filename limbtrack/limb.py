@@ -44,6 +44,7 @@ from limbtrack.errors import (
     UnsupportedJoint,
     URDFError,
 )
+from limbtrack.urdf_checks import check_urdf
 
 STANDARD_GRAVITY = 9.81  # [m/s^2]
 
@@ -217,6 +218,7 @@ def _load_full_model(urdf: str | Path, base: str) -> tuple[pin.Model, Path | Non
     """The Pinocchio model (all joints, ball joints and the root as asked) of a URDF."""
     text, path = _urdf_text(urdf)
     source = str(path) if path is not None else "the URDF text"
+    check_urdf(text, source)  # every defect named before Pinocchio's parser sees it
     xml, balls, add_root = _prepare(text, base, source)
     try:
         if add_root == "floating":
@@ -334,6 +336,8 @@ class Limb:
         if base not in BASES:
             raise LimbtrackError(f"base must be one of {', '.join(BASES)}, got {base!r}")
         full, self.urdf_path = _load_full_model(urdf, base)
+        #: the URDF's XML, as read (the OpenSim model is built from it)
+        self.urdf_text: str = _urdf_text(urdf)[0]
         self.base = base
         self.robot_name: str = full.name
         if not imus:
@@ -342,13 +346,16 @@ class Limb:
         if gravity_world.shape != (3,) or not np.all(np.isfinite(gravity_world)):
             raise LimbtrackError(f"gravity must be 3 finite numbers [m/s^2], got {gravity}")
         if not 1.0 < np.linalg.norm(gravity_world) < 100.0:
+            plain = ",".join(f"{v:g}" for v in gravity_world)
             raise LimbtrackError(
-                f"gravity {tuple(gravity_world)} has magnitude {np.linalg.norm(gravity_world):.3g}"
-                " m/s^2; expected about 9.81 (units are m/s^2)"
+                f"gravity {plain} has magnitude {np.linalg.norm(gravity_world):.3g} m/s^2; "
+                "expected about 9.81 (units are m/s^2)"
             )
         self.gravity_world: np.ndarray = gravity_world
 
         movable = [full.names[j] for j in range(1, full.njoints)]
+        #: every movable joint of the URDF, tracked or locked, in tree order
+        self.urdf_joint_names: list[str] = list(movable)
         frame_names = [f.name for f in full.frames if f.name != "universe"]
 
         # IMU frames: added to the full model before reduction so they survive it.

@@ -35,6 +35,7 @@ from pathlib import Path
 
 from limbtrack.catalog import find_urdf
 from limbtrack.errors import LimbtrackError, URDFError
+from limbtrack.urdf_checks import check_urdf
 
 #: Height [m] of the subject the shipped models (arm, leg, elbow_forearm) are built for.
 REFERENCE_HEIGHT = 1.75
@@ -84,6 +85,8 @@ def _parse(urdf: str | Path) -> tuple[list[str], ET.Element]:
         raise URDFError(f"the URDF is not well-formed XML: {e}") from e
     if root.tag != "robot":
         raise URDFError(f"the URDF's root element is <{root.tag}>, expected <robot>")
+    source = "the URDF text" if isinstance(urdf, str) and "<robot" in urdf else str(urdf)
+    check_urdf(text, source)  # a defect named before the tree is walked
     # ElementTree keeps only comments inside the root; the header comment comes before it.
     prolog: list[str] = []
     pull: ET.XMLPullParser = ET.XMLPullParser(events=("start", "comment"))

@@ -95,7 +95,7 @@ def test_imu_that_no_tracked_joint_moves_is_refused():
 
 
 def test_malformed_and_missing_urdf():
-    with pytest.raises(URDFError, match="could not be parsed"):
+    with pytest.raises(URDFError, match=r"the URDF text: joint 'j' has no <child link"):
         broken = "<robot name='x'><link name='a'/><joint name='j' type='revolute'>"
         Limb(broken + "<parent link='a'/></joint></robot>", imus={"w": "a"})
     with pytest.raises(
