@@ -39,6 +39,7 @@ from limbtrack.io import (
     prepare_output,
 )
 from limbtrack.observability import joints_only_seen_by
+from limbtrack.rate_check import check_rate
 from limbtrack.tracker import Flag, Tracker
 
 
@@ -62,6 +63,8 @@ class TrackReport:
         fit_json: where the fit summary was written (``ESTIMATES.fit.json``).
         warnings: one line each: what the checks before the run suspect, dropouts read as
             zeros, and a fit verdict other than ok.
+        companions: (what, path) of the files written beside ``out`` (a motion's 1-sigma
+            companion, the orientations, the figure), named in :meth:`lines`.
         settings_used: what the filter ran with where the defaults depend on the
             recording or the limb: ``gyro_noise`` [rad/s], ``accel_noise`` [m/s^2] and
             ``accel_noise_source`` (``"given"``, ``"fixed root"``, ``"floating root"`` or
@@ -91,6 +94,7 @@ class TrackReport:
     fit_json: Path | None = None
     warnings: list[str] = field(default_factory=list)
     settings_used: dict = field(default_factory=dict)
+    companions: list[tuple[str, Path]] = field(default_factory=list)
 
     @property
     def realtime_factor(self) -> float:
@@ -103,6 +107,8 @@ class TrackReport:
             f"wrote {self.rows} rows to {self.out} ({self.duration:.1f} s of recording in "
             f"{self.seconds:.2f} s, {self.realtime_factor:.0f}x real time)"
         ]
+        for what, path in self.companions:
+            out.append(f"  {what}: {path}")
         if self.skipped_rows:
             out.append(f"  {self.skipped_rows} rows before the first reading left out")
         for name, count in self.flag_counts.items():
@@ -278,7 +284,8 @@ class InputOptions:
         accel_unit: ``"m/s2"`` or ``"g"``.
         gyro_range, accel_range: the sensors' full-scale range [rad/s], [m/s^2] (None:
             detect clipped flat tops instead).
-        check_units: refuse readings that look like deg/s or g (see :mod:`limbtrack.checks`).
+        check_units: refuse readings that look like deg/s or g (see :mod:`limbtrack.checks`),
+            and a ``rate_hz`` the readings refute (:mod:`limbtrack.rate_check`).
         check_fit: check that the first chunk fits the limb's model before tracking
             (:func:`limbtrack.fit.check_recording`: flipped or swapped axes, wrong units or
             gravity, noise); refuse what is certain, warn about the rest.
@@ -358,6 +365,8 @@ def track_file(
     convert_units(first, opts.gyro_unit, opts.accel_unit)
     if opts.check_units:
         check_units(first, float(np.linalg.norm(tracker.limb.gravity_world)))
+        if opts.rate_hz is not None:  # a stated rate the gyros and accelerometers refute
+            check_rate(first, opts.rate_hz)
     zeros = zero_dropouts(first)  # before the checks: a dropout is not a reading
     stuck = StuckReadings(len(first.imu_names))
     stuck.apply(first)  # nor is a frozen sensor's
