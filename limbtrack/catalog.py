@@ -13,7 +13,7 @@ import importlib.metadata
 import importlib.resources
 from pathlib import Path
 
-from limbtrack.errors import URDFError
+from limbtrack.errors import LimbtrackError, URDFError
 
 #: Models that ship inside limbtrack (``urdf/`` in the source tree).
 SHIPPED: dict[str, str] = {
@@ -21,6 +21,13 @@ SHIPPED: dict[str, str] = {
     "arm": "arm.urdf",
     "leg": "leg.urdf",
     "ring_chain": "ring_chain.urdf",
+}
+
+#: Coordinate maps that ship inside limbtrack, beside the URDFs (see
+#: :mod:`limbtrack.coordinate_map`): the shipped arm and leg onto Rajagopal et al. (2016).
+SHIPPED_MAPS: dict[str, str] = {
+    "arm_rajagopal2016": "arm_rajagopal2016.csv",
+    "leg_rajagopal2016": "leg_rajagopal2016.csv",
 }
 
 #: Models of the example-robot-data package, relative to its ``robots/`` folder.
@@ -96,4 +103,21 @@ def find_urdf(name_or_path: str | Path) -> Path:
     raise URDFError(
         f"no URDF file {name!r}; give an existing .urdf path or a model name: "
         f"{', '.join(available_models())}"
+    )
+
+
+def find_coordinate_map(name_or_path: str | Path) -> Path:
+    """The CSV file of a coordinate map: an existing file, or one of :data:`SHIPPED_MAPS`.
+
+    Raises:
+        LimbtrackError: if it is neither.
+    """
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    if str(name_or_path) in SHIPPED_MAPS:
+        return shipped_dir() / SHIPPED_MAPS[str(name_or_path)]
+    raise LimbtrackError(
+        f"no coordinate map {str(name_or_path)!r}: give a CSV file "
+        f"(joint,coordinate,scale,offset) or a shipped map: {', '.join(SHIPPED_MAPS)}"
     )

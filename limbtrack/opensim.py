@@ -38,21 +38,22 @@ from __future__ import annotations
 import contextlib
 import io as _io
 import math
-import os
 import re
-import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 import pinocchio as pin
 
+from limbtrack import writer
 from limbtrack.errors import LimbtrackError, RecordingError
-from limbtrack.io import atomic_text
+from limbtrack.writer import atomic_text
 
 if TYPE_CHECKING:
+    from limbtrack.coordinate_map import CoordinateMap
     from limbtrack.limb import Limb
     from limbtrack.pipeline import TrackReport
     from limbtrack.tracker import Tracker
@@ -250,7 +251,54 @@ def euler_xyz(quat_wxyz: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
     quat_wxyz = np.atleast_2d(quat_wxyz)
-    return Rotation.from_quat(np.roll(quat_wxyz, -1, axis=1)).as_euler("XYZ")
+    with warnings.catch_warnings():  # at gimbal lock the angles are still a valid set
+        warnings.simplefilter("ignore", UserWarning)
+        return Rotation.from_quat(np.roll(quat_wxyz, -1, axis=1)).as_euler("XYZ")
+
+
+def euler_xyz_std(quat_wxyz: np.ndarray, std_xyz: np.ndarray) -> np.ndarray:
+    """1-sigma [rad] of the body-fixed X-Y-Z Euler angles of rotations whose error is a
+    rotation vector in the child's axes with independent 1-sigma ``std_xyz`` [rad].
+
+    With R = Rx(a) Ry(b) Rz(c), a small turn d in the child's axes moves the angles by
+    E^-1 d, where the child-axes rate is ``omega = E (da, db, dc)`` with the columns of E
+    ``Rz(c)^T Ry(b)^T x``, ``Rz(c)^T y`` and ``z``; so var(angle_i) = sum_k (E^-1)_ik^2
+    std_k^2 (first order; the estimates keep no correlations between the three). At gimbal
+    lock (b = +-90 deg) E is singular: the angles are then not known, and their 1-sigma is
+    capped at :data:`MAX_EULER_STD`.
+
+    Args:
+        quat_wxyz: unit quaternions (w, x, y, z), shape (N, 4).
+        std_xyz: 1-sigma of the rotation vector in the child's axes [rad], shape (N, 3).
+
+    Returns:
+        Shape (N, 3) [rad].
+    """
+    angles = euler_xyz(quat_wxyz)
+    b, c = angles[:, 1], angles[:, 2]
+    n = len(angles)
+    E = np.zeros((n, 3, 3))
+    # Rz(c)^T Ry(b)^T x, Rz(c)^T y, z
+    E[:, 0, 0], E[:, 1, 0], E[:, 2, 0] = np.cos(b) * np.cos(c), -np.cos(b) * np.sin(c), np.sin(b)
+    E[:, 0, 1], E[:, 1, 1] = np.sin(c), np.cos(c)
+    E[:, 2, 2] = 1.0
+    out = np.full((n, 3), MAX_EULER_STD)
+    ok = np.abs(np.cos(b)) > 1e-9
+    if ok.any():
+        inverse = np.linalg.inv(E[ok])
+        variance = np.einsum("nik,nk->ni", inverse**2, np.asarray(std_xyz, float)[ok] ** 2)
+        out[ok] = np.minimum(np.sqrt(variance), MAX_EULER_STD)
+    return out
+
+
+#: Largest 1-sigma of an Euler angle written [rad]: beyond half a turn the angle is unknown.
+MAX_EULER_STD = math.pi
+
+
+def std_motion_path(motion: str | Path) -> Path:
+    """The 1-sigma companion of a motion: ``angles.mot`` -> ``angles_std.mot``."""
+    motion = Path(motion)
+    return motion.with_name(f"{motion.stem}_std{motion.suffix}")
 
 
 def motion_columns(limb: Limb, columns: EstimateColumns) -> list[str]:
@@ -271,14 +319,31 @@ class _MotionRows:
     def __init__(self, limb: Limb, columns: EstimateColumns) -> None:
         index = {c: i for i, c in enumerate(columns.header)}
         self.parts: list[tuple[str, list[int], float]] = []  # kind, column indices, scale
+        self.stds: list[list[int]] = []  # the 1-sigma columns of each part
         for j in range(1, limb.model.njoints):
             name, jm = limb.model.names[j], limb.model.joints[j]
             if jm.nv == 1:
                 prismatic = bool(_PRISMATIC.match(jm.shortname()))
                 self.parts.append(("scalar", [index[name]], 1.0 if prismatic else 180 / math.pi))
+                self.stds.append([index.get(f"{name}_std", -1)])
             else:
                 self.parts.append(("quat", [index[name + s] for s in QUAT_SUFFIXES], 180 / math.pi))
+                self.stds.append([index.get(f"{name}_std_{a}", -1) for a in "xyz"])
         self.previous: dict[int, np.ndarray] = {}
+
+    def std(self, table: np.ndarray) -> np.ndarray:
+        """The 1-sigma of each coordinate, in the motion's units (degrees, metres); NaN
+        where the estimates have none."""
+        out = []
+        for (kind, cols, scale), stds in zip(self.parts, self.stds):
+            sigma = np.column_stack(
+                [table[:, k] if k >= 0 else np.full(len(table), np.nan) for k in stds]
+            )
+            if kind == "scalar":
+                out.append(sigma * scale)
+            else:
+                out.append(euler_xyz_std(table[:, cols], sigma) * scale)
+        return np.hstack(out)
 
     def __call__(self, table: np.ndarray) -> np.ndarray:
         out = []
@@ -301,14 +366,24 @@ def _format_rows(table: np.ndarray, cell: str = "%.10g") -> str:
     return (row * len(table)) % tuple(table.ravel().tolist())
 
 
+def _motion_header(path: Path, n_rows: int, coordinates: Sequence[str]) -> str:
+    return (
+        f"{path.stem}\nversion=1\nnRows={n_rows}\nnColumns={1 + len(coordinates)}\n"
+        "inDegrees=yes\nendheader\n" + "\t".join(["time", *coordinates]) + "\n"
+    )
+
+
 def write_opensim(
     estimates: str | Path,
     limb: Limb,
     motion: str | Path | None = None,
     orientations: str | Path | None = None,
     chunk_rows: int = 20000,
+    std_motion: str | Path | None = None,
+    coordinate_map: CoordinateMap | None = None,
 ) -> int:
-    """Convert an estimates CSV into an OpenSim motion and/or an OpenSense orientation table.
+    """Convert an estimates CSV into an OpenSim motion, its 1-sigma companion, and/or an
+    OpenSense orientation table.
 
     Args:
         estimates: the estimates CSV (format in :mod:`limbtrack.io`).
@@ -317,40 +392,62 @@ def write_opensim(
         motion: the ``.mot``/``.sto`` motion file to write (None: none).
         orientations: the OpenSense quaternion ``.sto`` to write (None: none).
         chunk_rows: rows converted at a time.
+        std_motion: the motion's 1-sigma companion to write, same columns and units (None:
+            none; the command line writes :func:`std_motion_path` beside every motion). A
+            rotation's Euler angles get their 1-sigma by :func:`euler_xyz_std`.
+        coordinate_map: motion columns onto another model's coordinates, applied to the
+            motion and its companion (:class:`~limbtrack.coordinate_map.CoordinateMap`).
 
     Returns:
         The number of rows written.
 
     Raises:
         RecordingError: the estimates lack a joint of the limb, or are not an estimates CSV.
+        CoordinateMapError: the map names a joint the limb has not.
+        OutputError: an output is not a regular file or a new name, or is the estimates.
     """
     estimates = Path(estimates)
     columns = EstimateColumns.from_header(_read_header(estimates))
     check_columns(limb, columns)
+    outputs = [(p, what) for p, what in ((motion, "motion"), (std_motion, "1-sigma motion"),
+               (orientations, "orientations")) if p is not None]  # fmt: skip
+    reads = [(estimates, "estimates")]
+    writer.check_outputs(outputs, reads)
     n_rows = _count_rows(estimates)
     time_index = columns.header.index("time")
     coordinates = motion_columns(limb, columns)
+    names = coordinates
+    if coordinate_map is not None:
+        coordinate_map.check(coordinates, limb.urdf_joint_names)
+        names = coordinate_map.names(coordinates)
     to_motion = _MotionRows(limb, columns)
     segments = segment_frames(limb)
     model, data = limb.model, limb.model.createData()
     with contextlib.ExitStack() as stack:
-        mot = stack.enter_context(atomic_text(Path(motion))) if motion is not None else None
-        ori = (
-            stack.enter_context(atomic_text(Path(orientations)))
-            if orientations is not None
-            else None
+
+        def opened(path: str | Path | None, what: str) -> TextIO | None:
+            if path is None:
+                return None
+            return stack.enter_context(atomic_text(Path(path), reads, what))
+
+        mot, std, ori = (
+            opened(motion, "motion"),
+            opened(std_motion, "1-sigma motion"),
+            opened(orientations, "orientations"),
         )
-        if mot is not None:
-            mot.write(
-                f"{Path(motion).stem}\nversion=1\nnRows={n_rows}\n"  # type: ignore[arg-type]
-                f"nColumns={1 + len(coordinates)}\ninDegrees=yes\nendheader\n"
-            )
-            mot.write("\t".join(["time", *coordinates]) + "\n")
+        for f, path in ((mot, motion), (std, std_motion)):
+            if f is not None:
+                f.write(_motion_header(Path(path), n_rows, names))  # type: ignore[arg-type]
         first = True
         for table in iter_estimates(estimates, chunk_rows):
             time = table[:, time_index : time_index + 1]
-            if mot is not None:
-                mot.write(_format_rows(np.hstack([time, to_motion(table)])))
+            for f, values in ((mot, to_motion), (std, to_motion.std)):
+                if f is None:
+                    continue
+                cells = values(table)
+                if coordinate_map is not None:
+                    cells = coordinate_map.apply(coordinates, cells, std=f is std)
+                f.write(_format_rows(np.hstack([time, cells])))
             if ori is None:
                 continue
             if first:
@@ -378,6 +475,10 @@ def track_to_files(
     out: str | Path,
     fmt: str | None = None,
     orientations: str | Path | None = None,
+    std_motion: str | Path | bool = True,
+    coordinate_map: CoordinateMap | None = None,
+    plot: str | Path | None = None,
+    on_estimates: Callable[[Path], object] | None = None,
     **track_options: object,
 ) -> TrackReport:
     """:func:`limbtrack.pipeline.track_file` into a CSV, a motion file and/or orientations.
@@ -387,41 +488,88 @@ def track_to_files(
         out: the estimates file; its format from ``fmt`` or its suffix (:func:`format_for`).
         fmt: ``"csv"``, ``"mot"`` or ``"sto"`` (None: from the suffix).
         orientations: an OpenSense orientation table to write as well (None: none).
+        std_motion: with a motion ``out``, its 1-sigma companion: True for
+            :func:`std_motion_path` beside it (the default), a path, or False for none.
+        coordinate_map: applied to the motion and its companion (see :func:`write_opensim`).
+        plot: a figure to write as well, by ``on_estimates`` (checked with the outputs).
+        on_estimates: called with the estimates CSV once tracking succeeded, before a
+            temporary one is removed (the command line draws ``plot`` with it).
         track_options: passed to ``track_file`` (progress, options, smooth, ...).
 
     A CSV is streamed as always. A motion file is made from a temporary estimates CSV in
     ``out``'s folder once tracking ends. If tracking stops early (a malformed row, Ctrl-C),
     the rows estimated so far are still converted into complete files, and the error is
-    raised again.
+    raised again. The report's ``companions`` name the files written beside ``out``.
     """
+    from limbtrack.fit import fit_path
     from limbtrack.pipeline import track_file
 
     out = Path(out)
     kind = format_for(out, fmt)
-    from limbtrack.fit import fit_path
-
     track_options.setdefault("fit_json", fit_path(out))  # beside out, not the temporary CSV
+    companion: Path | None = None
+    if kind != "csv" and std_motion is not False:
+        companion = std_motion_path(out) if std_motion is True else Path(std_motion)  # type: ignore[arg-type]
+    if kind == "csv" and coordinate_map is not None:
+        raise LimbtrackError(
+            f"a coordinate map renames the columns of an OpenSim motion; {out} is a CSV "
+            "(give --out NAME.mot, or --format mot)"
+        )
+    outputs = [(out, "output"), (track_options["fit_json"], "fit summary")]
+    outputs += [(p, what) for p, what in ((companion, "1-sigma motion"),
+                (orientations, "--orientations"), (plot, "figure")) if p is not None]  # fmt: skip
+    writer.check_outputs(outputs, [(recording, "recording")])
     if kind == "csv" and orientations is None:
-        return track_file(tracker, recording, out, **track_options)  # type: ignore[arg-type]
-    out.parent.mkdir(parents=True, exist_ok=True)
+        report = track_file(tracker, recording, out, **track_options)  # type: ignore[arg-type]
+        _after(out, plot, on_estimates, report)
+        return report
+    writer.make_parent(out)
     if kind == "csv":
         csv_path, temporary = out, False
     else:
-        fd, name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".csv")
-        os.close(fd)
-        csv_path, temporary = Path(name), True
+        csv_path = writer.temporary_file(out.parent, prefix=f".{out.name}.", suffix=".csv")
+        temporary = True
     motion = out if kind != "csv" else None
+
+    def convert() -> None:
+        write_opensim(csv_path, tracker.limb, motion, orientations, std_motion=companion,
+                      coordinate_map=coordinate_map)  # fmt: skip
+
     try:
         try:
             report = track_file(tracker, recording, csv_path, **track_options)  # type: ignore[arg-type]
         except BaseException:
             if csv_path.is_file() and _count_rows(csv_path) > 0:
-                write_opensim(csv_path, tracker.limb, motion, orientations)
+                convert()
             raise
-        write_opensim(csv_path, tracker.limb, motion, orientations)
+        convert()
+        _after(csv_path, plot, on_estimates, report)
     finally:
         if temporary:
             with contextlib.suppress(OSError):
                 csv_path.unlink()
     report.out = out
+    if companion is not None:
+        what = (
+            "1-sigma of every coordinate [deg"
+            + ("; m if prismatic" if _any_prismatic(tracker.limb) else "")
+            + "]"
+        )
+        report.companions.append((what, companion))
     return report
+
+
+def _any_prismatic(limb: Limb) -> bool:
+    return any(j.kind == "prismatic" for j in limb.joints)
+
+
+def _after(
+    estimates: Path,
+    plot: str | Path | None,
+    on_estimates: Callable[[Path], object] | None,
+    report: TrackReport,
+) -> None:
+    if on_estimates is not None:
+        on_estimates(estimates)
+    if plot is not None:
+        report.companions.append(("figure", Path(plot)))

@@ -303,8 +303,11 @@ def test_a_bad_row_in_the_recording_still_gives_complete_files(tmp_path, elbow, 
     # every row before the bad one is kept (250), not only whole chunks
     assert table.getTableMetaDataAsString("nRows") == "250" and table.getNumRows() == 250
     assert osim.TimeSeriesTableQuaternion(str(tmp_path / "o.sto")).getNumRows() == 250
-    # nothing else but the fit summary of the rows tracked, marked partial
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.fit.json", "a.mot", "o.sto", "rec.csv"]
+    # nothing else but the motion's 1-sigma and the fit summary of the rows tracked, partial
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "a.fit.json", "a.mot", "a_std.mot", "o.sto", "rec.csv"
+    ]  # fmt: skip
+    assert osim.TimeSeriesTable(str(tmp_path / "a_std.mot")).getNumRows() == 250
     fit = json.loads((tmp_path / "a.fit.json").read_text())
     assert fit["partial"] is True and fit["rows"] == 250 and "251" in fit["stopped"]
 
@@ -319,7 +322,7 @@ def test_a_bad_first_chunk_writes_no_file(tmp_path):
 def test_orientations_may_not_overwrite_the_motion(tracked):
     done = run("track", "rec.csv", *ELBOW, "--out", "x.mot", "--orientations", "x.mot", cwd=tracked)
     assert done.returncode == 1
-    assert "outputs x.mot and x.mot are the same file" in done.stderr
+    assert "outputs x.mot and x.mot (--orientations) are the same file" in done.stderr
     assert not (tracked / "x.mot").exists()
 
 
