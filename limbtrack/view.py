@@ -38,6 +38,7 @@ from limbtrack.opensim import (
     check_columns,
     euler_xyz,
 )
+from limbtrack.writer import write_text
 
 if TYPE_CHECKING:
     from limbtrack.io import Recording
@@ -76,19 +77,49 @@ def _wxyz(R: np.ndarray) -> np.ndarray:
     return np.roll(np.asarray(pin.Quaternion(R).normalized().coeffs(), dtype=float), 1)
 
 
-def _load_urdf(yourdfpy: Any, limb: Limb, urdf: str | Path | None) -> Any:
-    """The URDF as a yourdfpy object with its visual scene (meshes relative to the file)."""
+#: URDF joint types yourdfpy cannot pose (its forward kinematics knows one coordinate per
+#: joint): given to it as fixed, since the replay takes every link's pose from Pinocchio
+#: and only each link's own geometry from yourdfpy.
+_NOT_FOR_YOURDFPY = ("ball", "spherical", "floating", "planar")
+
+
+def _load_urdf(yourdfpy: Any, limb: Limb, urdf: str | Path | None) -> tuple[Any, dict[str, str]]:
+    """The URDF as a yourdfpy object with its visual scene (meshes relative to the file),
+    and every joint's type as the URDF writes it.
+
+    Ball, floating and planar joints reach yourdfpy as fixed joints: it builds its scene by
+    its own forward kinematics, which fails on them (an IndexError); the replay needs only
+    each link's geometry in that link's frame, never yourdfpy's pose of it.
+    """
+    import xml.etree.ElementTree as ET
+
     from limbtrack.catalog import find_urdf
 
     if urdf is not None and isinstance(urdf, str) and "<robot" in urdf:
-        return yourdfpy.URDF.load(_io.StringIO(urdf), build_scene_graph=True, load_meshes=True)
-    path = find_urdf(urdf) if urdf is not None else limb.urdf_path
-    if path is None:
-        raise LimbtrackError("the replay needs the limb's URDF (a file, a name or XML text)")
-    handler = partial(yourdfpy.filename_handler_magic, dir=Path(path).parent)
-    return yourdfpy.URDF.load(
-        str(path), build_scene_graph=True, load_meshes=True, filename_handler=handler
+        text, folder = urdf, None
+    else:
+        path = find_urdf(urdf) if urdf is not None else limb.urdf_path
+        if path is None:
+            text, folder = limb.urdf_text, None
+        else:
+            text, folder = Path(path).read_text(encoding="utf-8"), Path(path).parent
+    robot = ET.fromstring(text.encode("utf-8"))
+    kinds = {j.get("name", ""): j.get("type", "") for j in robot.findall("joint")}
+    for joint in robot.findall("joint"):
+        if joint.get("type") in _NOT_FOR_YOURDFPY:
+            joint.set("type", "fixed")
+            for tag in ("axis", "limit"):
+                for child in joint.findall(tag):
+                    joint.remove(child)
+    handler = partial(yourdfpy.filename_handler_magic, dir=folder) if folder is not None else None
+    kwargs = {"filename_handler": handler} if handler is not None else {}
+    loaded = yourdfpy.URDF.load(
+        _io.StringIO(ET.tostring(robot, encoding="unicode")),
+        build_scene_graph=True,
+        load_meshes=True,
+        **kwargs,
     )
+    return loaded, kinds
 
 
 @dataclass
@@ -139,7 +170,7 @@ class Replay:
         self._stop = threading.Event()
         self._lock = threading.Lock()
 
-        robot = _load_urdf(yourdfpy, limb, urdf)
+        robot, self._urdf_kinds = _load_urdf(yourdfpy, limb, urdf)
         self._build_scene(robot, trimesh)
         self._build_gui()
         self.show(0)
@@ -190,7 +221,7 @@ class Replay:
             strap = child in imu_links and parent in segment_bones
             if self._add_bone(trimesh, f"/limb/{parent}/bone_{child}", offset(joint), strap):
                 self.drawn.setdefault(parent, []).append(f"bone_{child}")
-            if joint.type != "fixed":
+            if self._urdf_kinds.get(joint.name, joint.type) != "fixed":
                 scene.add_icosphere(
                     f"/limb/{parent}/joint_{joint.name}",
                     radius=1.4 * BONE_RADIUS,
@@ -372,8 +403,7 @@ class Replay:
         for a, b in zip(rows, rows[1:] + [rows[-1]]):
             self.show(a)
             serializer.insert_sleep(max(0.0, float(self.time[b] - self.time[a])))
-        path = Path(path)
-        path.write_text(serializer.as_html(), encoding="utf-8")
+        path = write_text(path, serializer.as_html(), what="replay")
         self.sigma_label.visible = False
         self.show(0)
         return path
@@ -391,16 +421,17 @@ class Replay:
         self.server.stop()
 
 
-def default_imus(urdf: str | Path, joints: Sequence[str]) -> dict[str, str]:
+def default_imus(urdf: str | Path, joints: Sequence[str], base: str = "urdf") -> dict[str, str]:
     """IMUs to draw when none are named: the frames named ``...imu`` that ``joints`` move.
 
     With none, a frame on the child link of the last joint (a Limb needs one IMU); it is
-    drawn like an IMU and named after its link.
+    drawn like an IMU and named after its link. ``base`` is the limb's root, as for
+    :class:`~limbtrack.limb.Limb`.
     """
     from limbtrack.errors import JointNotFound
     from limbtrack.limb import _load_full_model
 
-    model, _ = _load_full_model(urdf, "urdf")
+    model, _ = _load_full_model(urdf, base)
     for j in joints:
         if not model.existJointName(j):
             raise JointNotFound(j, [model.names[k] for k in range(1, model.njoints)])
