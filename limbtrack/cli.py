@@ -4,9 +4,15 @@ Commands: ``demo`` (the paper's experiment), ``track`` (a recording CSV -> joint
 ``batch`` (many recordings on a Dask cluster),
 ``convert`` (vendor exports -> a recording CSV), ``plan`` (where to put the IMUs: the
 bound per joint for candidate sets), ``view`` (a 3-D replay of estimates in the browser),
+``plot`` (a figure of estimates), ``osim`` (an OpenSim model of the limb),
 ``inspect`` (a URDF's joints and frames, to choose ``--joints`` and ``--imu``) and ``models``
 (the URDFs limbtrack can find by name). A user's mistake ends in one line on stderr,
-``limbtrack: error: ...``, and exit status 1 (2 for malformed arguments); no traceback.
+``limbtrack: error: ...`` (a long one continues on the next lines, indented), and exit
+status 1, malformed arguments included; no traceback, no usage dump. Every file a command
+writes goes through :mod:`limbtrack.writer`, with the command's inputs named, so that
+nothing the command reads and nothing that is not a regular file is ever written over.
+Warnings of the libraries underneath (numpy's floating-point warnings, ...) are not shown:
+limbtrack says in its own words what the data do.
 """
 
 from __future__ import annotations
@@ -17,12 +23,13 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
 from limbtrack import __version__
-from limbtrack.errors import LimbtrackError, interrupted, noting_interrupts
+from limbtrack.errors import LimbtrackError, interrupted, noting_interrupts, quiet_libraries
 
 if TYPE_CHECKING:
+    from limbtrack.limb import Limb
     from limbtrack.pipeline import InputOptions
     from limbtrack.tracker import FilterSettings, Tracker
 
@@ -32,6 +39,14 @@ _VALUE_OPTIONS = ("--gravity", "--initial", "--reference", "--ranges")
 
 class UsageError(LimbtrackError):
     """A command-line value that does not parse."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose mistakes are one line, ``limbtrack: error: ...``, and exit status 1."""
+
+    def error(self, message: str) -> NoReturn:  # type: ignore[override]
+        message = message.replace("the following arguments are required: ", "missing ")
+        self.exit(1, f"limbtrack: error: {self.prog}: {message} (see '{self.prog} --help')\n")
 
 
 def _parse_floats(text: str, count: int, what: str) -> list[float]:
@@ -86,6 +101,69 @@ def _positive(text: str) -> float:
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return value
+
+
+def _rate(text: str) -> float:
+    """A sampling rate [Hz]: above 0 and at most :data:`limbtrack.io.MAX_RATE_HZ`."""
+    from limbtrack.io import MAX_RATE_HZ
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0 < value <= MAX_RATE_HZ:  # also refuses nan
+        raise argparse.ArgumentTypeError(
+            f"expected a sampling rate above 0 and at most {MAX_RATE_HZ:.0f} Hz, got {text!r}"
+        )
+    return value
+
+
+def _integer(low: int, high: int | None = None):  # noqa: ANN202 (an argparse type)
+    """An argparse type: a whole number from ``low`` (to ``high``)."""
+    what = f"a whole number from {low}" + (f" to {high}" if high is not None else "")
+    if high is None and low == 0:
+        what = "a whole number, 0 or more"
+    elif high is None and low == 1:
+        what = "a whole number, 1 or more"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return value
+
+    return parse
+
+
+def _not_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a number, 0 or more, got {text!r}")
+    return value
+
+
+#: Accepted magnitude of --gravity [m/s^2]: about 9.81 on Earth; far outside is a unit error.
+GRAVITY_RANGE = (1.0, 100.0)
+
+
+def _gravity(text: str) -> list[float]:
+    """``--gravity GX,GY,GZ`` [m/s^2], its magnitude within :data:`GRAVITY_RANGE`."""
+    values = _parse_floats(text, 3, "--gravity")
+    norm = math.sqrt(sum(v * v for v in values))
+    lo, hi = GRAVITY_RANGE
+    if not lo < norm < hi:
+        plain = ",".join(f"{v:g}" for v in values)
+        raise UsageError(
+            f"--gravity {plain} has magnitude {norm:.3g} m/s^2; give gravity in m/s^2, about "
+            "9.81 (0,0,-9.81 for the shipped models)"
+        )
+    return values
 
 
 #: Accepted noise levels, one standard deviation per sample: from a navigation-grade sensor
@@ -164,10 +242,11 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--rate",
-        type=_positive,
+        type=_rate,
         metavar="HZ",
         help="sampling rate of a recording without a 'time' column: time = row / HZ [s] "
-        "(refused for a recording that has one)",
+        "(refused for a recording that has one, and when the gyros and accelerometers "
+        "disagree with it)",
     )
     p.add_argument(
         "--initial",
@@ -192,7 +271,7 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-joint-limits", action="store_true", help="ignore the URDF joint limits")
     p.add_argument(
         "--limit-margin",
-        type=float,
+        type=_not_negative,
         default=0.0,
         metavar="RAD",
         help="relax every joint limit by RAD (default 0)",
@@ -253,7 +332,7 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-unit-check",
         action="store_true",
-        help="do not refuse readings that look like deg/s or g",
+        help="do not refuse readings that look like deg/s or g, or a --rate the readings refute",
     )
     p.add_argument(
         "--no-fit-check",
@@ -282,7 +361,7 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="limbtrack",
         description="Joint angles of human limbs from wearable IMUs (URDF-driven UKF).",
     )
@@ -312,7 +391,7 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="seconds of motion (default: 300)",
     )
-    demo.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    demo.add_argument("--seed", type=_integer(0), default=0, help="random seed (default: 0)")
 
     track = sub.add_parser(
         "track",
@@ -341,6 +420,21 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="FILE.sto",
         help="also write every IMU segment's estimated orientation as an OpenSense quaternion table",
     )
+    track.add_argument(
+        "--coordinate-map",
+        metavar="MAP.csv",
+        help="rename and rescale the motion's columns for another OpenSim model: a CSV "
+        "joint,coordinate,scale,offset, or a shipped map (arm_rajagopal2016, leg_rajagopal2016); "
+        "only with a .mot/.sto --out",
+    )
+    track.add_argument(
+        "--plot",
+        nargs="?",
+        const=True,
+        metavar="FIG.png",
+        help="also draw the estimates (as 'limbtrack plot'): FIG.png, or ESTIMATES.png beside "
+        "--out without a name",
+    )
     _add_tracking_options(track)
 
     batch = sub.add_parser(
@@ -359,7 +453,7 @@ def _build_parser() -> argparse.ArgumentParser:
         "--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786"
     )
     batch.add_argument(
-        "--workers", type=int, metavar="N", help="local workers (default: one per core)"
+        "--workers", type=_integer(1), metavar="N", help="local workers (default: one per core)"
     )
     _add_tracking_options(batch)
 
@@ -376,7 +470,7 @@ def _build_parser() -> argparse.ArgumentParser:
     convert.add_argument("--out", required=True, metavar="RECORDING.csv")
     convert.add_argument("--names", metavar="N1,N2,...", help="IMU names (see above)")
     convert.add_argument(
-        "--rate", type=_positive, metavar="HZ", help="sample rate when the files do not state it"
+        "--rate", type=_rate, metavar="HZ", help="sample rate when the files do not state it"
     )
 
     inspect = sub.add_parser(
@@ -422,10 +516,70 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="GX,GY,GZ",
         help="gravity in the URDF root frame, for the up direction (default: 0,0,-9.81)",
     )
-    view.add_argument("--port", type=int, default=8080, help="port on 127.0.0.1 (default 8080)")
+    view.add_argument(
+        "--port", type=_integer(0, 65535), default=8080, help="port on 127.0.0.1 (default 8080)"
+    )
     view.add_argument(
         "--save", metavar="replay.html", help="write a self-contained HTML replay and exit"
     )
+    _add_base_option(
+        view,
+        "ball or floating (default: floating when the estimates hold a root_joint the URDF "
+        "has not, as track --base floating writes them)",
+    )
+    view.set_defaults(base=None)
+
+    plot = sub.add_parser(
+        "plot",
+        help="a figure of estimates: each joint's angle with its +-2 sigma band",
+        description="Draw ESTIMATES.csv: one panel per joint, the angle in degrees with its "
+        "+-2 sigma band, the rows the tracker flagged shaded red, and the truth dashed with "
+        "--truth (a CSV with time and the true angles [rad], as the demo's truth.csv). A ball "
+        "joint or a moving root is one panel with its X-Y-Z Euler angles.",
+    )
+    plot.add_argument("estimates", metavar="ESTIMATES.csv")
+    plot.add_argument("--truth", metavar="TRUTH.csv", help="true angles [rad] to draw as well")
+    plot.add_argument("--joints", metavar="J1,J2,...", help="joints to draw (default: all)")
+    plot.add_argument(
+        "--urdf",
+        metavar="LIMB.urdf",
+        help="the limb's URDF or model name: its prismatic joints are drawn in mm",
+    )
+    plot.add_argument(
+        "--out", metavar="FIG.png", help="the figure (default: ESTIMATES.png beside the estimates)"
+    )
+
+    osim = sub.add_parser(
+        "osim",
+        help="an OpenSim model of the limb on which limbtrack's .mot and .sto fit",
+        description="Write an OpenSim model (.osim) of any limb limbtrack tracks: a body per "
+        "URDF link with its inertia, a joint per URDF joint (PinJoint, SliderJoint, BallJoint, "
+        "FreeJoint for a floating root, WeldJoint for fixed), coordinates named as the columns "
+        "of the .mot that 'limbtrack track' writes, ground = the URDF's root frame, and one "
+        "frame per IMU named as the columns of its --orientations table. With --motion, the "
+        "model's default pose is the motion's first row, so that OpenSense's IMU placer finds "
+        "the IMUs where they are.",
+    )
+    osim.add_argument("--urdf", required=True, metavar="LIMB.urdf", help="URDF file or model name")
+    osim.add_argument(
+        "--imu",
+        action="append",
+        required=True,
+        metavar="NAME=FRAME",
+        help="an IMU, as for track (the same IMUs as the tracked recording); repeat per IMU",
+    )
+    osim.add_argument("--out", required=True, metavar="LIMB.osim", help="the model to write")
+    osim.add_argument(
+        "--motion",
+        metavar="ESTIMATES",
+        help="estimates CSV or .mot written by track: the model's default pose is its first row",
+    )
+    osim.add_argument("--joints", metavar="J1,J2,...", help="the tracked joints, as for track")
+    osim.add_argument("--reference", metavar="J=RAD,...", help="angles of untracked joints")
+    osim.add_argument(
+        "--gravity", default="0,0,-9.81", metavar="GX,GY,GZ", help="[m/s^2] in the root frame"
+    )
+    _add_base_option(osim, "ball or floating, as for track")
 
     sub.add_parser(
         "models",
@@ -445,6 +599,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     )
 
     check_output_folder(args.out)  # before the computing starts
+    from limbtrack import writer
+    from limbtrack.demo import output_paths
+
+    writer.check_outputs([(p, kind) for kind, p in output_paths(args.out).items()])
     print(f"simulating {args.duration:g} s of elbow/forearm motion at 100 Hz, one wrist IMU ...")
     result = run_demo(duration=args.duration, seed=args.seed)
     paths = write_outputs(result, args.out)
@@ -478,9 +636,56 @@ def _limb_arguments(args: argparse.Namespace) -> dict:
         "reference_pose": _parse_assignments(args.reference, "--reference")
         if args.reference
         else None,
-        "gravity": _parse_floats(args.gravity, 3, "--gravity"),
+        "gravity": _gravity(args.gravity),
         "base": args.base,
     }
+
+
+def _inputs(**paths: str | Path | None) -> list[tuple[Path, str]]:
+    """The files a command reads, as (path, role) for :mod:`limbtrack.writer`: those given
+    that exist (a URDF or map given by name: its shipped file)."""
+    from limbtrack.catalog import find_coordinate_map, find_urdf
+
+    out = []
+    for role, value in paths.items():
+        if value is None or (isinstance(value, str) and "<robot" in value):
+            continue
+        path = Path(value)
+        if not path.exists():
+            try:
+                finder = find_urdf if role == "URDF" else find_coordinate_map
+                path = finder(value)
+            except LimbtrackError:
+                continue
+        out.append((path, role.replace("_", " ")))
+    return out
+
+
+def _check_initial(limb: Limb, initial: dict[str, float] | None, settings: FilterSettings) -> None:
+    """Refuse ``--initial`` angles outside their joint's limits: most often degrees given
+    where radians are asked for."""
+    for name, value in (initial or {}).items():
+        joint = next((j for j in limb.joints if j.name == name), None)
+        if joint is None or joint.is_rotation:
+            continue  # the tracker names an unknown joint
+        unit = "m" if joint.kind == "prismatic" else "rad"
+        lo, hi = joint.lower, joint.upper
+        if settings.joint_limits and math.isfinite(lo) and math.isfinite(hi):
+            margin = settings.limit_margin
+            if lo - margin <= value <= hi + margin:
+                continue
+            where = f"outside {name}'s limits [{lo:.4g}, {hi:.4g}] {unit}"
+        elif abs(value) > 2 * math.pi and unit == "rad":
+            where = "more than a full turn"
+        else:
+            continue
+        guess = ""
+        if unit == "rad":
+            guess = (
+                f"; were they degrees? --initial takes radians ({value:g} deg is "
+                f"{math.radians(value):.4g} rad)"
+            )
+        raise UsageError(f"--initial {name}={value:g} is {where}{guess}")
 
 
 def _settings(args: argparse.Namespace) -> FilterSettings:
@@ -518,36 +723,70 @@ def _input_options(args: argparse.Namespace) -> InputOptions:
     )
 
 
+def _figure_path(plot: str | bool | None, estimates: Path) -> Path | None:
+    """``--plot``: its file, or ESTIMATES.png beside the estimates when given no name."""
+    if plot is None or plot is False:
+        return None
+    return estimates.with_suffix(".png") if plot is True else Path(plot)
+
+
 def _cmd_track(args: argparse.Namespace) -> int:
-    from limbtrack.io import check_outputs, prepare_output, require_file
+    from limbtrack import writer
+    from limbtrack.coordinate_map import CoordinateMap
+    from limbtrack.fit import fit_path
+    from limbtrack.io import prepare_output, require_file
     from limbtrack.limb import Limb
-    from limbtrack.opensim import format_for, track_to_files
-    from limbtrack.pipeline import track_file
+    from limbtrack.opensim import format_for, std_motion_path, track_to_files
     from limbtrack.tracker import Tracker
 
     recording, out = Path(args.recording), Path(args.out)
     require_file(recording)
     settings, options = _settings(args), _input_options(args)
-    outputs = [out] + ([Path(args.orientations)] if args.orientations else [])
-    check_outputs(outputs, [recording])  # by identity: links to the recording are refused
-    prepare_output(out, [recording])  # before any computing: the input stays untouched
+    kind = format_for(out, args.format)
+    figure = _figure_path(args.plot, out)
+    outputs = [(out, "output"), (fit_path(out), "fit summary")]
+    if kind != "csv":
+        outputs.append((std_motion_path(out), "1-sigma motion"))
+    if args.orientations:
+        outputs.append((Path(args.orientations), "--orientations"))
+    if figure is not None:
+        outputs.append((figure, "--plot"))
+    inputs = [
+        (recording, "recording"),
+        *_inputs(URDF=args.urdf, coordinate_map=args.coordinate_map),
+    ]
+    writer.check_outputs(outputs, inputs)  # by identity: links to an input are refused
+    prepare_output(out, inputs)  # before any computing: the inputs stay untouched
+    if args.coordinate_map and kind == "csv":
+        raise UsageError(
+            "--coordinate-map renames the columns of an OpenSim motion: give --out NAME.mot "
+            "(or --format mot)"
+        )
+    cmap = CoordinateMap.read(args.coordinate_map) if args.coordinate_map else None
     kwargs = _limb_arguments(args)
     limb = Limb(kwargs.pop("urdf"), **kwargs)
     initial = _parse_assignments(args.initial, "--initial") if args.initial else None
+    _check_initial(limb, initial, settings)
     tracker = Tracker(limb, settings, initial)
     for line in _observability_warnings(tracker, initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
-    if args.format is None and args.orientations is None and format_for(out) == "csv":
-        report = track_file(
-            tracker, recording, out, progress=args.progress, options=options, smooth=args.smooth
-        )
-    else:
+
+    def draw(estimates: Path) -> None:
+        from limbtrack.plot import plot_estimates
+
+        prismatic = [j.name for j in limb.joints if j.kind == "prismatic"]
+        plot_estimates(estimates, figure, prismatic=prismatic, title=out.name)  # type: ignore[arg-type]
+
+    with writer.reading(inputs):
         report = track_to_files(
             tracker,
             recording,
             out,
             args.format,
             args.orientations,
+            coordinate_map=cmap,
+            plot=figure,
+            on_estimates=draw if figure is not None else None,
             progress=args.progress,
             options=options,
             smooth=args.smooth,
@@ -575,6 +814,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         gravity=kwargs["gravity"],
     )  # validates once
     initial = _parse_assignments(args.initial, "--initial") if args.initial else None
+    _check_initial(limb, initial, settings)
     for line in _observability_warnings(Tracker(limb, settings, initial), initial):
         print(f"limbtrack: warning: {line}", file=sys.stderr)
     out_dir = Path(args.out_dir)
@@ -600,6 +840,12 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         for r in args.recordings
     ]
     check_jobs(jobs)
+    from limbtrack import writer
+    from limbtrack.fit import fit_path
+
+    outputs = [p for job in jobs for p in ((job.out, "output"), (fit_path(job.out), "fit summary"))]
+    inputs = [(Path(r), "recording") for r in args.recordings if Path(r).exists()]
+    writer.check_outputs(outputs, inputs + _inputs(URDF=args.urdf))
     results = track_many(
         jobs, scheduler=args.scheduler, n_workers=args.workers, progress=args.progress
     )
@@ -671,12 +917,14 @@ def _observability_warnings(tracker: Tracker, initial: dict[str, float] | None) 
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
+    from limbtrack import writer
     from limbtrack.io import prepare_output
     from limbtrack.vendors import convert_to_csv
 
     prepare_output(args.out, args.sources)  # the exports are never overwritten
     names = [n.strip() for n in args.names.split(",")] if args.names else None
-    rec = convert_to_csv(args.kind, args.sources, args.out, names=names, rate_hz=args.rate)
+    with writer.reading(args.sources):
+        rec = convert_to_csv(args.kind, args.sources, args.out, names=names, rate_hz=args.rate)
     print(
         f"wrote {len(rec)} rows, IMUs {', '.join(rec.imu_names)}, {rec.rate_hz:.1f} Hz, to {args.out}"
     )
@@ -709,33 +957,91 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _view_base(
+    args: argparse.Namespace, urdf_joints: Sequence[str], rotations: Sequence[str]
+) -> str:
+    """``--base`` for view: as given, else floating when the estimates hold a root the URDF
+    has not (``root_joint``, as track --base floating or ball writes them)."""
+    if args.base is not None:
+        return args.base
+    return "floating" if "root_joint" in rotations and "root_joint" not in urdf_joints else "urdf"
+
+
+def _check_view_joints(urdf: str, columns: object, base: str) -> list[str]:
+    """Refuse estimates with joints the URDF has not, or of another kind, naming them;
+    return the URDF's movable joints that the estimates leave out."""
+    from limbtrack.limb import _kind, _load_full_model
+
+    model, _ = _load_full_model(urdf, base)
+    kinds = {model.names[j]: _kind_or_none(_kind, model, j) for j in range(1, model.njoints)}
+    scalar, quaternion = columns.scalar, columns.quaternion  # type: ignore[attr-defined]
+    unknown = [j for j in (*scalar, *quaternion) if j not in kinds]
+    if unknown:
+        raise LimbtrackError(
+            f"the estimates have joint(s) {', '.join(unknown)} that {urdf} has not (made with "
+            f"another URDF?); its movable joints: {', '.join(kinds) or '(none)'}"
+        )
+    rotation = ("ball", "floating")
+    wrong = [j for j in scalar if kinds[j] in rotation] + [
+        j for j in quaternion if kinds[j] not in rotation
+    ]
+    if wrong:
+        raise LimbtrackError(
+            f"the estimates hold joint(s) {', '.join(wrong)} in another form than {urdf} "
+            "has them (one angle for a ball joint, or a quaternion for a hinge): made with "
+            "another URDF or --base?"
+        )
+    return [j for j in kinds if j not in scalar and j not in quaternion]
+
+
+def _kind_or_none(kind, model, j):  # noqa: ANN001, ANN202
+    try:
+        return kind(model, j)
+    except LimbtrackError:
+        return None
+
+
 def _cmd_view(args: argparse.Namespace) -> int:
     from limbtrack.view import _require
 
     _require()  # before any work: a missing extra is one line naming the fix
-    from limbtrack.io import read_header, read_recording_csv
-    from limbtrack.limb import Limb
+    from limbtrack import writer
+    from limbtrack.io import read_header, read_recording_csv, require_file
+    from limbtrack.limb import Limb, _load_full_model
     from limbtrack.opensim import read_estimates
     from limbtrack.view import Replay, default_imus
 
-    columns, table = read_estimates(args.estimates)
+    estimates = Path(args.estimates)
+    require_file(estimates, "estimates")
+    inputs = [(estimates, "estimates"), *_inputs(recording=args.recording, URDF=args.urdf)]
+    if args.save:
+        writer.check_outputs([(Path(args.save), "--save")], inputs)
+    columns, table = read_estimates(estimates)
     if not columns.joints:
         raise LimbtrackError(f"{args.estimates} has no joint columns (J with J_std)")
-    imus = _parse_imus(args.imu) if args.imu else default_imus(args.urdf, columns.joints)
-    gravity = _parse_floats(args.gravity, 3, "--gravity")
-    limb = Limb(args.urdf, imus=imus, joints=list(columns.joints), gravity=gravity)
+    model, _ = _load_full_model(args.urdf, "urdf")
+    base = _view_base(args, list(model.names)[1:], columns.quaternion)
+    left_out = _check_view_joints(args.urdf, columns, base)
+    imus = _parse_imus(args.imu) if args.imu else default_imus(args.urdf, columns.joints, base)
+    gravity = _gravity(args.gravity)
+    limb = Limb(args.urdf, imus=imus, joints=list(columns.joints), gravity=gravity, base=base)
+    if left_out:
+        print(
+            f"note: the estimates have no joint(s) {', '.join(left_out)} of {args.urdf}: "
+            "drawn at 0 (locked)"
+        )
     recording = None
     if args.recording:
         names = [c[: -len("_gyr_x")] for c in read_header(args.recording) if c.endswith("_gyr_x")]
         recording = read_recording_csv(args.recording, names)
-    if args.save:  # a server on a free port only to serialise the scene: keep it quiet
-        import contextlib
-        import io
-
-        with contextlib.redirect_stdout(io.StringIO()):
+    _quiet_viser()
+    if args.save:
+        with writer.reading(inputs):
             replay = Replay(limb, columns, table, args.urdf, recording, port=0)
-            path = replay.save_html(args.save)
-            replay.stop()
+            try:
+                path = replay.save_html(args.save)
+            finally:
+                replay.stop()
         print(f"wrote {path} ({len(table)} rows); open it in a browser")
         return 0
     replay = Replay(limb, columns, table, args.urdf, recording, port=args.port)
@@ -744,6 +1050,78 @@ def _cmd_view(args: argparse.Namespace) -> int:
         replay.serve_forever()
     except KeyboardInterrupt:
         print("replay stopped")
+    return 0
+
+
+def _quiet_viser() -> None:
+    """viser prints its own lines ("(viser) Server stopped") through rich's console, from
+    its server thread: this command's output is limbtrack's alone."""
+    try:
+        import rich
+    except ImportError:
+        return
+    rich.reconfigure(quiet=True)
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from limbtrack import writer
+    from limbtrack.io import require_file
+    from limbtrack.plot import plot_estimates
+
+    estimates = Path(args.estimates)
+    require_file(estimates, "estimates")
+    if args.truth:
+        require_file(Path(args.truth), "truth")
+    out = Path(args.out) if args.out else estimates.with_suffix(".png")
+    inputs = [(estimates, "estimates"), *_inputs(truth=args.truth, URDF=args.urdf)]
+    writer.check_outputs([(out, "figure")], inputs)
+    joints = [j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None
+    prismatic: list[str] = []
+    if args.urdf:
+        from limbtrack.limb import _load_full_model
+
+        model, _ = _load_full_model(args.urdf, "urdf")
+        prismatic = [
+            model.names[j]
+            for j in range(1, model.njoints)
+            if model.joints[j].shortname().startswith("JointModelP")
+        ]
+    with writer.reading(inputs):
+        path = plot_estimates(estimates, out, truth=args.truth, joints=joints, prismatic=prismatic)
+    print(f"wrote {path}")
+    return 0
+
+
+def _cmd_osim(args: argparse.Namespace) -> int:
+    from limbtrack import writer
+    from limbtrack.io import require_file
+    from limbtrack.limb import Limb
+    from limbtrack.osim_model import write_osim
+
+    out = Path(args.out)
+    if args.motion:
+        require_file(Path(args.motion), "motion")
+    inputs = _inputs(URDF=args.urdf, motion=args.motion)
+    writer.check_outputs([(out, "model")], inputs)
+    limb = Limb(
+        args.urdf,
+        imus=_parse_imus(args.imu),
+        joints=[j.strip() for j in args.joints.split(",") if j.strip()] if args.joints else None,
+        reference_pose=_parse_assignments(args.reference, "--reference")
+        if args.reference
+        else None,
+        gravity=_gravity(args.gravity),
+        base=args.base,
+    )
+    with writer.reading(inputs):
+        path = write_osim(out, limb, args.motion)
+    from limbtrack.opensim import orientation_columns
+
+    print(
+        f"wrote {path}: {limb.robot_name}, coordinates as the .mot's columns, IMU frames "
+        f"{', '.join(orientation_columns(limb))}"
+        + (f"; default pose: the first row of {args.motion}" if args.motion else "")
+    )
     return 0
 
 
@@ -808,7 +1186,7 @@ def _add_plan_options(p: argparse.ArgumentParser) -> None:
         help="synthetic motion length (default 20)",
     )
     p.add_argument(
-        "--rate", type=_positive, default=100.0, metavar="HZ", help="sample rate (default 100)"
+        "--rate", type=_rate, default=100.0, metavar="HZ", help="sample rate (default 100)"
     )
     p.add_argument(
         "--ranges",
@@ -822,10 +1200,18 @@ def _add_plan_options(p: argparse.ArgumentParser) -> None:
         help="highest frequency of the synthetic motion (default 0.8)",
     )
     p.add_argument(
-        "--motions", type=int, default=4, metavar="M", help="synthetic motions averaged (default 4)"
+        "--motions",
+        type=_integer(1),
+        default=4,
+        metavar="M",
+        help="synthetic motions averaged (default 4)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic motions (default 0)")
-    p.add_argument("--budget", type=int, metavar="N", help="choose N sites among the candidates")
+    p.add_argument(
+        "--seed", type=_integer(0), default=0, help="seed of the synthetic motions (default 0)"
+    )
+    p.add_argument(
+        "--budget", type=_integer(1), metavar="N", help="choose N sites among the candidates"
+    )
     p.add_argument(
         "--weak-deg",
         type=_positive,
@@ -906,9 +1292,14 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         "reference_pose": _parse_assignments(args.reference, "--reference")
         if args.reference
         else None,
-        "gravity": _parse_floats(args.gravity, 3, "--gravity"),
+        "gravity": _gravity(args.gravity),
         "base": args.base,
     }
+    inputs = _inputs(URDF=args.urdf, motion=args.motion, truth=args.truth)
+    if args.figure:
+        from limbtrack import writer
+
+        writer.check_outputs([(Path(args.figure), "--figure")], inputs)
     limb = Limb(imus=candidates, **limb_args)
     limb_args["joints"] = limb.joint_names
     defaults = SensorNoise()
@@ -966,6 +1357,8 @@ COMMANDS = {
     "convert": _cmd_convert,
     "inspect": _cmd_inspect,
     "view": _cmd_view,
+    "plot": _cmd_plot,
+    "osim": _cmd_osim,
     "models": _cmd_models,
     "plan": _cmd_plan,
 }
@@ -990,7 +1383,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _merge_negative_values(list(sys.argv[1:] if argv is None else argv))
     )
     try:
-        with noting_interrupts():
+        with noting_interrupts(), quiet_libraries():
             return COMMANDS[args.command](args)
     except KeyboardInterrupt as e:
         return _interrupt(e)
@@ -1004,15 +1397,78 @@ def main(argv: Sequence[str] | None = None) -> int:
         if interrupted(e):
             return _interrupt(e)
         if isinstance(e, (LimbtrackError, ValueError)):  # ValueError: invalid settings
-            print(f"limbtrack: error: {e}", file=sys.stderr)
+            print(error_text(str(e)), file=sys.stderr)
             _notes(e)
             return 1
         if isinstance(e, OSError):  # the environment: a full disk, an unwritable folder
             where = f"{e.filename}: " if e.filename else ""
-            print(f"limbtrack: error: {where}{e.strerror or e}", file=sys.stderr)
+            print(error_text(f"{where}{e.strerror or e}"), file=sys.stderr)
             _notes(e)
             return 1
         raise
+
+
+#: Longest first line of a refusal [characters, a path counting as at most
+#: :data:`PATH_WIDTH`]: what is wrong; details follow on the lines below it.
+FIRST_LINE = 200
+PATH_WIDTH = 12
+_CONTINUATION = "limbtrack:   "
+
+
+def error_text(message: str, width: int = FIRST_LINE) -> str:
+    """``limbtrack: error: MESSAGE``, its first line at most ``width`` characters where the
+    message allows (file paths counted as :data:`PATH_WIDTH`: they are the user's own): a
+    longer one is broken after a clause (``: ``, ``; `` or ``, but `` outside parentheses),
+    the rest on indented lines of about the same width."""
+    lines = []
+    text = f"limbtrack: error: {message.strip()}"
+    while _width(text) > width:
+        cut = _clause_end(text, width)
+        if cut is None:
+            break
+        lines.append(text[:cut].rstrip())
+        text = _CONTINUATION + text[cut:].lstrip()
+    lines.append(text)
+    return "\n".join(lines)
+
+
+def _widths(text: str) -> list[int]:
+    """How much each character of ``text`` counts toward a line's width: a file path (a
+    word with a slash) at most :data:`PATH_WIDTH` in all."""
+    out = [1] * len(text)
+    start = 0
+    for word in text.split(" "):
+        if ("/" in word or "\\" in word) and len(word) > PATH_WIDTH:
+            for i in range(start + PATH_WIDTH, start + len(word)):
+                out[i] = 0
+        start += len(word) + 1
+    return out
+
+
+def _width(text: str) -> int:
+    return sum(_widths(text))
+
+
+def _clause_end(text: str, width: int) -> int | None:
+    """The end of the last clause of ``text`` within ``width`` (after its separator),
+    outside parentheses and quotes; None if there is none past the prefix."""
+    depth, quote, best, used = 0, "", None, 0
+    for i, (c, w) in enumerate(zip(text, _widths(text))):
+        used += w
+        if used > width:
+            break
+        if quote:
+            quote = "" if c == quote else quote
+        elif c in "'\"" and (i == 0 or not text[i - 1].isalnum()):
+            quote = c
+        elif c in "([{":
+            depth += 1
+        elif c in ")]}":
+            depth = max(0, depth - 1)
+        elif depth == 0 and i > len(_CONTINUATION) + 10:
+            if text.startswith((": ", "; "), i) or text.startswith(", but ", i):
+                best = i + 1
+    return best
 
 
 def _notes(e: BaseException) -> None:

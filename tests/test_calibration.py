@@ -382,7 +382,8 @@ def test_the_cli_calibrates_from_a_stated_pose_and_says_so(tmp_path):
     assert rmse_deg(angles, truth.q[:6001], skip=500).max() > 3.0
 
     res = track("both.csv", "--calibrate-mounting", "--no-calibrate-mounting")
-    assert res.returncode == 2 and "not allowed with argument" in res.stderr
+    assert res.returncode == 1 and "not allowed with argument" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1  # one line, no usage dump
     assert not (tmp_path / "both.csv").exists()
 
 

@@ -215,7 +215,7 @@ def test_missing_recording_and_malformed_urdf(tmp_path, recording):
     )
     assert (
         res.returncode == 1
-        and "could not be parsed as URDF" in res.stderr
+        and f"{bad}: the robot has no <link>" in res.stderr
         and "Traceback" not in res.stderr
     )
     res = run(
@@ -305,13 +305,19 @@ def test_demo_into_a_read_only_folder(tmp_path):
     assert "cannot write into the folder" in line
 
 
-def test_out_onto_a_full_disk_is_one_line(recording):
+def test_out_onto_a_device_is_refused_in_one_line(recording, tmp_path):
+    """A device node in tmp_path stands in for /dev/full: refused, never filled or replaced."""
     import os
+    import stat
 
-    if not os.path.exists("/dev/full"):
-        pytest.skip("no /dev/full on this system")
-    line = _error_line(_track(recording[0], "/dev/full"))
-    assert "cannot write estimates to /dev/full: No space left on device" in line
+    device = tmp_path / "full"
+    try:
+        os.mknod(device, 0o666 | stat.S_IFCHR, os.makedev(1, 7))
+    except PermissionError:
+        pytest.skip("making a device node needs root")
+    line = _error_line(_track(recording[0], device))
+    assert f"output {device} is a character device, not a regular file" in line
+    assert stat.S_ISCHR(os.stat(device).st_mode)
 
 
 def test_out_folder_that_cannot_be_created(recording, tmp_path):
