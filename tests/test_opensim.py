@@ -345,3 +345,42 @@ def test_euler_convention_is_opensims_body_fixed_xyz():
     got = lo.euler_xyz(np.roll(quat_xyzw, 1))[0]
     assert np.allclose(got, [a, b, c], atol=1e-12)
     assert math.isclose(float(np.degrees(got[2])), math.degrees(c))
+
+
+# ---------------------------------------------------------------------- the 1-sigma motion
+def test_the_std_companion_beside_the_motion_is_the_estimates_std_in_degrees(tracked):
+    header, csv = lo.read_estimates(tracked / "a.csv")
+    table = osim.TimeSeriesTable(str(tracked / "a_std.mot"))
+    assert list(table.getColumnLabels()) == ["elbow_flexion", "forearm_pronation"]
+    assert table.getTableMetaDataAsString("inDegrees") == "yes"
+    _, values = table_values(table)
+    index = {c: i for i, c in enumerate(header.header)}
+    for k, joint in enumerate(("elbow_flexion", "forearm_pronation")):
+        assert np.allclose(values[:, k], np.degrees(csv[:, index[f"{joint}_std"]]), atol=1e-6)
+    assert values.min() > 0
+
+
+def test_the_summary_names_the_std_companion(tmp_path, elbow_recording):
+    rec, _ = elbow_recording
+    rec.slice(0, 300).to_csv(tmp_path / "rec.csv")
+    done = run("track", "rec.csv", *ELBOW, "--out", "m.sto", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "  1-sigma of every coordinate [deg]: m_std.sto" in done.stdout.splitlines()
+    assert (tmp_path / "m_std.sto").is_file()
+
+
+def test_euler_std_agrees_with_sampled_rotations():
+    """The first-order 1-sigma of X-Y-Z Euler angles against the spread of the angles of
+    20,000 rotations R exp(d), d drawn with the stated 1-sigma in the child's axes."""
+    rng = np.random.default_rng(2)
+    for angles in ([0.3, -0.4, 1.1], [2.0, 1.1, -2.5], [-0.2, 0.05, 3.0]):
+        R = Rotation.from_euler("XYZ", angles)
+        sigma = np.array([0.01, 0.03, 0.02])
+        samples = R * Rotation.from_rotvec(rng.normal(size=(20000, 3)) * sigma)
+        spread = np.std(np.unwrap(samples.as_euler("XYZ") - angles, axis=0), axis=0)
+        quat_wxyz = np.roll(R.as_quat(), 1)[None, :]
+        predicted = lo.euler_xyz_std(quat_wxyz, sigma[None, :])[0]
+        assert np.allclose(predicted, spread, rtol=0.05), (angles, predicted, spread)
+    # at gimbal lock the angles are unknown: capped, not infinite
+    lock = np.roll(Rotation.from_euler("XYZ", [0.2, np.pi / 2, 0.1]).as_quat(), 1)[None, :]
+    assert np.all(lo.euler_xyz_std(lock, sigma[None, :]) <= lo.MAX_EULER_STD)
