@@ -66,6 +66,25 @@ def write_motion_csv(path: Path, limb: Limb, trajectory, std: np.ndarray | None 
     return path
 
 
+def write_estimates(
+    path: Path, limb: Limb, trajectory, std_rad: float = 0.01, flags: np.ndarray | None = None
+) -> Path:
+    """A known motion of any chain written as an estimates CSV: 1-DoF joints as angles, ball
+    joints and moving roots as quaternions (w first), every 1-sigma ``std_rad``."""
+    from limbtrack.io import EstimatesWriter
+    from limbtrack.tracker import Estimates
+
+    values = []
+    for joint in limb.joints:
+        q = trajectory.q[:, joint.idx_q : joint.idx_q + joint.nq]
+        values.append(np.roll(q, 1, axis=1) if joint.is_rotation else q)  # xyzw -> wxyz
+    n = len(trajectory.time)
+    flags = np.zeros(n, dtype=int) if flags is None else flags
+    with EstimatesWriter(path, Estimates.column_names(limb.joints)) as writer:
+        writer.write(trajectory.time, np.hstack([*values, np.full((n, limb.nv), std_rad)]), flags)
+    return path
+
+
 #: A leg whose hip is one ball joint (URDF type="ball") and a knee hinge, an IMU on
 #: each segment: tests/test_moving_base.py and tests/test_bound.py.
 HIP_BALL = """<robot name="ball_leg">

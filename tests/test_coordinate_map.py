@@ -146,7 +146,7 @@ def _run(*args: object, cwd: Path) -> subprocess.CompletedProcess:
 def test_the_command_line_refuses_a_map_for_a_csv_and_an_unknown_map(tmp_path, elbow_recording):
     rec, _ = elbow_recording
     rec.slice(0, 100).to_csv(tmp_path / "rec.csv")
-    base = ["track", "rec.csv", "--urdf", "elbow_forearm", "--imu", "w=wrist_imu"]
+    base = ["track", "rec.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu"]
     res = _run(*base, "--out", "a.csv", "--coordinate-map", "arm_rajagopal2016", cwd=tmp_path)
     assert res.returncode == 1 and res.stderr.startswith(
         "limbtrack: error: --coordinate-map renames the columns of an OpenSim motion: give --out"

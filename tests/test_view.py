@@ -148,7 +148,9 @@ def test_view_of_a_file_without_the_limbs_joints(tmp_path):
     (tmp_path / "e.csv").write_text("time,knee,knee_std,flags\n0,0,0,0\n")
     done = run("view", str(tmp_path / "e.csv"), "--urdf", "arm")
     assert done.returncode == 1
-    assert done.stderr.startswith("limbtrack: error: the estimates have joint(s) knee that arm has not")
+    assert done.stderr.startswith(
+        "limbtrack: error: the estimates have joint(s) knee that arm has not"
+    )
 
 
 # ---------------------------------------------------------------------- in a real browser
