@@ -10,11 +10,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from conftest import ROOT, write_motion_csv
 
 from limbtrack.limb import Limb
-from limbtrack.opensim import read_estimates
+from limbtrack.opensim import _pinocchio_configuration, read_estimates
 from limbtrack.simulate import random_trajectory
 
 ARM_IMUS = {"upper": "upper_arm_imu", "wrist": "wrist_imu", "hand": "hand_imu"}
@@ -154,8 +155,9 @@ def test_view_of_a_file_without_the_limbs_joints(tmp_path):
 
 
 # ---------------------------------------------------------------------- in a real browser
-def _screenshot(url: str, path: Path, profile: Path) -> np.ndarray:
-    """A screenshot by headless Chromium after 5 s of the page's (virtual) time, as RGB."""
+def _screenshot(url: str, path: Path, profile: Path, budget_ms: int = 5000) -> np.ndarray:
+    """A screenshot by headless Chromium after ``budget_ms`` of the page's (virtual) time,
+    as RGB."""
     from PIL import Image
 
     command = [
@@ -173,7 +175,7 @@ def _screenshot(url: str, path: Path, profile: Path) -> np.ndarray:
         "--run-all-compositor-stages-before-draw",
         f"--screenshot={path}",
         "--window-size=800,600",
-        "--virtual-time-budget=5000",
+        f"--virtual-time-budget={budget_ms}",
         url,
     ]
     for attempt in range(2):  # one retry: the machine is shared and Chromium can stall
@@ -217,3 +219,157 @@ def test_browser_shows_the_limb_and_the_slider_moves_it(replay, tmp_path):
     assert (np.abs(empty[scene] - 255).sum(axis=2) < 30).mean() > 0.98
     moved_pixels = np.abs(moved[scene] - first[scene]).sum(axis=2) > 60
     assert moved_pixels.sum() > 500, "moving the slider did not move the limb"
+
+
+# ---------------------------------------------------------------------- every joint kind
+RING_IMUS = {f"imu{k}": f"imu{k}" for k in range(1, 6)}
+TRUNK_IMUS = {"trunk": "trunk_imu", "upper": "upper_arm_imu", "wrist": "wrist_imu"}
+needs_chromium = pytest.mark.skipif(
+    not Path(CHROMIUM).exists(), reason=f"no {CHROMIUM} (apt-get install chromium)"
+)
+
+
+def _kinds_estimates(folder: Path, urdf: str, imus: dict, base: str = "urdf") -> Path:
+    """Estimates of a known motion of a chain with ball joints or a moving root."""
+    from conftest import write_estimates
+
+    limb = Limb(urdf, imus=imus, base=base)
+    truth = random_trajectory(limb, 4.0, 30.0, seed=3)
+    return write_estimates(folder / f"{urdf}_{base}.csv", limb, truth, np.radians(1.0))
+
+
+@pytest.fixture(scope="module")
+def ring_estimates(tmp_path_factory) -> Path:
+    return _kinds_estimates(tmp_path_factory.mktemp("ring"), "ring_chain", RING_IMUS)
+
+
+@pytest.fixture(scope="module")
+def trunk_estimates(tmp_path_factory) -> Path:
+    return _kinds_estimates(tmp_path_factory.mktemp("trunk"), "arm", TRUNK_IMUS, "floating")
+
+
+def _limb_pixels(shown: np.ndarray, empty: np.ndarray) -> int:
+    scene = (slice(150, shown.shape[0] - 60), slice(0, 460))  # below the notice, left of GUI
+    return int((np.abs(shown[scene] - empty[scene]).sum(axis=2) > 60).sum())
+
+
+@pytest.mark.parametrize(
+    ("fixture", "urdf", "imus", "base"),
+    [("ring_estimates", "ring_chain", RING_IMUS, "urdf"),
+     ("trunk_estimates", "arm", TRUNK_IMUS, "floating")],
+)  # fmt: skip
+def test_the_live_replay_poses_ball_joints_and_moving_roots(request, fixture, urdf, imus, base):
+    """Server side: every IMU frame where Pinocchio puts it, for the ball joint and the
+    floating root as for the hinges; the joint text gives the rotation's X-Y-Z angles."""
+    pytest.importorskip("viser", reason='pip install "limbtrack[view]"')
+    from limbtrack.view import Replay
+
+    columns, table = read_estimates(request.getfixturevalue(fixture))
+    limb = Limb(urdf, imus=imus, joints=list(columns.joints), base=base)
+    replay = Replay(limb, columns, table, port=0)
+    try:
+        for t in (1.0, 3.0):
+            replay.slider.value = t
+            i = replay.current
+            q = _pinocchio_configuration(limb, dict(zip(columns.header, table[i])))
+            data = limb.model.createData()
+            pin.framesForwardKinematics(limb.model, data, q)
+            for imu, node in zip(limb.imus, replay.imu_nodes):
+                assert np.allclose(node.position, data.oMf[imu.frame_id].translation, atol=1e-6)
+        rotation = next(j for j in columns.quaternion)
+        assert "(XYZ): " in replay.joint_text[rotation].content
+    finally:
+        replay.stop()
+
+
+@needs_chromium
+@pytest.mark.parametrize(
+    ("fixture", "urdf", "imus", "base"),
+    [("ring_estimates", "ring_chain", RING_IMUS, "urdf"),
+     ("trunk_estimates", "arm", TRUNK_IMUS, "floating")],
+)  # fmt: skip
+def test_browser_shows_the_live_replay_of_every_joint_kind(
+    request, tmp_path, fixture, urdf, imus, base
+):
+    pytest.importorskip("viser", reason='pip install "limbtrack[view]"')
+    pytest.importorskip("PIL", reason="Pillow reads the screenshots")
+    from limbtrack.view import Replay
+
+    columns, table = read_estimates(request.getfixturevalue(fixture))
+    limb = Limb(urdf, imus=imus, joints=list(columns.joints), base=base)
+    replay = Replay(limb, columns, table, port=0)
+    try:
+        url = f"http://127.0.0.1:{replay.port}/"
+        first = _screenshot(url, tmp_path / "first.png", tmp_path / "p1", 1500)
+        replay.set_limb_visible(False)
+        empty = _screenshot(url, tmp_path / "empty.png", tmp_path / "p2", 1500)
+        replay.set_limb_visible(True)
+        replay.slider.value = 3.0
+        moved = _screenshot(url, tmp_path / "moved.png", tmp_path / "p3", 1500)
+    finally:
+        replay.stop()
+    assert _limb_pixels(first, empty) > 1000, "the limb does not show"
+    assert _limb_pixels(moved, first) > 300, "moving the slider did not move the limb"
+
+
+@needs_chromium
+@pytest.mark.parametrize(
+    ("fixture", "urdf", "imus", "base"),
+    [("ring_estimates", "ring_chain", RING_IMUS, "urdf"),
+     ("trunk_estimates", "arm", TRUNK_IMUS, "floating")],
+)  # fmt: skip
+def test_browser_shows_the_saved_replay_of_every_joint_kind(
+    request, tmp_path, fixture, urdf, imus, base
+):
+    """``view --save`` through the command line (a root_joint in the estimates: the URDF's
+    root is floating without being told), against the same replay saved with the limb
+    hidden."""
+    pytest.importorskip("viser", reason='pip install "limbtrack[view]"')
+    pytest.importorskip("PIL", reason="Pillow reads the screenshots")
+    from limbtrack.view import Replay
+
+    estimates = request.getfixturevalue(fixture)
+    imu_args = [a for name, frame in imus.items() for a in ("--imu", f"{name}={frame}")]
+    done = run("view", str(estimates), "--urdf", urdf, *imu_args, "--save", "shown.html",
+               cwd=tmp_path)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == "" and "wrote shown.html" in done.stdout
+    columns, table = read_estimates(estimates)
+    hidden = Replay(Limb(urdf, imus=imus, joints=list(columns.joints), base=base), columns,
+                    table, port=0)  # fmt: skip
+    try:
+        hidden.set_limb_visible(False)
+        hidden.save_html(tmp_path / "hidden.html")
+    finally:
+        hidden.stop()
+    shown = _screenshot(
+        (tmp_path / "shown.html").as_uri(), tmp_path / "s.png", tmp_path / "q1", 500
+    )
+    empty = _screenshot(
+        (tmp_path / "hidden.html").as_uri(), tmp_path / "h.png", tmp_path / "q2", 500
+    )
+    assert _limb_pixels(shown, empty) > 1000, "the saved replay does not show the limb"
+
+
+def test_estimates_of_another_urdf_are_refused_naming_the_joints(ring_estimates, tmp_path):
+    pytest.importorskip("viser", reason='pip install "limbtrack[view]"')
+    done = run("view", str(ring_estimates), "--urdf", "arm", "--save", "r.html", cwd=tmp_path)
+    assert done.returncode == 1
+    first = done.stderr.splitlines()[0]
+    assert first.startswith("limbtrack: error: the estimates have joint(s) seg3_rx, seg4_ry, ")
+    (tmp_path / "e.csv").write_text(
+        "time,seg2_ball,seg2_ball_std,flags\n0,0.1,0.01,0\n"  # a ball joint as one angle
+    )
+    done = run("view", "e.csv", "--urdf", "ring_chain", "--save", "r.html", cwd=tmp_path)
+    assert done.returncode == 1 and "joint(s) seg2_ball in another form" in done.stderr
+    assert not (tmp_path / "r.html").exists()
+
+
+def test_a_single_tracked_joint_is_replayed_with_a_note_on_the_others(tmp_path):
+    pytest.importorskip("viser", reason='pip install "limbtrack[view]"')
+    (tmp_path / "e.csv").write_text("time,elbow_flexion,elbow_flexion_std,flags\n0,0.5,0.01,0\n"
+                                    "0.1,0.7,0.01,0\n")  # fmt: skip
+    done = run("view", "e.csv", "--urdf", "elbow_forearm", "--save", "r.html", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "note: the estimates have no joint(s) forearm_pronation of elbow_forearm" in done.stdout
+    assert (tmp_path / "r.html").stat().st_size > 100_000
