@@ -32,20 +32,21 @@ must then be readable and writable by every worker (a shared file system).
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import sys
 import time as _time
 import traceback as _traceback
-from collections.abc import Mapping, Sequence
-from contextlib import ExitStack
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
 
 from tqdm import tqdm
 
-from limbtrack.errors import LimbtrackError
+from limbtrack.errors import LimbtrackError, quiet_libraries
 from limbtrack.limb import STANDARD_GRAVITY, ImuSite
 from limbtrack.pipeline import InputOptions
 from limbtrack.tracker import FilterSettings
@@ -210,6 +211,11 @@ def run_job(job: BatchJob) -> BatchResult:
 
     This is what each worker runs; call it directly to run jobs sequentially.
     """
+    with quiet_libraries():  # a worker's numpy warnings would reach the user's terminal
+        return _run_job(job)
+
+
+def _run_job(job: BatchJob) -> BatchResult:
     from limbtrack.io import prepare_output, require_file
     from limbtrack.limb import Limb
     from limbtrack.pipeline import track_file
@@ -297,6 +303,21 @@ def check_jobs(jobs: Sequence[BatchJob]) -> None:
     check_outputs([j.out for j in jobs], [j.recording for j in jobs if Path(j.recording).exists()])
 
 
+@contextmanager
+def _quiet_dask() -> Iterator[None]:
+    """Dask's log lines in this process (a worker killed at shutdown, a slow heartbeat) are
+    its own business: each job's outcome is reported by limbtrack; only its errors pass."""
+    loggers = [logging.getLogger(name) for name in ("distributed", "dask")]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
+
+
 def _cores() -> int:
     try:
         return len(os.sched_getaffinity(0))
@@ -371,6 +392,7 @@ def track_many(
     )
     with ExitStack() as stack:
         stack.enter_context(bar)
+        stack.enter_context(_quiet_dask())
         if scheduler is None:
             cluster = stack.enter_context(
                 distributed.LocalCluster(
@@ -378,6 +400,7 @@ def track_many(
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
+                    silence_logs=logging.CRITICAL,  # workers' own logs: restarts, kills
                 )
             )
             client = stack.enter_context(distributed.Client(cluster))
