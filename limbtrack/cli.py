@@ -46,7 +46,9 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:  # type: ignore[override]
         message = message.replace("the following arguments are required: ", "missing ")
-        self.exit(1, f"limbtrack: error: {self.prog}: {message} (see '{self.prog} --help')\n")
+        command = self.prog.removeprefix("limbtrack").strip()
+        where = f"{command}: " if command else ""
+        self.exit(1, f"limbtrack: error: {where}{message} (see '{self.prog} --help')\n")
 
 
 def _parse_floats(text: str, count: int, what: str) -> list[float]:
