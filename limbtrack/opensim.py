@@ -14,7 +14,11 @@ by the tests that read them back):
     time<TAB>J1<TAB>J2 ...
 
 ``time`` [s]; one column per coordinate: a revolute or continuous joint ``J`` in [deg], a
-prismatic joint in [m]. OpenSim coordinates are scalars, so a ball joint or a moving root
+prismatic joint in [m]. Its 1-sigma companion (``angles_std.mot``, :func:`std_motion_path`)
+has the same header and columns, each coordinate's 1-sigma in the same units
+(:func:`euler_xyz_std` for a rotation's angles); a
+:class:`~limbtrack.coordinate_map.CoordinateMap` renames and rescales both for another
+model. OpenSim coordinates are scalars, so a ball joint or a moving root
 ``J`` (estimated as a unit quaternion ``J_qw, J_qx, J_qy, J_qz``) becomes three columns
 ``J_rx, J_ry, J_rz`` [deg]: the body-fixed X-Y-Z Euler angles of OpenSim's ``BallJoint``
 and ``FreeJoint``, R_parent_child = Rx(rx) Ry(ry) Rz(rz), unwrapped over time so that a
@@ -24,12 +28,14 @@ motion through +-180 deg stays continuous. (A root's translation is not estimate
 column per IMU-carrying segment named ``<segment>_imu`` (the name OpenSense's IMU placer
 looks for on the model), each cell ``w,x,y,z``: the rotation R_world_segment of the link
 the IMU is fixed to, from forward kinematics of the estimated configuration, with w >= 0.
-"world" is the URDF's root frame: limbtrack's shipped models are z-up, OpenSim's ground is
-y-up, so give OpenSense ``sensor_to_opensim_rotations = (-pi/2, 0, 0)`` for them.
+"world" is the URDF's root frame, which is the ground of the model
+:mod:`limbtrack.osim_model` writes (give OpenSense ``sensor_to_opensim_rotations = (0, 0,
+0)`` with it); with a y-up OpenSim model of your own and a z-up limbtrack world (the
+shipped models), ``(-pi/2, 0, 0)``.
 
-Both files are written to a temporary file in the destination folder and moved into place
-with :func:`os.replace` when complete: a run that fails leaves the previous file (or no
-file), never half of one. ``nRows`` must be known before the first row, so the estimates
+Every file is written through :mod:`limbtrack.writer`, to a temporary file in the
+destination folder moved into place with :func:`os.replace` when complete: a run that
+fails leaves the previous file (or no file), never half of one. ``nRows`` must be known before the first row, so the estimates
 are read twice: once to count rows, once to convert them, in chunks (bounded memory).
 """
 
