@@ -44,7 +44,7 @@ class UsageError(LimbtrackError):
 class _Parser(argparse.ArgumentParser):
     """argparse whose mistakes are one line, ``limbtrack: error: ...``, and exit status 1."""
 
-    def error(self, message: str) -> NoReturn:  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         message = message.replace("the following arguments are required: ", "missing ")
         command = self.prog.removeprefix("limbtrack").strip()
         where = f"{command}: " if command else ""

@@ -35,8 +35,9 @@ shipped models), ``(-pi/2, 0, 0)``.
 
 Every file is written through :mod:`limbtrack.writer`, to a temporary file in the
 destination folder moved into place with :func:`os.replace` when complete: a run that
-fails leaves the previous file (or no file), never half of one. ``nRows`` must be known before the first row, so the estimates
-are read twice: once to count rows, once to convert them, in chunks (bounded memory).
+fails leaves the previous file (or no file), never half of one. ``nRows`` must be known
+before the first row, so the estimates are read twice: once to count rows, once to convert
+them, in chunks (bounded memory).
 """
 
 from __future__ import annotations
@@ -450,10 +451,10 @@ def write_opensim(
             for f, values in ((mot, to_motion), (std, to_motion.std)):
                 if f is None:
                     continue
-                cells = values(table)
+                converted = values(table)
                 if coordinate_map is not None:
-                    cells = coordinate_map.apply(coordinates, cells, std=f is std)
-                f.write(_format_rows(np.hstack([time, cells])))
+                    converted = coordinate_map.apply(coordinates, converted, std=f is std)
+                f.write(_format_rows(np.hstack([time, converted])))
             if ori is None:
                 continue
             if first:
@@ -515,13 +516,13 @@ def track_to_files(
     track_options.setdefault("fit_json", fit_path(out))  # beside out, not the temporary CSV
     companion: Path | None = None
     if kind != "csv" and std_motion is not False:
-        companion = std_motion_path(out) if std_motion is True else Path(std_motion)  # type: ignore[arg-type]
+        companion = std_motion_path(out) if std_motion is True else Path(std_motion)
     if kind == "csv" and coordinate_map is not None:
         raise LimbtrackError(
             f"a coordinate map renames the columns of an OpenSim motion; {out} is a CSV "
             "(give --out NAME.mot, or --format mot)"
         )
-    outputs = [(out, "output"), (track_options["fit_json"], "fit summary")]
+    outputs: list = [(out, "output"), (track_options["fit_json"], "fit summary")]
     outputs += [(p, what) for p, what in ((companion, "1-sigma motion"),
                 (orientations, "--orientations"), (plot, "figure")) if p is not None]  # fmt: skip
     writer.check_outputs(outputs, [(recording, "recording")])

@@ -239,9 +239,9 @@ def first_pose(limb: Limb, motion: str | Path) -> dict[str, float]:
                 f"{', '.join(names) or '(none)'}"
             )
         return out
-    columns, table = read_estimates(path)
-    index = {c: i for i, c in enumerate(columns.header)}
-    _require_joints(limb, columns, path)
+    estimates, table = read_estimates(path)
+    index = {c: i for i, c in enumerate(estimates.header)}
+    _require_joints(limb, estimates, path)
     out = {}
     for joint in limb.joints:
         if joint.is_rotation:

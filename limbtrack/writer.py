@@ -144,7 +144,9 @@ def check_outputs(
     Raises:
         OutputError: one line naming the path(s).
     """
-    by_identity = {identity(p): (p, role) for p, role in _normalise(inputs, "recording")}
+    by_identity: dict[object, tuple[Path, str]] = {
+        identity(p): (p, role) for p, role in _normalise(inputs, "recording")
+    }
     by_identity.update(_reading())
     seen: dict[object, tuple[Path, str]] = {}
     for out, label in _normalise(outputs, "output"):
