@@ -68,17 +68,24 @@ def _check_origins(element: ET.Element, where: str, source: str) -> None:
                 _vector(origin.get(attribute), where, f"origin {attribute}", source)
 
 
+def _new_name(element: ET.Element, names: list[str], source: str) -> str:
+    """The element's name, appended to ``names``; a missing or repeated one is a defect."""
+    kind = element.tag
+    name = (element.get("name") or "").strip()
+    if not name:
+        raise URDFDefect(source, f"a <{kind}>", "has no name")
+    if name in names:
+        raise URDFDefect(
+            source, f"{kind} {name!r}", f"is defined twice: give each {kind} its own name"
+        )
+    names.append(name)
+    return name
+
+
 def _check_links(robot: ET.Element, source: str) -> list[str]:
     names: list[str] = []
     for link in robot.findall("link"):
-        name = (link.get("name") or "").strip()
-        if not name:
-            raise URDFDefect(source, "a <link>", "has no name")
-        if name in names:
-            raise URDFDefect(
-                source, f"link {name!r}", "is defined twice: give each link its own name"
-            )
-        names.append(name)
+        name = _new_name(link, names, source)
         where = f"link {name!r}"
         _check_origins(link, where, source)
         for inertial in link.findall("inertial"):
@@ -199,14 +206,7 @@ def check_urdf(text: str, source: str = "the URDF") -> None:
     joint_names: list[str] = []
     parent_of: dict[str, tuple[str, str]] = {}  # child link -> (joint, parent link)
     for joint in robot.findall("joint"):
-        name = (joint.get("name") or "").strip()
-        if not name:
-            raise URDFDefect(source, "a <joint>", "has no name")
-        if name in joint_names:
-            raise URDFDefect(
-                source, f"joint {name!r}", "is defined twice: give each joint its own name"
-            )
-        joint_names.append(name)
+        name = _new_name(joint, joint_names, source)
         parent, child = _check_joint(joint, name, link_set, source)
         if child in parent_of:
             raise URDFDefect(

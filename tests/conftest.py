@@ -15,6 +15,42 @@ from limbtrack.simulate import imu_readings, random_trajectory
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def run_cli(*args: object, cwd: Path | None = None, timeout: float = 300):
+    """``python -m limbtrack ARGS`` in a subprocess, importing this checkout's limbtrack from
+    any working folder; the CompletedProcess (text)."""
+    import subprocess
+    import sys
+
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    )
+    return subprocess.run(
+        [sys.executable, "-m", "limbtrack", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=timeout,
+    )
+
+
+def import_opensim():
+    """The ``opensim`` package (skipping the test module where it has no wheel), imported in
+    a scratch folder (importing it creates ./opensim.log), logging errors only."""
+    import tempfile
+
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory() as scratch:
+        os.chdir(scratch)
+        try:
+            module = pytest.importorskip("opensim", reason="pip install 'limbtrack[opensim]'")
+            module.Logger.removeFileSink()
+            module.Logger.setLevelString("error")
+        finally:
+            os.chdir(here)
+    return module
+
+
 def shared_data_dir() -> Path | None:
     """``../shared/data`` beside the project, or $LIMBTRACK_SHARED_DATA; None if absent."""
     env = os.environ.get("LIMBTRACK_SHARED_DATA")

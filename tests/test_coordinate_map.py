@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import math
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import ROOT, write_motion_csv
+from conftest import import_opensim, write_motion_csv
+from conftest import run_cli as run
 
 from limbtrack import opensim as lo
 from limbtrack.coordinate_map import CoordinateMap, CoordinateMapError
@@ -46,21 +45,6 @@ RAJAGOPAL = {
 }
 
 
-def _opensim():
-    import tempfile
-
-    here = os.getcwd()
-    with tempfile.TemporaryDirectory() as scratch:
-        os.chdir(scratch)
-        try:
-            module = pytest.importorskip("opensim", reason="pip install 'limbtrack[opensim]'")
-            module.Logger.removeFileSink()
-            module.Logger.setLevelString("error")
-        finally:
-            os.chdir(here)
-    return module
-
-
 @pytest.mark.parametrize("name", list(RAJAGOPAL))
 def test_the_shipped_maps_are_as_documented(name):
     cmap = CoordinateMap.read(name)
@@ -79,7 +63,7 @@ def arm_estimates(tmp_path_factory) -> tuple[Path, Limb]:
 
 
 def test_the_map_renames_and_rescales_the_motion_and_its_std(arm_estimates, tmp_path):
-    osim = _opensim()
+    osim = import_opensim()
     estimates, limb = arm_estimates
     cmap = CoordinateMap.read("arm_rajagopal2016")
     lo.write_opensim(estimates, limb, tmp_path / "r.mot", std_motion=tmp_path / "r_std.mot",
@@ -133,25 +117,15 @@ def test_bad_maps_are_refused_by_message(text, message, tmp_path):
     assert not (tmp_path / "m.mot").exists()
 
 
-def _run(*args: object, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    )
-    return subprocess.run(
-        [sys.executable, "-m", "limbtrack", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd, env=env, timeout=300,
-    )  # fmt: skip
-
-
 def test_the_command_line_refuses_a_map_for_a_csv_and_an_unknown_map(tmp_path, elbow_recording):
     rec, _ = elbow_recording
     rec.slice(0, 100).to_csv(tmp_path / "rec.csv")
     base = ["track", "rec.csv", "--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu"]
-    res = _run(*base, "--out", "a.csv", "--coordinate-map", "arm_rajagopal2016", cwd=tmp_path)
+    res = run(*base, "--out", "a.csv", "--coordinate-map", "arm_rajagopal2016", cwd=tmp_path)
     assert res.returncode == 1 and res.stderr.startswith(
         "limbtrack: error: --coordinate-map renames the columns of an OpenSim motion: give --out"
     )
-    res = _run(*base, "--out", "a.mot", "--coordinate-map", "nope", cwd=tmp_path)
+    res = run(*base, "--out", "a.mot", "--coordinate-map", "nope", cwd=tmp_path)
     assert res.returncode == 1
     assert (
         "no coordinate map 'nope': give a CSV file" in res.stderr
@@ -188,7 +162,7 @@ def test_each_mapped_joint_turns_rajagopals_segment_the_same_way(name):
     """From limbtrack's zero pose (mapped: Rajagopal's forearm at 90 deg, neutral), each
     joint alone by +20 deg turns the distal segment about an axis within its obliquity of
     Rajagopal's, by the same angle, the same way."""
-    osim = _opensim()
+    osim = import_opensim()
     model = osim.Model(RAJAGOPAL_OSIM)
     for coordinate in ("wrist_flex_r", "wrist_dev_r", "subtalar_angle_r"):
         model.getCoordinateSet().get(coordinate).set_locked(False)

@@ -8,16 +8,13 @@ command line (skipped where opensim has no wheel)."""
 from __future__ import annotations
 
 import math
-import os
 import subprocess
-import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import HIP_BALL, ROOT
+from conftest import HIP_BALL, import_opensim, run_cli
 from scipy.spatial.transform import Rotation
 
 from limbtrack.errors import RecordingError
@@ -27,21 +24,7 @@ from limbtrack.opensim import euler_xyz, orientation_columns, segment_frames
 from limbtrack.osim_model import PLACEHOLDER_MASS, first_pose, osim_model
 from limbtrack.simulate import imu_readings, random_trajectory
 
-
-def _import_opensim():
-    here = os.getcwd()
-    with tempfile.TemporaryDirectory() as scratch:
-        os.chdir(scratch)  # importing opensim creates ./opensim.log
-        try:
-            module = pytest.importorskip("opensim", reason="pip install 'limbtrack[opensim]'")
-            module.Logger.removeFileSink()
-            module.Logger.setLevelString("error")
-        finally:
-            os.chdir(here)
-    return module
-
-
-osim = _import_opensim()
+osim = import_opensim()
 
 #: Round-trip tolerance of the issue: every IMU frame within 0.05 deg of the table.
 TOLERANCE_DEG = 0.05
@@ -60,13 +43,7 @@ CHAINS = {
 
 
 def run(*args: object, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    )
-    done = subprocess.run(
-        [sys.executable, "-m", "limbtrack", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd, env=env, timeout=600,
-    )  # fmt: skip
+    done = run_cli(*args, cwd=cwd, timeout=600)
     assert done.returncode == 0, done.stderr
     return done
 

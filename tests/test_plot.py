@@ -3,14 +3,12 @@ each with its +-2 sigma band, the flagged rows shaded where they are, and nothin
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import HIP_BALL, ROOT, write_estimates
+from conftest import HIP_BALL, write_estimates
+from conftest import run_cli as run
 
 from limbtrack.errors import RecordingError
 from limbtrack.limb import Limb
@@ -91,16 +89,6 @@ def test_a_ball_joint_is_one_panel_and_joints_can_be_chosen(tmp_path):
     with pytest.raises(RecordingError, match=r"has no joint ankle; joints: hip, knee"):
         plot_estimates(estimates, tmp_path / "x.png", joints=["ankle"])
     assert not (tmp_path / "x.png").exists()
-
-
-def run(*args: object, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    )
-    return subprocess.run(
-        [sys.executable, "-m", "limbtrack", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd, env=env, timeout=300,
-    )  # fmt: skip
 
 
 def test_plot_command_with_truth_and_joints(tmp_path):

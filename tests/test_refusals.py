@@ -6,16 +6,14 @@ osim."""
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import run_cli as run
 
 from limbtrack.errors import RecordingError
 from limbtrack.io import Recording
@@ -25,16 +23,6 @@ from limbtrack.rate_check import check_rate, suggested_rate
 from limbtrack.simulate import imu_readings, random_trajectory
 
 ELBOW = ["--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu"]
-
-
-def run(*args: object, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    )
-    return subprocess.run(
-        [sys.executable, "-m", "limbtrack", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout,
-    )  # fmt: skip
 
 
 def refusal(res: subprocess.CompletedProcess) -> list[str]:
@@ -151,9 +139,7 @@ def test_initial_angles_in_degrees_are_named_as_such(folder):
 def test_a_missing_option_is_one_line_naming_it(folder):
     (line,) = refusal(run("track", "rec.csv", "--urdf", "elbow_forearm", "--out", "e.csv",
                           cwd=folder))  # fmt: skip
-    assert line == (
-        "limbtrack: error: track: missing --imu (see 'limbtrack track --help')"
-    )
+    assert line == ("limbtrack: error: track: missing --imu (see 'limbtrack track --help')")
     (line,) = refusal(run("track", "rec.csv", cwd=folder))
     assert "missing --out, --urdf, --imu" in line
     (line,) = refusal(run("frobnicate", cwd=folder))

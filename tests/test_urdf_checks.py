@@ -4,13 +4,8 @@ plan, view, osim) as one line and exit status 1 — never a segmentation fault."
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
-from conftest import ROOT
+from conftest import run_cli as run
 
 from limbtrack.catalog import available_models, find_urdf
 from limbtrack.errors import URDFDefect, URDFError
@@ -125,16 +120,6 @@ def test_what_is_not_a_urdf():
 
 
 # ---------------------------------------------------------------------- every command
-def run(*args: object, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    )
-    return subprocess.run(
-        [sys.executable, "-m", "limbtrack", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd, env=env, timeout=300,
-    )  # fmt: skip
-
-
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     folder = tmp_path_factory.mktemp("urdf_checks")

@@ -224,6 +224,13 @@ def test_browser_shows_the_limb_and_the_slider_moves_it(replay, tmp_path):
 # ---------------------------------------------------------------------- every joint kind
 RING_IMUS = {f"imu{k}": f"imu{k}" for k in range(1, 6)}
 TRUNK_IMUS = {"trunk": "trunk_imu", "upper": "upper_arm_imu", "wrist": "wrist_imu"}
+#: The shipped ring_chain (floating root, ball joint, three hinges) and the arm on a
+#: floating trunk: (estimates fixture, URDF, IMUs, base).
+JOINT_KINDS = pytest.mark.parametrize(
+    ("fixture", "urdf", "imus", "base"),
+    [("ring_estimates", "ring_chain", RING_IMUS, "urdf"),
+     ("trunk_estimates", "arm", TRUNK_IMUS, "floating")],
+)  # fmt: skip
 needs_chromium = pytest.mark.skipif(
     not Path(CHROMIUM).exists(), reason=f"no {CHROMIUM} (apt-get install chromium)"
 )
@@ -253,11 +260,7 @@ def _limb_pixels(shown: np.ndarray, empty: np.ndarray) -> int:
     return int((np.abs(shown[scene] - empty[scene]).sum(axis=2) > 60).sum())
 
 
-@pytest.mark.parametrize(
-    ("fixture", "urdf", "imus", "base"),
-    [("ring_estimates", "ring_chain", RING_IMUS, "urdf"),
-     ("trunk_estimates", "arm", TRUNK_IMUS, "floating")],
-)  # fmt: skip
+@JOINT_KINDS
 def test_the_live_replay_poses_ball_joints_and_moving_roots(request, fixture, urdf, imus, base):
     """Server side: every IMU frame where Pinocchio puts it, for the ball joint and the
     floating root as for the hinges; the joint text gives the rotation's X-Y-Z angles."""
@@ -283,11 +286,7 @@ def test_the_live_replay_poses_ball_joints_and_moving_roots(request, fixture, ur
 
 
 @needs_chromium
-@pytest.mark.parametrize(
-    ("fixture", "urdf", "imus", "base"),
-    [("ring_estimates", "ring_chain", RING_IMUS, "urdf"),
-     ("trunk_estimates", "arm", TRUNK_IMUS, "floating")],
-)  # fmt: skip
+@JOINT_KINDS
 def test_browser_shows_the_live_replay_of_every_joint_kind(
     request, tmp_path, fixture, urdf, imus, base
 ):
@@ -313,11 +312,7 @@ def test_browser_shows_the_live_replay_of_every_joint_kind(
 
 
 @needs_chromium
-@pytest.mark.parametrize(
-    ("fixture", "urdf", "imus", "base"),
-    [("ring_estimates", "ring_chain", RING_IMUS, "urdf"),
-     ("trunk_estimates", "arm", TRUNK_IMUS, "floating")],
-)  # fmt: skip
+@JOINT_KINDS
 def test_browser_shows_the_saved_replay_of_every_joint_kind(
     request, tmp_path, fixture, urdf, imus, base
 ):

@@ -10,12 +10,12 @@ import os
 import socket
 import stat
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import ROOT, write_motion_csv
+from conftest import run_cli as run
 
 from limbtrack import writer
 from limbtrack.errors import OutputError
@@ -23,22 +23,6 @@ from limbtrack.limb import Limb
 from limbtrack.simulate import random_trajectory
 
 ELBOW = ["--urdf", "elbow_forearm", "--imu", "wrist=wrist_imu"]
-
-
-def run(
-    *args: object, cwd: Path | None = None, timeout: float = 300
-) -> subprocess.CompletedProcess:
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    )
-    return subprocess.run(
-        [sys.executable, "-m", "limbtrack", *map(str, args)],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env=env,
-        timeout=timeout,
-    )
 
 
 def refusal(res: subprocess.CompletedProcess) -> str:
