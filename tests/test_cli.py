@@ -48,7 +48,8 @@ def _track(recording, out, *extra):
 
 
 def test_help_on_every_command():
-    for cmd in ([], ["demo"], ["track"], ["batch"], ["convert"], ["inspect"], ["models"]):
+    commands = ["demo", "track", "batch", "convert", "inspect", "models", "plan", "view", "plot"]
+    for cmd in ([], *([c] for c in commands), ["osim"]):
         res = run(*cmd, "--help")
         assert res.returncode == 0 and "usage: limbtrack" in res.stdout
 
