@@ -21,7 +21,7 @@ import argparse
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
@@ -120,7 +120,7 @@ def _rate(text: str) -> float:
     return value
 
 
-def _integer(low: int, high: int | None = None):  # noqa: ANN202 (an argparse type)
+def _integer(low: int, high: int | None = None) -> Callable[[str], int]:
     """An argparse type: a whole number from ``low`` (to ``high``)."""
     what = f"a whole number from {low}" + (f" to {high}" if high is not None else "")
     if high is None and low == 0:
@@ -959,59 +959,15 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _view_base(
-    args: argparse.Namespace, urdf_joints: Sequence[str], rotations: Sequence[str]
-) -> str:
-    """``--base`` for view: as given, else floating when the estimates hold a root the URDF
-    has not (``root_joint``, as track --base floating or ball writes them)."""
-    if args.base is not None:
-        return args.base
-    return "floating" if "root_joint" in rotations and "root_joint" not in urdf_joints else "urdf"
-
-
-def _check_view_joints(urdf: str, columns: object, base: str) -> list[str]:
-    """Refuse estimates with joints the URDF has not, or of another kind, naming them;
-    return the URDF's movable joints that the estimates leave out."""
-    from limbtrack.limb import _kind, _load_full_model
-
-    model, _ = _load_full_model(urdf, base)
-    kinds = {model.names[j]: _kind_or_none(_kind, model, j) for j in range(1, model.njoints)}
-    scalar, quaternion = columns.scalar, columns.quaternion  # type: ignore[attr-defined]
-    unknown = [j for j in (*scalar, *quaternion) if j not in kinds]
-    if unknown:
-        raise LimbtrackError(
-            f"the estimates have joint(s) {', '.join(unknown)} that {urdf} has not (made with "
-            f"another URDF?); its movable joints: {', '.join(kinds) or '(none)'}"
-        )
-    rotation = ("ball", "floating")
-    wrong = [j for j in scalar if kinds[j] in rotation] + [
-        j for j in quaternion if kinds[j] not in rotation
-    ]
-    if wrong:
-        raise LimbtrackError(
-            f"the estimates hold joint(s) {', '.join(wrong)} in another form than {urdf} "
-            "has them (one angle for a ball joint, or a quaternion for a hinge): made with "
-            "another URDF or --base?"
-        )
-    return [j for j in kinds if j not in scalar and j not in quaternion]
-
-
-def _kind_or_none(kind, model, j):  # noqa: ANN001, ANN202
-    try:
-        return kind(model, j)
-    except LimbtrackError:
-        return None
-
-
 def _cmd_view(args: argparse.Namespace) -> int:
     from limbtrack.view import _require
 
     _require()  # before any work: a missing extra is one line naming the fix
     from limbtrack import writer
     from limbtrack.io import read_header, read_recording_csv, require_file
-    from limbtrack.limb import Limb, _load_full_model
+    from limbtrack.limb import Limb
     from limbtrack.opensim import read_estimates
-    from limbtrack.view import Replay, default_imus
+    from limbtrack.view import Replay, default_imus, match_joints, root_for
 
     estimates = Path(args.estimates)
     require_file(estimates, "estimates")
@@ -1021,9 +977,8 @@ def _cmd_view(args: argparse.Namespace) -> int:
     columns, table = read_estimates(estimates)
     if not columns.joints:
         raise LimbtrackError(f"{args.estimates} has no joint columns (J with J_std)")
-    model, _ = _load_full_model(args.urdf, "urdf")
-    base = _view_base(args, list(model.names)[1:], columns.quaternion)
-    left_out = _check_view_joints(args.urdf, columns, base)
+    base = args.base if args.base is not None else root_for(args.urdf, columns)
+    left_out = match_joints(args.urdf, columns, base)
     imus = _parse_imus(args.imu) if args.imu else default_imus(args.urdf, columns.joints, base)
     gravity = _gravity(args.gravity)
     limb = Limb(args.urdf, imus=imus, joints=list(columns.joints), gravity=gravity, base=base)

@@ -453,3 +453,50 @@ def default_imus(urdf: str | Path, joints: Sequence[str], base: str = "urdf") ->
     if not on_last:
         raise LimbtrackError("no frame to draw an IMU on: name one with --imu NAME=FRAME")
     return {on_last[-1]: on_last[-1]}
+
+
+def root_for(urdf: str | Path, columns: EstimateColumns) -> str:
+    """The root to replay estimates on (``Limb(base=...)``): floating when they hold a
+    ``root_joint`` the URDF has not (``track --base floating`` or ``ball`` names the root it
+    adds so), else as the URDF says."""
+    from limbtrack.limb import _load_full_model
+
+    model, _ = _load_full_model(urdf, "urdf")
+    added = "root_joint" in columns.quaternion and not model.existJointName("root_joint")
+    return "floating" if added else "urdf"
+
+
+def match_joints(urdf: str | Path, columns: EstimateColumns, base: str = "urdf") -> list[str]:
+    """Check that estimates are of this URDF; return its movable joints they leave out
+    (locked: drawn at 0).
+
+    Raises:
+        LimbtrackError: the estimates have joints the URDF has not (made with another URDF),
+            or a joint in another form (one angle for a ball joint, a quaternion for a
+            hinge), naming them.
+    """
+    from limbtrack.limb import _kind, _load_full_model
+
+    model, _ = _load_full_model(urdf, base)
+    kinds: dict[str, str | None] = {}
+    for j in range(1, model.njoints):
+        try:
+            kinds[model.names[j]] = _kind(model, j)
+        except LimbtrackError:  # a kind limbtrack does not track: no estimates hold it
+            kinds[model.names[j]] = None
+    unknown = [j for j in columns.joints if j not in kinds]
+    if unknown:
+        raise LimbtrackError(
+            f"the estimates have joint(s) {', '.join(unknown)} that {urdf} has not (made with "
+            f"another URDF?); its movable joints: {', '.join(kinds) or '(none)'}"
+        )
+    rotation = ("ball", "floating")
+    wrong = [j for j in columns.scalar if kinds[j] in rotation]
+    wrong += [j for j in columns.quaternion if kinds[j] not in rotation]
+    if wrong:
+        raise LimbtrackError(
+            f"the estimates hold joint(s) {', '.join(wrong)} in another form than {urdf} "
+            "has them (one angle for a ball joint, or a quaternion for a hinge): made with "
+            "another URDF or --base?"
+        )
+    return [j for j in kinds if j not in columns.joints]
