@@ -368,3 +368,39 @@ def test_a_single_tracked_joint_is_replayed_with_a_note_on_the_others(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "note: the estimates have no joint(s) forearm_pronation of elbow_forearm" in done.stdout
     assert (tmp_path / "r.html").stat().st_size > 100_000
+
+
+SLIDER = """<robot name="slider">
+  <link name="base"/>
+  <joint name="slide" type="prismatic"><parent link="base"/><child link="carriage"/>
+    <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <link name="carriage"/>
+  <joint name="turn" type="revolute"><parent link="carriage"/><child link="arm"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <link name="arm"/>
+  <joint name="imu_fixed" type="fixed"><parent link="arm"/><child link="arm_imu"/>
+    <origin xyz="0.3 0 0"/></joint>
+  <link name="arm_imu"/>
+</robot>"""
+
+
+def test_the_replay_slides_a_prismatic_joint(tmp_path):
+    """A prismatic joint [m] and a hinge: the IMU where the slide and the turn put it, the
+    slide's text in mm."""
+    pytest.importorskip("viser", reason='pip install "limbtrack[view]"')
+    from limbtrack.view import Replay
+
+    (tmp_path / "e.csv").write_text(
+        "time,slide,turn,slide_std,turn_std,flags\n0,0.0,0.0,0.001,0.01,0\n1,0.25,1.0,0.002,0.01,0\n"
+    )
+    columns, table = read_estimates(tmp_path / "e.csv")
+    limb = Limb(SLIDER, imus={"s": "arm_imu"})
+    replay = Replay(limb, columns, table, urdf=SLIDER, port=0)
+    try:
+        replay.slider.value = 1.0
+        assert np.allclose(
+            replay.imu_nodes[0].position, [0.25 + 0.3 * np.cos(1.0), 0.3 * np.sin(1.0), 0]
+        )
+        assert replay.joint_text["slide"].content == "**slide**: +250.0mm ± 2.0mm"
+    finally:
+        replay.stop()
