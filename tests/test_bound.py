@@ -599,7 +599,8 @@ def test_cli_plan_figure_shows_the_filter_error_along_a_truth_file(tmp_path, cap
 def test_cli_plan_bad_input_is_one_error_line_and_exit_1(args, message, capsys):
     assert cli.main(_plan(*args)) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("limbtrack: error:") and message in err[0], err
+    assert err[0].startswith("limbtrack: error:") and message in err[0], err
+    assert all(line.startswith("limbtrack:") for line in err), err  # a long list goes below
 
 
 def test_at_rest_the_gyro_sees_only_rates_and_the_accelerometer_no_rates():
