@@ -967,7 +967,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     from limbtrack.io import read_header, read_recording_csv, require_file
     from limbtrack.limb import Limb
     from limbtrack.opensim import read_estimates
-    from limbtrack.view import Replay, default_imus, match_joints, root_for
+    from limbtrack.view import Replay, default_imus, match_joints, quiet_server_messages, root_for
 
     estimates = Path(args.estimates)
     require_file(estimates, "estimates")
@@ -991,7 +991,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if args.recording:
         names = [c[: -len("_gyr_x")] for c in read_header(args.recording) if c.endswith("_gyr_x")]
         recording = read_recording_csv(args.recording, names)
-    _quiet_viser()
+    quiet_server_messages()
     if args.save:
         with writer.reading(inputs):
             replay = Replay(limb, columns, table, args.urdf, recording, port=0)
@@ -1008,16 +1008,6 @@ def _cmd_view(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("replay stopped")
     return 0
-
-
-def _quiet_viser() -> None:
-    """viser prints its own lines ("(viser) Server stopped") through rich's console, from
-    its server thread: this command's output is limbtrack's alone."""
-    try:
-        import rich
-    except ImportError:
-        return
-    rich.reconfigure(quiet=True)
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:

@@ -500,3 +500,12 @@ def match_joints(urdf: str | Path, columns: EstimateColumns, base: str = "urdf")
             "another URDF or --base?"
         )
     return [j for j in kinds if j not in columns.joints]
+
+
+def quiet_server_messages() -> None:
+    """Silence viser's own lines ("(viser) Server stopped"), which it prints through rich's
+    global console from its server thread: for the command line, whose output is
+    limbtrack's alone (a program using the API keeps them)."""
+    import rich
+
+    rich.reconfigure(quiet=True)
