@@ -648,15 +648,17 @@ def _inputs(**paths: str | Path | None) -> list[tuple[Path, str]]:
     that exist (a URDF or map given by name: its shipped file)."""
     from limbtrack.catalog import find_coordinate_map, find_urdf
 
+    finders = {"URDF": find_urdf, "coordinate_map": find_coordinate_map}
     out = []
     for role, value in paths.items():
         if value is None or (isinstance(value, str) and "<robot" in value):
             continue
         path = Path(value)
         if not path.exists():
+            if role not in finders:
+                continue  # a missing input is reported by whatever reads it
             try:
-                finder = find_urdf if role == "URDF" else find_coordinate_map
-                path = finder(value)
+                path = finders[role](value)
             except LimbtrackError:
                 continue
         out.append((path, role.replace("_", " ")))

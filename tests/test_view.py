@@ -155,7 +155,9 @@ def test_view_of_a_file_without_the_limbs_joints(tmp_path):
 
 
 # ---------------------------------------------------------------------- in a real browser
-def _screenshot(url: str, path: Path, profile: Path, budget_ms: int = 5000) -> np.ndarray:
+def _screenshot(
+    url: str, path: Path, profile: Path, budget_ms: int = 5000, size: str = "800,600"
+) -> np.ndarray:
     """A screenshot by headless Chromium after ``budget_ms`` of the page's (virtual) time,
     as RGB."""
     from PIL import Image
@@ -174,7 +176,7 @@ def _screenshot(url: str, path: Path, profile: Path, budget_ms: int = 5000) -> n
         # Without it, virtual time can stall on a page that redraws on websocket messages.
         "--run-all-compositor-stages-before-draw",
         f"--screenshot={path}",
-        "--window-size=800,600",
+        f"--window-size={size}",
         f"--virtual-time-budget={budget_ms}",
         url,
     ]
@@ -299,12 +301,12 @@ def test_browser_shows_the_live_replay_of_every_joint_kind(
     replay = Replay(limb, columns, table, port=0)
     try:
         url = f"http://127.0.0.1:{replay.port}/"
-        first = _screenshot(url, tmp_path / "first.png", tmp_path / "p1", 1500)
+        first = _screenshot(url, tmp_path / "first.png", tmp_path / "p1", 1000)
         replay.set_limb_visible(False)
-        empty = _screenshot(url, tmp_path / "empty.png", tmp_path / "p2", 1500)
+        empty = _screenshot(url, tmp_path / "empty.png", tmp_path / "p2", 1000)
         replay.set_limb_visible(True)
         replay.slider.value = 3.0
-        moved = _screenshot(url, tmp_path / "moved.png", tmp_path / "p3", 1500)
+        moved = _screenshot(url, tmp_path / "moved.png", tmp_path / "p3", 1000)
     finally:
         replay.stop()
     assert _limb_pixels(first, empty) > 1000, "the limb does not show"
@@ -337,12 +339,12 @@ def test_browser_shows_the_saved_replay_of_every_joint_kind(
         hidden.save_html(tmp_path / "hidden.html")
     finally:
         hidden.stop()
-    shown = _screenshot(
-        (tmp_path / "shown.html").as_uri(), tmp_path / "s.png", tmp_path / "q1", 500
-    )
-    empty = _screenshot(
-        (tmp_path / "hidden.html").as_uri(), tmp_path / "h.png", tmp_path / "q2", 500
-    )
+    # the player's first frames (software WebGL renders every frame of virtual time: slow)
+    shown, empty = (
+        _screenshot((tmp_path / f"{name}.html").as_uri(), tmp_path / f"{name}.png",
+                    tmp_path / f"profile_{name}", budget_ms=100, size="640,480")
+        for name in ("shown", "hidden")
+    )  # fmt: skip
     assert _limb_pixels(shown, empty) > 1000, "the saved replay does not show the limb"
 
 
