@@ -263,24 +263,37 @@ def euler_xyz(quat_wxyz: np.ndarray) -> np.ndarray:
         return Rotation.from_quat(np.roll(quat_wxyz, -1, axis=1)).as_euler("XYZ")
 
 
-def euler_xyz_std(quat_wxyz: np.ndarray, std_xyz: np.ndarray) -> np.ndarray:
+#: The axes of a rotation's 1-sigma in the estimates CSV (``J_std_x, J_std_y, J_std_z``,
+#: see :mod:`limbtrack.io`): ``"child"`` (R_true = R exp(e)) or ``"parent"``
+#: (R_true = exp(e) R; the world's for a root).
+ROTATION_STD_AXES = "child"
+
+
+def euler_xyz_std(
+    quat_wxyz: np.ndarray, std_xyz: np.ndarray, axes: str = ROTATION_STD_AXES
+) -> np.ndarray:
     """1-sigma [rad] of the body-fixed X-Y-Z Euler angles of rotations whose error is a
-    rotation vector in the child's axes with independent 1-sigma ``std_xyz`` [rad].
+    rotation vector with independent 1-sigma ``std_xyz`` [rad], in the child's axes
+    (R_true = R exp(e)) or the parent's (R_true = exp(e) R, that is e_child = R^T e).
 
     With R = Rx(a) Ry(b) Rz(c), a small turn d in the child's axes moves the angles by
     E^-1 d, where the child-axes rate is ``omega = E (da, db, dc)`` with the columns of E
-    ``Rz(c)^T Ry(b)^T x``, ``Rz(c)^T y`` and ``z``; so var(angle_i) = sum_k (E^-1)_ik^2
-    std_k^2 (first order; the estimates keep no correlations between the three). At gimbal
-    lock (b = +-90 deg) E is singular: the angles are then not known, and their 1-sigma is
-    capped at :data:`MAX_EULER_STD`.
+    ``Rz(c)^T Ry(b)^T x``, ``Rz(c)^T y`` and ``z``; with J = E^-1 (or E^-1 R^T for the
+    parent's axes), var(angle_i) = sum_k J_ik^2 std_k^2 (first order; the estimates keep no
+    correlations between the three). At gimbal lock (b = +-90 deg) E is singular: the angles
+    are then not known, and their 1-sigma is capped at :data:`MAX_EULER_STD`.
 
     Args:
         quat_wxyz: unit quaternions (w, x, y, z), shape (N, 4).
-        std_xyz: 1-sigma of the rotation vector in the child's axes [rad], shape (N, 3).
+        std_xyz: 1-sigma of the rotation vector [rad], shape (N, 3).
+        axes: ``"child"`` or ``"parent"``, the axes of ``std_xyz``.
 
     Returns:
         Shape (N, 3) [rad].
     """
+    if axes not in ("child", "parent"):
+        raise ValueError(f"axes must be 'child' or 'parent', got {axes!r}")
+    quat_wxyz = np.atleast_2d(np.asarray(quat_wxyz, dtype=float))
     angles = euler_xyz(quat_wxyz)
     b, c = angles[:, 1], angles[:, 2]
     n = len(angles)
@@ -292,8 +305,13 @@ def euler_xyz_std(quat_wxyz: np.ndarray, std_xyz: np.ndarray) -> np.ndarray:
     out = np.full((n, 3), MAX_EULER_STD)
     ok = np.abs(np.cos(b)) > 1e-9
     if ok.any():
-        inverse = np.linalg.inv(E[ok])
-        variance = np.einsum("nik,nk->ni", inverse**2, np.asarray(std_xyz, float)[ok] ** 2)
+        J = np.linalg.inv(E[ok])
+        if axes == "parent":
+            from scipy.spatial.transform import Rotation
+
+            R = Rotation.from_quat(np.roll(quat_wxyz[ok], -1, axis=1)).as_matrix()
+            J = J @ np.transpose(R, (0, 2, 1))
+        variance = np.einsum("nik,nk->ni", J**2, np.asarray(std_xyz, float)[ok] ** 2)
         out[ok] = np.minimum(np.sqrt(variance), MAX_EULER_STD)
     return out
 

@@ -379,7 +379,12 @@ def test_euler_std_agrees_with_sampled_rotations():
         samples = R * Rotation.from_rotvec(rng.normal(size=(20000, 3)) * sigma)
         spread = np.std(np.unwrap(samples.as_euler("XYZ") - angles, axis=0), axis=0)
         quat_wxyz = np.roll(R.as_quat(), 1)[None, :]
-        predicted = lo.euler_xyz_std(quat_wxyz, sigma[None, :])[0]
+        predicted = lo.euler_xyz_std(quat_wxyz, sigma[None, :], axes="child")[0]
+        assert np.allclose(predicted, spread, rtol=0.05), (angles, predicted, spread)
+        # the same error in the parent's axes: R_true = exp(d) R
+        samples = Rotation.from_rotvec(rng.normal(size=(20000, 3)) * sigma) * R
+        spread = np.std(np.unwrap(samples.as_euler("XYZ") - angles, axis=0), axis=0)
+        predicted = lo.euler_xyz_std(quat_wxyz, sigma[None, :], axes="parent")[0]
         assert np.allclose(predicted, spread, rtol=0.05), (angles, predicted, spread)
     # at gimbal lock the angles are unknown: capped, not infinite
     lock = np.roll(Rotation.from_euler("XYZ", [0.2, np.pi / 2, 0.1]).as_quat(), 1)[None, :]
