@@ -946,8 +946,10 @@ class Tracker:
     def clamp_many(self, X: np.ndarray) -> None:
         """Clamp the 1-DoF angles of many means (N, nx) to the joint limits in place."""
         if self.settings.joint_limits:
-            for x in X:
-                ukf.clamp(self._params, x)
+            par = self._params
+            for i, c in enumerate(par.clamp_q):
+                if c >= 0:
+                    np.clip(X[:, c], par.lower[i], par.upper[i], out=X[:, c])
 
     def _process(self, recording: Recording) -> Estimates:
         n = len(recording)

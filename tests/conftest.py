@@ -15,6 +15,42 @@ from limbtrack.simulate import imu_readings, random_trajectory
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def run_cli(*args: object, cwd: Path | None = None, timeout: float = 300):
+    """``python -m limbtrack ARGS`` in a subprocess, importing this checkout's limbtrack from
+    any working folder; the CompletedProcess (text)."""
+    import subprocess
+    import sys
+
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    )
+    return subprocess.run(
+        [sys.executable, "-m", "limbtrack", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=timeout,
+    )
+
+
+def import_opensim():
+    """The ``opensim`` package (skipping the test module where it has no wheel), imported in
+    a scratch folder (importing it creates ./opensim.log), logging errors only."""
+    import tempfile
+
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory() as scratch:
+        os.chdir(scratch)
+        try:
+            module = pytest.importorskip("opensim", reason="pip install 'limbtrack[opensim]'")
+            module.Logger.removeFileSink()
+            module.Logger.setLevelString("error")
+        finally:
+            os.chdir(here)
+    return module
+
+
 def shared_data_dir() -> Path | None:
     """``../shared/data`` beside the project, or $LIMBTRACK_SHARED_DATA; None if absent."""
     env = os.environ.get("LIMBTRACK_SHARED_DATA")
@@ -78,6 +114,25 @@ def write_motion_csv(path: Path, limb: Limb, trajectory, std: np.ndarray | None 
             np.hstack([trajectory.theta, std]),
             np.zeros(len(trajectory.time), dtype=int),
         )
+    return path
+
+
+def write_estimates(
+    path: Path, limb: Limb, trajectory, std_rad: float = 0.01, flags: np.ndarray | None = None
+) -> Path:
+    """A known motion of any chain written as an estimates CSV: 1-DoF joints as angles, ball
+    joints and moving roots as quaternions (w first), every 1-sigma ``std_rad``."""
+    from limbtrack.io import EstimatesWriter
+    from limbtrack.tracker import Estimates
+
+    values = []
+    for joint in limb.joints:
+        q = trajectory.q[:, joint.idx_q : joint.idx_q + joint.nq]
+        values.append(np.roll(q, 1, axis=1) if joint.is_rotation else q)  # xyzw -> wxyz
+    n = len(trajectory.time)
+    flags = np.zeros(n, dtype=int) if flags is None else flags
+    with EstimatesWriter(path, Estimates.column_names(limb.joints)) as writer:
+        writer.write(trajectory.time, np.hstack([*values, np.full((n, limb.nv), std_rad)]), flags)
     return path
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, rmse_deg
 
+import limbtrack as lt
 from limbtrack.io import read_estimates_csv
 from limbtrack.measurement import SensorNoise
 
@@ -48,7 +49,8 @@ def _track(recording, out, *extra):
 
 
 def test_help_on_every_command():
-    for cmd in ([], ["demo"], ["track"], ["batch"], ["convert"], ["inspect"], ["models"]):
+    commands = ["demo", "track", "batch", "convert", "inspect", "models", "plan", "view", "plot"]
+    for cmd in ([], *([c] for c in commands), ["osim"]):
         res = run(*cmd, "--help")
         assert res.returncode == 0 and "usage: limbtrack" in res.stdout
 
@@ -215,7 +217,7 @@ def test_missing_recording_and_malformed_urdf(tmp_path, recording):
     )
     assert (
         res.returncode == 1
-        and "could not be parsed as URDF" in res.stderr
+        and f"{bad}: the robot has no <link>" in res.stderr
         and "Traceback" not in res.stderr
     )
     res = run(
@@ -305,13 +307,19 @@ def test_demo_into_a_read_only_folder(tmp_path):
     assert "cannot write into the folder" in line
 
 
-def test_out_onto_a_full_disk_is_one_line(recording):
+def test_out_onto_a_device_is_refused_in_one_line(recording, tmp_path):
+    """A device node in tmp_path stands in for /dev/full: refused, never filled or replaced."""
     import os
+    import stat
 
-    if not os.path.exists("/dev/full"):
-        pytest.skip("no /dev/full on this system")
-    line = _error_line(_track(recording[0], "/dev/full"))
-    assert "cannot write estimates to /dev/full: No space left on device" in line
+    device = tmp_path / "full"
+    try:
+        os.mknod(device, 0o666 | stat.S_IFCHR, os.makedev(1, 7))
+    except PermissionError:
+        pytest.skip("making a device node needs root")
+    line = _error_line(_track(recording[0], device))
+    assert f"output {device} is a character device, not a regular file" in line
+    assert stat.S_ISCHR(os.stat(device).st_mode)
 
 
 def test_out_folder_that_cannot_be_created(recording, tmp_path):
@@ -402,3 +410,24 @@ def test_an_interrupt_a_library_swallows_is_still_an_interrupt(monkeypatch, caps
     monkeypatch.setitem(cli.COMMANDS, "models", plain_error)
     assert cli.main(["models"]) == 1
     assert "limbtrack: error: not an interrupt" in capsys.readouterr().err
+
+
+def test_initial_states_each_angle_with_its_accuracy(tmp_path, elbow_recording):
+    """``--initial J=RAD+-SD``: the angle and its std [rad] reach the tracker; a value alone
+    is known to the default 5 deg; a malformed accuracy is refused naming the form."""
+    from limbtrack.cli import _parse_initial
+    from limbtrack.tracker import STATED_ANGLE_STD, Tracker
+
+    pose = _parse_initial("elbow_flexion=0.6+-0.002,forearm_pronation=-0.9")
+    assert pose == {"elbow_flexion": (0.6, 0.002), "forearm_pronation": -0.9}
+    assert _parse_initial("elbow_flexion=0.6±0.01") == {"elbow_flexion": (0.6, 0.01)}
+    tracker = Tracker(lt.Limb("elbow_forearm", {"wrist": "wrist_imu"}), initial_pose=pose)
+    assert tracker.initial_std == {"elbow_flexion": 0.002, "forearm_pronation": STATED_ANGLE_STD}
+    rec, _ = elbow_recording
+    rec.to_csv(tmp_path / "rec.csv")
+    for bad in ("elbow_flexion=0.6+-", "elbow_flexion=0.6+-0", "elbow_flexion=0.6+-x"):
+        res = run("track", tmp_path / "rec.csv", "--urdf", "elbow_forearm", "--imu",
+                  "wrist=wrist_imu", "--initial", bad, "--out", tmp_path / "e.csv")  # fmt: skip
+        assert res.returncode == 1, res.stderr
+        assert "--initial must look like JOINT=RAD or JOINT=RAD+-STD" in res.stderr, res.stderr
+        assert not (tmp_path / "e.csv").exists()
