@@ -289,7 +289,9 @@ def pose_jacobians(
     Jg = np.zeros((6 * n, 4 + len(base)))
     up = -limb.gravity_world / np.linalg.norm(limb.gravity_world)
     for k, imu in enumerate(chosen):
+        # (6, model.nv); Pinocchio hands a one-column Jacobian back flat
         J = pin.getFrameJacobian(model, data, imu.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        J = np.asarray(J).reshape(6, model.nv)
         r = slice(6 * k, 6 * k + 6)
         Jq[r] = J[:, cols]
         T = data.oMf[imu.frame_id]

@@ -62,7 +62,7 @@ def tracked(request, tmp_path_factory):
     imu_readings(limb, truth, SensorNoise(0.01, 0.05), seed=8).to_csv(folder / "rec.csv")
     imu_args = [a for spec in imus for a in ("--imu", spec)]
     run("track", "rec.csv", "--urdf", urdf, *imu_args, *extra, "--out", "a.mot",
-        "--orientations", "o.sto", "--no-model-check", cwd=folder)  # fmt: skip
+        "--orientations", "o.sto", cwd=folder)  # fmt: skip
     done = run(
         "osim", "--urdf", urdf, *imu_args, "--motion", "a.mot", "--out", "m.osim", cwd=folder
     )
