@@ -150,6 +150,19 @@ def check_units(recording: Recording, gravity: float = 9.81) -> None:
             )
 
 
+#: A clipped sensor with a noisy plateau: a sensor whose magnitude on any axis comes, at
+#: least :data:`CLIP_EVENTS` separate times (over its three axes, which share one full
+#: scale) and each time for two samples or more, within :data:`CLIP_BAND` of its largest
+#: is clipped there (smooth motion does not bring separate
+#: peaks to one ceiling). Only above a magnitude limb motion of this kind rarely reaches:
+#: gyro 4 rad/s, accelerometer 1.5 g. Measured: no channel of the real recordings in
+#: ../shared/data (OpenAXES, RING, Xsens, APDM); a 2-6 sample noise band (6 std) widened
+#: the band with the motion and flagged RING's fastest swings.
+CLIP_EVENTS = 3
+CLIP_BAND = 0.01
+CLIP_LEVELS = (4.0, 1.5 * G0)
+
+
 def saturation_mask(
     recording: Recording,
     gyro_range: float | None = None,
@@ -161,31 +174,57 @@ def saturation_mask(
     With a range [rad/s, m/s^2], a channel is saturated at 99.5 % of it or beyond. Without,
     a channel is saturated where it sits at its own largest magnitude for ``flat_run`` or more
     samples in a row, above a level no human limb reaches unsaturated-free (gyro 10 rad/s,
-    accelerometer 4 g): the flat top of a clipped signal.
+    accelerometer 4 g): the flat top of a clipped signal; or where its peaks reach a noisy
+    plateau (:data:`CLIP_EVENTS`): every sample within the plateau's band of the largest
+    magnitude, of either sign, is saturated.
     """
     data = np.concatenate([recording.gyro, recording.accel], axis=2)
     mask = np.zeros(data.shape, dtype=bool)
     with np.errstate(invalid="ignore"):
-        for block, rng, level in (
-            (slice(0, 3), gyro_range, 10.0),
-            (slice(3, 6), accel_range, 4 * G0),
+        for block, rng, level, clip_level in (
+            (slice(0, 3), gyro_range, 10.0, CLIP_LEVELS[0]),
+            (slice(3, 6), accel_range, 4 * G0, CLIP_LEVELS[1]),
         ):
             values = np.abs(data[:, :, block])
             if rng is not None:
                 mask[:, :, block] = values >= 0.995 * rng
                 continue
             peak = np.nanmax(np.where(np.isfinite(values), values, -np.inf), axis=0)
-            at_peak = (values == peak) & (peak > level)
-            if not at_peak.any():
-                continue
-            # keep runs of at least flat_run samples
-            run = np.zeros(at_peak.shape[1:], dtype=int)
-            runs = np.zeros(at_peak.shape, dtype=int)
-            for i in range(len(at_peak)):
-                run = np.where(at_peak[i], run + 1, 0)
-                runs[i] = run
-            keep = runs >= flat_run
-            for i in range(len(at_peak) - 2, -1, -1):
-                keep[i] |= at_peak[i] & keep[i + 1]
-            mask[:, :, block] = keep
+            mask[:, :, block] = _runs_at(values == peak, flat_run) & (peak > level)
+            mask[:, :, block] |= _noisy_plateau(data[:, :, block], peak, clip_level)
     return mask
+
+
+def _runs_at(at: np.ndarray, length: int) -> np.ndarray:
+    """The samples (N, ...) of runs of ``at`` at least ``length`` long."""
+    run = np.zeros(at.shape[1:], dtype=int)
+    runs = np.zeros(at.shape, dtype=int)
+    for i in range(len(at)):
+        run = np.where(at[i], run + 1, 0)
+        runs[i] = run
+    keep = runs >= length
+    for i in range(len(at) - 2, -1, -1):
+        keep[i] |= at[i] & keep[i + 1]
+    return keep
+
+
+def _noisy_plateau(x: np.ndarray, peak: np.ndarray, level: float) -> np.ndarray:
+    """The samples (N, n_imu, 3) of a sensor's three axes x that reach a noisy plateau at
+    its largest magnitude (``peak`` (n_imu, 3): per axis; the three share one full scale):
+    see :data:`CLIP_EVENTS`."""
+    top = np.max(np.where(np.isfinite(peak), peak, -np.inf), axis=1)  # (n_imu,)
+    # a missing sample (a held repeat made NaN) continues the run it interrupts
+    rows = np.where(np.isfinite(x), np.arange(len(x))[:, None, None], 0)
+    filled = np.take_along_axis(x, np.maximum.accumulate(rows, axis=0), axis=0)
+    near = np.abs(filled) >= ((1.0 - CLIP_BAND) * top)[None, :, None]
+    long = _runs_at(near, 2)
+    starts = long & ~np.concatenate([np.zeros((1, *near.shape[1:]), bool), long[:-1]])
+    events = np.count_nonzero(starts, axis=(0, 2))  # (n_imu,), over the three axes
+    clipped = (events >= CLIP_EVENTS) & (top > level) & np.isfinite(top)
+    out = np.zeros(x.shape, dtype=bool)
+    for k in np.flatnonzero(clipped):
+        # the plateau's level and noise from its samples: its largest lies about 3 of its
+        # stds above the level, so everything down to about 6 stds below is the plateau
+        level_k = float(np.median(np.abs(filled[:, k][near[:, k]])))
+        out[:, k] = np.abs(x[:, k]) >= level_k - 2.0 * (top[k] - level_k)  # NaN: False
+    return out

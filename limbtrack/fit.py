@@ -105,6 +105,13 @@ STUCK_RATE = 0.05
 #: the accelerometer, 0.1 rad/s for the gyro (far above the noise of either at rest).
 STUCK_ACCEL_CHANGE = 1.0
 STUCK_GYRO_CHANGE = 0.1
+#: A sensor whose readings repeat the row before exactly (all three axes) on more than this
+#: share of the rows in which its IMU moves holds each sample over several rows (a logger
+#: clocked faster than the sensor): its repeats are not new readings. Measured: 0 % on
+#: every real recording of ../shared/data, 50-75 % on a stream held over 2-4 rows.
+HELD_SHARE = 0.2
+#: ... judged once this many moving rows have been seen.
+HELD_MIN_ROWS = 50
 
 
 class StuckReadings:
@@ -130,6 +137,14 @@ class StuckReadings:
         #: rows made missing per IMU and sensor, and the first time of each [s]
         self.rows = np.zeros((n_imu, 2), dtype=int)
         self.first_time = np.full((n_imu, 2), np.nan)
+        #: held samples (see :data:`HELD_SHARE`): per IMU and sensor, the rows in which the
+        #: IMU moved, those that repeated the row before, and the repeats made missing
+        self.moving_rows = np.zeros((n_imu, 2), dtype=int)
+        self.repeat_rows = np.zeros((n_imu, 2), dtype=int)
+        self.held_rows = np.zeros((n_imu, 2), dtype=int)
+        #: rows seen and their time span [s], for the effective rates
+        self.rows_seen = 0
+        self.span = [math.nan, math.nan]
 
     def apply(self, recording: Recording) -> np.ndarray:
         """Make the frozen readings of this chunk NaN in place; the mask (N, n_imu, 2)."""
@@ -138,8 +153,11 @@ class StuckReadings:
         sensors = (recording.gyro, recording.accel)
         gyro_rate = np.linalg.norm(recording.gyro, axis=2)  # (N, n_imu), NaN where missing
         stuck = np.zeros((n, recording.gyro.shape[1], 2), dtype=bool)
+        held = np.zeros_like(stuck)
         if n == 0:
             return stuck
+        self.rows_seen += n
+        self.span = [float(np.nanmin([self.span[0], time[0]])), float(time[-1])]
         rows = np.arange(n)
         for s, (x, other) in enumerate(((sensors[0], sensors[1]), (sensors[1], sensors[0]))):
             prev = np.concatenate([self._last[s][None], x[:-1]])
@@ -158,6 +176,11 @@ class StuckReadings:
             frozen = same & (time[:, None] - t_began > STUCK_SECONDS) & moving
             for i in np.flatnonzero(frozen.any(axis=0)):  # the whole run, from its start
                 frozen[:, i] = same[:, i] & np.isin(began[:, i], began[frozen[:, i], i])
+            # held samples: repeats too short to be frozen, on a share of the moving rows
+            self.moving_rows[:, s] += np.count_nonzero(moving, axis=0)
+            self.repeat_rows[:, s] += np.count_nonzero(same & moving & ~frozen, axis=0)
+            held[:, :, s] = same & self.holds(s)[None, :] & ~frozen
+            self.held_rows[:, s] += np.count_nonzero(held[:, :, s], axis=0)
             stuck[:, :, s] = frozen
             self._last[s] = x[-1]
             self._since[s] = t_began[-1]
@@ -170,7 +193,25 @@ class StuckReadings:
                 self.first_time[:, s] = np.where(self.rows[:, s] > 0, self.first_time[:, s], first)
                 self.rows[:, s] += count
                 x[mask] = np.nan
-        return stuck
+            x[held[:, :, s]] = np.nan
+        return stuck | held
+
+    def holds(self, sensor: int) -> np.ndarray:
+        """Per IMU (n_imu,): does its gyro (``sensor`` 0) or accelerometer (1) hold each
+        sample over several rows (:data:`HELD_SHARE`), from what has been seen so far?"""
+        moving = self.moving_rows[:, sensor]
+        return (moving >= HELD_MIN_ROWS) & (
+            self.repeat_rows[:, sensor] > HELD_SHARE * np.maximum(moving, 1)
+        )
+
+    def effective_rate(self) -> np.ndarray:
+        """Per IMU and sensor (n_imu, 2): new readings per second [Hz] (the rows' rate, less
+        the repeats of a held stream)."""
+        t0, t1 = self.span
+        if not self.rows_seen or not t1 > t0:
+            return np.full(self.rows.shape, np.nan)
+        rate = (self.rows_seen - 1) / (t1 - t0)
+        return rate * (1.0 - self.held_rows / self.rows_seen)
 
     def warnings(self, imu_names: Sequence[str]) -> list[str]:
         """One line per IMU with frozen readings."""
@@ -187,6 +228,19 @@ class StuckReadings:
                 f"frozen stream or a dead sensor), from t = {t0:.3f} s: {rows} rows taken as "
                 "missing for it and flagged MISSING"
             )
+        rates = self.effective_rate()
+        for k, name in enumerate(imu_names):
+            for s, sensor in enumerate(("gyro", "accelerometer")):
+                if not self.held_rows[k, s]:
+                    continue
+                share = self.repeat_rows[k, s] / max(self.moving_rows[k, s], 1)
+                out.append(
+                    f"IMU {name!r}: its {sensor} holds each sample over several rows "
+                    f"({100 * share:.0f} % of the rows while it moved repeat the row before "
+                    f"exactly): about {rates[k, s]:.0f} new readings per second; the "
+                    f"{int(self.held_rows[k, s])} repeats are not new readings and are taken "
+                    "as missing (flagged MISSING)"
+                )
         return out
 
 
@@ -739,9 +793,10 @@ class FitSummary:
                 )
             causes.append(
                 "the readings depart from the model far more than the noise settings allow: "
-                "soft tissue or mounting (try --calibrate-mounting), noise settings too small "
-                "(raise --gyro-noise / --accel-noise), or a model error the checks before the "
-                "run missed (an axis, a unit, --gravity, --imu)"
+                "soft tissue, a clipped or held sensor the checks did not catch (state its "
+                "--gyro-range / --accel-range), a joint that is not quite the URDF's, noise "
+                "settings too small (raise --gyro-noise / --accel-noise), or a model error the "
+                "checks before the run missed (an axis, a unit, --gravity, --imu)"
             )
         else:
             self.verdict = "ok"

@@ -197,6 +197,9 @@ def imu_readings(
     noise: SensorNoise | None = None,
     seed: int = 1,
     gyro_bias: np.ndarray | None = None,
+    gyro_range: float | None = None,
+    accel_range: float | None = None,
+    hold: tuple[int, int] = (1, 1),
 ) -> Recording:
     """The IMU readings the trajectory produces.
 
@@ -207,6 +210,11 @@ def imu_readings(
             the limb's default, :meth:`~limbtrack.measurement.SensorNoise.for_limb`).
         seed: random seed of the noise.
         gyro_bias: constant gyro bias per IMU axis [rad/s], shape (n_imu, 3).
+        gyro_range, accel_range: the sensors' full scale [rad/s], [m/s^2]: a reading is
+            clipped there before the noise is added (a noisy plateau, as real sensors
+            give); None: no range.
+        hold: rows each gyro and accelerometer sample is held over (a logger clocked
+            faster than the sensor: the readings repeat exactly), e.g. (2, 3).
 
     Returns:
         A :class:`~limbtrack.io.Recording` with one row per trajectory sample.
@@ -223,11 +231,18 @@ def imu_readings(
     z = z.reshape(n, n_imu, 6)
     if gyro_bias is not None:
         z[:, :, :3] += np.asarray(gyro_bias, dtype=float).reshape(n_imu, 3)
+    for block, full_scale in ((slice(0, 3), gyro_range), (slice(3, 6), accel_range)):
+        if full_scale is not None:
+            z[:, :, block] = np.clip(z[:, :, block], -full_scale, full_scale)
     if noise is not None:
         noise = noise.for_limb(limb)
         rng = np.random.default_rng(seed)
         z[:, :, :3] += rng.normal(0.0, noise.gyro, (n, n_imu, 3))
         z[:, :, 3:] += rng.normal(0.0, noise.accel, (n, n_imu, 3))
+    for block, rows in ((slice(0, 3), hold[0]), (slice(3, 6), hold[1])):
+        if int(rows) > 1:  # each sample read again until the next one is taken
+            taken = (np.arange(n) // int(rows)) * int(rows)
+            z[:, :, block] = z[taken][:, :, block]
     return Recording(
         trajectory.time.copy(), limb.imu_names, z[:, :, :3], z[:, :, 3:], "<simulated>"
     )
