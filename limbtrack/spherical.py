@@ -48,6 +48,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from limbtrack.kinematics import _axis_rotation
+
 #: Largest |b . b'| of two axes taken as perpendicular, and largest translation [m] of a
 #: placement taken as none.
 PERPENDICULAR = 1e-9
@@ -164,29 +166,14 @@ def find_groups(model, joint_kinds: Sequence[str], imu_joints: Sequence[int]) ->
 
 
 # ---------------------------------------------------------------------- compiled parts
-@njit(cache=True, inline="always")
-def _axis_rotation(ax, ay, az, angle, R):  # pragma: no cover - compiled
-    c, s = math.cos(angle), math.sin(angle)
-    v = 1.0 - c
-    R[0, 0] = c + ax * ax * v
-    R[0, 1] = ax * ay * v - az * s
-    R[0, 2] = ax * az * v + ay * s
-    R[1, 0] = ay * ax * v + az * s
-    R[1, 1] = c + ay * ay * v
-    R[1, 2] = ay * az * v - ax * s
-    R[2, 0] = az * ax * v - ay * s
-    R[2, 1] = az * ay * v + ax * s
-    R[2, 2] = c + az * az * v
-
-
 @njit(cache=True)
 def _rotation(b, t, R):  # pragma: no cover - compiled
     """R = Rot(b1, t1) Rot(b2, t2) Rot(b3, t3)."""
     A = np.empty((3, 3))
     B = np.empty((3, 3))
-    _axis_rotation(b[0, 0], b[0, 1], b[0, 2], t[0], R)
+    _axis_rotation(b, 0, math.cos(t[0]), math.sin(t[0]), R)
     for k in range(1, 3):
-        _axis_rotation(b[k, 0], b[k, 1], b[k, 2], t[k], A)
+        _axis_rotation(b, k, math.cos(t[k]), math.sin(t[k]), A)
         for r in range(3):
             for c in range(3):
                 B[r, c] = R[r, 0] * A[0, c] + R[r, 1] * A[1, c] + R[r, 2] * A[2, c]
@@ -198,8 +185,8 @@ def jacobian(b, t, M):  # pragma: no cover - compiled
     """M (3, 3), columns b1, Rot(b1, t1) b2, Rot(b1, t1) Rot(b2, t2) b3."""
     R1 = np.empty((3, 3))
     R2 = np.empty((3, 3))
-    _axis_rotation(b[0, 0], b[0, 1], b[0, 2], t[0], R1)
-    _axis_rotation(b[1, 0], b[1, 1], b[1, 2], t[1], R2)
+    _axis_rotation(b, 0, math.cos(t[0]), math.sin(t[0]), R1)
+    _axis_rotation(b, 1, math.cos(t[1]), math.sin(t[1]), R2)
     for r in range(3):
         M[r, 0] = b[0, r]
         M[r, 1] = R1[r, 0] * b[1, 0] + R1[r, 1] * b[1, 1] + R1[r, 2] * b[1, 2]
@@ -220,7 +207,7 @@ def _wrap_near(angle, target):  # pragma: no cover - compiled
 def _branch(b, R, t2, t1_hint, out):  # pragma: no cover - compiled
     """t1 and t3 of R given t2 (t1 = t1_hint where b1 and Rot(b2, t2) b3 line up)."""
     A = np.empty((3, 3))
-    _axis_rotation(b[1, 0], b[1, 1], b[1, 2], t2, A)
+    _axis_rotation(b, 1, math.cos(t2), math.sin(t2), A)
     u = np.empty(3)
     w = np.empty(3)
     for r in range(3):
@@ -244,8 +231,8 @@ def _branch(b, R, t2, t1_hint, out):  # pragma: no cover - compiled
         )
     # M3 = Rot(b2, -t2) Rot(b1, -t1) R; t3 turns b2 into M3 b2 about b3
     B1 = np.empty((3, 3))
-    _axis_rotation(b[0, 0], b[0, 1], b[0, 2], -t1, B1)
-    _axis_rotation(b[1, 0], b[1, 1], b[1, 2], -t2, A)
+    _axis_rotation(b, 0, math.cos(-t1), math.sin(-t1), B1)
+    _axis_rotation(b, 1, math.cos(-t2), math.sin(-t2), A)
     e = np.empty(3)
     f = np.empty(3)
     for r in range(3):

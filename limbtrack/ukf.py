@@ -871,30 +871,20 @@ def run(
                 else:
                     rv = par.zupt_var[3]
                 xi = x[i + off] + dtot[i]
-                if n_c == 0:
-                    sv = P[i, i] + rv
+                sv = P[i, i] + rv
+                for r in range(n):
+                    gain[r] = P[r, i] / sv
+                    prow[r] = P[i, r]
+                for r in range(n):
+                    dtot[r] -= gain[r] * xi
+                for r in range(n):
+                    for c in range(n):
+                        P[r, c] -= gain[r] * prow[c]
+                # consider analysis, as the readings' update: M = Sc[i]
+                for c in range(n_c):
+                    m_c = Sc[i, c]
                     for r in range(n):
-                        gain[r] = P[r, i] / sv
-                        prow[r] = P[i, r]
-                    for r in range(n):
-                        dtot[r] -= gain[r] * xi
-                    for r in range(n):
-                        for c in range(n):
-                            P[r, c] -= gain[r] * prow[c]
-                else:  # consider analysis, as the readings' update: M = Sc[i]
-                    sv = P[i, i] + rv
-                    for r in range(n):
-                        gain[r] = P[r, i] / sv
-                        prow[r] = P[i, r]
-                    for r in range(n):
-                        dtot[r] -= gain[r] * xi
-                    for r in range(n):
-                        for c in range(n):
-                            P[r, c] -= gain[r] * prow[c]
-                    for c in range(n_c):
-                        m_c = Sc[i, c]
-                        for r in range(n):
-                            Sc[r, c] -= gain[r] * m_c
+                        Sc[r, c] -= gain[r] * m_c
             apply_step(chain, lay, x, dtot, x)
         for r in range(n):
             for c in range(r + 1, n):
